@@ -1,0 +1,58 @@
+"""Published designs of Table 3.1 (and sections 2.3, 3.3), by design code.
+
+Each entry cites its source as the thesis does. Codes follow :mod:`splitsearch.design`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .design import Design
+
+
+@dataclass(frozen=True)
+class PublishedDesign:
+    name: str
+    source: str
+    modes: tuple[str, ...]  # design codes, mode 1 first
+    thesis_eqs: tuple[str, ...] = ()
+
+
+TABLE_3_1: tuple[PublishedDesign, ...] = (
+    PublishedDesign("Toyota Hybrid System (Prius)", "Hermance, 1999", ("C R S out",), ("2.21",)),
+    PublishedDesign("Toyota Hybrid System (Highlander)", "Hermance and Abe, 2006", ("C0 RR S0 0S",)),
+    PublishedDesign(
+        "Toyota Hybrid System (Lexus GS450)",
+        "Hermance and Abe, 2006",
+        ("C00 RCC S00 00S 0S0 /pfr", "C00 RCC S00 00S 0RR /pfr"),
+        ("3.30", "3.33"),
+    ),
+    PublishedDesign(
+        "GM 2-PG two-mode (Allison AHS)", "Holmes et al., 2003", ("C0 0C S0 RS", "C0 0C SR RS"), ("2.29", "2.31")
+    ),
+    PublishedDesign(
+        "Timken two-mode", "Ai and Mohr, 2004", ("R0 CC S0 0S", "R0 CC SR 0S"), ("3.18", "3.19")
+    ),
+    PublishedDesign(
+        "GM 3-PG two-mode", "Schmidt, 1999", ("R00 00C SR0 0SS CC0", "R00 CCC SR0 0SS 00R"), ("3.21", "3.25")
+    ),
+)
+
+
+def _relabellings(code: str) -> set[str]:
+    design = Design.parse(code)
+    out = {design.code}
+    if design.n_pgs == 2 and set(design.pg_kinds) == {"p"}:
+        out.add(design.swapped().code)
+    return out
+
+
+def identify(code: str) -> list[tuple[PublishedDesign, int]]:
+    """Published designs one of whose modes is ``code`` up to relabelling the two PGs: (design, mode number)."""
+    wanted = _relabellings(code)
+    hits = []
+    for published in TABLE_3_1:
+        for mode, mode_code in enumerate(published.modes, start=1):
+            if wanted & _relabellings(mode_code):
+                hits.append((published, mode))
+    return hits

@@ -1,0 +1,202 @@
+"""The ``splitsearch`` command line: a thin layer over :mod:`splitsearch.pipeline`.
+
+Only this module prints and sets exit codes: 0 on success, 2 on bad input (one line on stderr,
+no traceback), 1 on an unexpected internal error.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from . import __version__
+from .errors import SplitsearchError
+
+DEFAULT_RUN = Path("results/default")
+DEFAULT_CONFIG = Path("configs/default.toml")
+
+app = typer.Typer(
+    name="splitsearch",
+    help=(
+        "Search the design space of planetary-gear power-split hybrid powertrains "
+        "(after J. Liu, 2007): enumerate every two-PG design, screen it in stages, inspect one design."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+
+class Stage(str, Enum):
+    rank = "rank"
+
+
+RunOption = Annotated[
+    Path,
+    typer.Option("--run", help="Run folder: tables, summary.json and plots go here.", show_default=True),
+]
+JobsOption = Annotated[
+    int,
+    typer.Option("--jobs", "-j", min=-1, help="Parallel workers (1: sequential, -1: all cores). Results do not depend on it."),
+]
+
+
+def _version(value: bool):
+    if value:
+        typer.echo(f"splitsearch {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        Optional[bool], typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+    ] = None,
+):
+    """splitsearch: power-split powertrain design-space search."""
+
+
+@app.command("enumerate")
+def enumerate_cli(
+    pgs: Annotated[int, typer.Option("--pgs", help="Number of planetary gears (only 2 for now).")] = 2,
+    run: RunOption = DEFAULT_RUN,
+):
+    """Enumerate every design with PGS planetary gears (thesis section 4.1).
+
+    Writes RUN/enumerate.parquet and RUN/enumerate.csv (design_id, design code, kind, mirror code,
+    D matrix) and the count per class, reconciled with the thesis's 1152, in RUN/summary.json.
+    """
+    from .pipeline import enumerate_run
+
+    table, summary = enumerate_run(run, pgs)
+    for kind, count in summary["found"].items():
+        typer.echo(f"{kind:<12} {count:>5}")
+    typer.echo(f"{'total':<12} {summary['total_found']:>5}   (thesis Eq. 4.5: {summary['thesis_total']})")
+    typer.echo(f"wrote {run / 'enumerate.parquet'} and .csv ({summary['seconds']:.2f} s)")
+
+
+@app.command("screen")
+def screen_cli(
+    stage: Annotated[Stage, typer.Option("--stage", help="Screening stage to run.", case_sensitive=False)],
+    run: RunOption = DEFAULT_RUN,
+    jobs: JobsOption = 1,
+):
+    """Run a screening stage on the designs of a run folder.
+
+    rank: keeps the designs whose D_EV and D_MG have full rank for generic gear ratios
+    (two degrees of freedom, thesis section 4.1). Reads RUN/enumerate.parquet, writes
+    RUN/rank.parquet and RUN/rank.csv (every design with passed, reason, determinants) and
+    updates RUN/summary.json.
+    """
+    from .pipeline import screen_run
+
+    table, info = screen_run(run, stage.value, jobs)
+    for kind, counts in info["by_kind"].items():
+        typer.echo(f"{kind:<12} in {counts['in']:>5}  passed {counts['passed']:>5}")
+    typer.echo(f"{'total':<12} in {info['in']:>5}  passed {info['passed']:>5}   ({info['seconds']:.2f} s, jobs={jobs})")
+    typer.echo(f"wrote {run / (stage.value + '.parquet')} and .csv")
+
+
+@app.command("show")
+def show_cli(
+    code: Annotated[str, typer.Argument(help="Design code, e.g. 'C0 0C S0 RS' (quote it).")],
+    k1: Annotated[float, typer.Option("--k1", help="Gear ratio K = R/S of PG1.")] = 2.0,
+    k2: Annotated[float, typer.Option("--k2", help="Gear ratio K of PG2.")] = 2.0,
+    k3: Annotated[float, typer.Option("--k3", help="Gear ratio K of PG3 (three-PG designs).")] = 2.0,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+):
+    """Print a design's D matrix, kinematic relations (Eqs. 4.8/4.9) and mechanical points.
+
+    Mechanical points are the engine/output speed ratios with MG1 or MG2 at standstill, computed
+    exactly at the given gear ratios.
+    """
+    from .pipeline import describe_design
+
+    info = describe_design(code, [k1, k2, k3])
+    if as_json:
+        typer.echo(json.dumps(info, indent=2))
+        return
+    typer.echo(f"design      {info['design']}   ({info['kind']}, {info['n_pgs']} PG)")
+    for name in info["published"]:
+        typer.echo(f"published   {name}")
+    typer.echo(f"D (Rules 1-4)  {info['D_rules_1_4']}")
+    if info["D"] != info["D_rules_1_4"]:
+        typer.echo(f"D (Rule 5)     {info['D']}")
+    ks = ", ".join(f"K{i + 1}={k:g}" for i, k in enumerate(info["gear_ratios_K"]))
+    typer.echo(f"D at {ks}: {info['D_at_K']}")
+    verdict = "passes" if info["rank_passed"] else f"fails: {info['rank_reason']}"
+    typer.echo(f"rank check  {verdict}")
+    if info["singular_when"]:
+        typer.echo(f"singular when {info['singular_when']}")
+    typer.echo("kinematics (Eqs. 4.8, 4.9):")
+    for name, rhs in info["kinematics_eq_4_8_4_9"].items():
+        typer.echo(f"  {name} = {rhs}")
+    for name, rhs in info["kinematics_at_K"].items():
+        typer.echo(f"  at {ks}: {name} = {rhs}")
+    mp = info["mechanical_points"]
+    if "error" in mp:
+        typer.echo(f"mechanical points: {mp['error']}")
+    else:
+        for mg in ("MG1", "MG2"):
+            value = mp[f"{mg}_standstill"]
+            text = "none (this MG stands still only with the output)" if value is None else value
+            typer.echo(f"mechanical point, {mg} at standstill: w_e/w_out = {text}")
+
+
+@app.command("run")
+def run_cli(
+    config: Annotated[Path, typer.Option("--config", help="Main-job config (TOML).")] = DEFAULT_CONFIG,
+):
+    """The main job on a config: enumerate the design space, then every configured screening stage."""
+    from .config import MainConfig, load_model
+    from .pipeline import enumerate_run, screen_run
+
+    cfg = load_model(config, MainConfig)
+    run = Path(cfg.run.dir)
+    _, summary = enumerate_run(run, cfg.search.pgs)
+    typer.echo(f"enumerate   {summary['total_found']:>5} designs (thesis Eq. 4.5: {summary['thesis_total']})")
+    for stage in cfg.search.stages:
+        _, info = screen_run(run, stage, cfg.run.jobs)
+        typer.echo(f"{stage:<11} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)")
+    typer.echo(f"results in {run}/ (summary.json, *.parquet, *.csv)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console entry point (the console script passes the returned code to ``sys.exit``).
+
+    Bad input becomes one line on stderr and exit code 2.
+    """
+    try:
+        result = app(args=argv, prog_name="splitsearch", standalone_mode=False)
+    except SplitsearchError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        return 2
+    except (typer.Exit, typer.Abort) as exc:
+        return getattr(exc, "exit_code", 130)
+    except Exception as exc:
+        # Usage errors (unknown option, bad value) come from typer's bundled click: duck-typed
+        # so this works whichever click typer ships.
+        if getattr(exc, "exit_code", None) == 2 and hasattr(exc, "format_message"):
+            if not exc.format_message():  # no arguments at all: help was printed
+                return 2
+            ctx = getattr(exc, "ctx", None)
+            hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+            typer.echo(f"error: {exc.format_message()}{hint}", err=True)
+            return 2
+        if type(exc).__name__ == "Exit":
+            return int(getattr(exc, "exit_code", 0))
+        if type(exc).__name__ == "Abort":
+            typer.echo("aborted", err=True)
+            return 130
+        raise
+    return result if isinstance(result, int) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

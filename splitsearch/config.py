@@ -1,0 +1,62 @@
+"""Validated configuration files (TOML -> typed pydantic models; unknown keys rejected).
+
+Every error becomes one :class:`ConfigError` line naming the file, the field, the value and
+what is allowed: ``configs/default.toml: [run.jobs] 0: Input should be greater than or equal to 1``.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from pathlib import Path
+from typing import Literal, TypeVar
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from .errors import ConfigError
+
+M = TypeVar("M", bound=BaseModel)
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class RunSection(Strict):
+    dir: str = Field("results/default", description="run folder for all outputs")
+    jobs: int = Field(2, ge=-1, description="parallel workers (1: sequential, -1: all cores)")
+
+
+class SearchSection(Strict):
+    pgs: Literal[2] = Field(2, description="number of planetary gears (only 2 for now)")
+    stages: list[Literal["rank"]] = Field(default_factory=lambda: ["rank"], min_length=1)
+
+
+class MainConfig(Strict):
+    """The main job's config (``splitsearch run --config``)."""
+
+    run: RunSection = RunSection()
+    search: SearchSection = SearchSection()
+
+
+def format_validation_error(source: str, exc: ValidationError) -> str:
+    err = exc.errors()[0]
+    loc = ".".join(str(p) for p in err["loc"])
+    value = err.get("input")
+    if err["type"] == "extra_forbidden":
+        return f"{source}: [{loc}] unknown key (allowed keys are the documented ones; check the spelling)"
+    return f"{source}: [{loc}] {value!r}: {err['msg']}"
+
+
+def load_model(path: Path, model: type[M]) -> M:
+    """Read a TOML file into ``model``; raise :class:`ConfigError` with one clear line."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file {str(path)!r} not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(str(path), exc)) from None

@@ -1,0 +1,25 @@
+"""Typed errors. Library code raises these; only ``cli.py`` turns them into messages and exit codes."""
+
+
+class SplitsearchError(Exception):
+    """Base class of every error splitsearch raises on purpose (bad input, not a bug)."""
+
+
+class DesignCodeError(SplitsearchError, ValueError):
+    """A design code that does not describe a valid set of gear connections."""
+
+
+class ConfigError(SplitsearchError, ValueError):
+    """A configuration file or option value outside what is allowed."""
+
+
+class InputTableError(SplitsearchError, FileNotFoundError):
+    """A stage's input table is missing or unreadable."""
+
+
+class OutputError(SplitsearchError, OSError):
+    """The run folder cannot be created or written."""
+
+
+class SingularDesignError(SplitsearchError, ValueError):
+    """A design whose kinematic sub-matrices are singular (at the given gear ratios or generically)."""

@@ -1,0 +1,52 @@
+"""Parallel runners, injected into stages (kernels never import joblib).
+
+A runner maps a pure function over a list of chunks and returns the results in input order, so a
+stage's table does not depend on the runner or on the number of jobs.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Iterable, Protocol, Sequence, TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+
+class Runner(Protocol):
+    def map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]: ...
+
+
+class SequentialRunner:
+    """Runs everything in this process, in order."""
+
+    def map(self, fn, items):
+        return [fn(item) for item in items]
+
+
+class JoblibRunner:
+    """joblib (loky processes) with ``n_jobs`` workers; results come back in input order."""
+
+    def __init__(self, n_jobs: int = 1):
+        self.n_jobs = n_jobs
+
+    def map(self, fn, items):
+        from joblib import Parallel, delayed
+
+        return list(Parallel(n_jobs=self.n_jobs)(delayed(fn)(item) for item in items))
+
+
+def make_runner(jobs: int) -> Runner:
+    """``jobs == 1``: sequential; otherwise joblib with that many workers (-1: all cores)."""
+    return SequentialRunner() if jobs == 1 else JoblibRunner(jobs)
+
+
+def chunked(items: Sequence[T], n_chunks: int) -> list[list[T]]:
+    """Split into at most ``n_chunks`` contiguous chunks (order kept)."""
+    items = list(items)
+    n_chunks = max(1, min(n_chunks, len(items)))
+    size = -(-len(items) // n_chunks)
+    return [items[i : i + size] for i in range(0, len(items), size)]
+
+
+def flatten(chunks: Iterable[list[R]]) -> list[R]:
+    return [x for chunk in chunks for x in chunk]

@@ -1,0 +1,96 @@
+"""The rank stage: physical feasibility of a design (thesis section 4.1, Eqs. 4.6-4.9).
+
+A design is a feasible power-split powertrain iff its gear system has two degrees of freedom,
+i.e. iff D_EV (engine and output rows) and D_MG (the two MG rows) both have full rank: then
+Eq. (4.8) gives the MG speeds from ω_e and ω_out and Eq. (4.9) the converse.
+
+The rank is decided **symbolically**, for generic positive ring and sun radii: a 2×2 block has
+full rank iff its determinant, a polynomial in R_i, S_i, is not identically zero. A check at one
+numeric gear ratio can be wrong both ways. It rejects designs that are singular only at that
+ratio: e.g. ``C0 CR S0 0S``-like designs whose det is R1·S2 − R2·S1 vanish exactly when K1 = K2,
+so the thesis's screening ratio K1 = K2 = 2 would discard them although any other ratios make
+them two-DOF. And floating-point round-off can make a singular block look regular (a det of
+1e-16 instead of 0). The ``singular_when`` column lists the factors of the determinants that can
+vanish for positive radii, in terms of K_i = R_i/S_i, so later stages know which ratios to avoid.
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+import sympy as sp
+
+from ..design import Design
+from ..model import split_D
+from ..parallel import Runner, SequentialRunner, chunked, flatten
+
+COLUMNS = ("passed", "reason", "det_D_EV", "det_D_MG", "singular_when")
+
+
+def check_design(design: Design) -> dict:
+    """Rank check of one design (Eqs. 4.6-4.9); returns the stage's columns for it."""
+    D_full = design.D_full()
+    reasons = []
+    for label, i in zip(design.row_labels, range(D_full.rows)):
+        if all(e == 0 for e in D_full.row(i)):
+            reasons.append(f"{label} not connected to any gear")
+    D = design.D_kinematic()
+    D_ev, D_mg = split_D(D)
+    det_ev = _simplified_det(D_ev)
+    det_mg = _simplified_det(D_mg)
+    if det_ev == 0:
+        reasons.append("D_EV rank-deficient (det ≡ 0): engine and output speeds not independent")
+    if det_mg == 0:
+        reasons.append("D_MG rank-deficient (det ≡ 0): MG1 and MG2 speeds not independent")
+    passed = not reasons
+    return {
+        "passed": passed,
+        "reason": "; ".join(reasons),
+        "det_D_EV": str(det_ev),
+        "det_D_MG": str(det_mg),
+        "singular_when": "; ".join(_vanishing_factors(design, [det_ev, det_mg])) if passed else "",
+    }
+
+
+def _simplified_det(block: sp.Matrix) -> sp.Expr:
+    det = sp.cancel(block.det(method="berkowitz"))
+    return sp.factor(det) if det != 0 else det
+
+
+def _vanishing_factors(design: Design, dets) -> list[str]:
+    """Factors of the determinants that can be zero for positive radii, as ``expr(K) = 0``."""
+    subs, ks = {}, []
+    for j, (ring, sun) in enumerate(design.gear_symbols()):
+        if design.pg_kinds[j] == "p":
+            k = sp.Symbol(f"K{j + 1}", positive=True)
+            subs[ring] = k * sun
+            ks.append(k)
+    out = []
+    for det in dets:
+        expr = sp.factor(sp.cancel(det.subs(subs)))
+        numerator, _ = sp.fraction(expr)
+        for factor, _power in sp.factor_list(numerator)[1]:
+            poly = sp.Poly(factor, *sorted(factor.free_symbols, key=lambda s: s.name))
+            if any(c < 0 for c in poly.coeffs()) and any(c > 0 for c in poly.coeffs()):
+                text = f"{factor} = 0"
+                if text not in out:
+                    out.append(text)
+    return out
+
+
+def _check_codes(codes: list[str]) -> list[dict]:
+    return [check_design(Design.parse(code)) for code in codes]
+
+
+def rank_stage(designs: pd.DataFrame, runner: Runner | None = None, chunks: int = 8) -> pd.DataFrame:
+    """The rank stage over a design table (needs a ``design`` column); adds :data:`COLUMNS`.
+
+    Every input row is kept, in input order; the result does not depend on the runner.
+    """
+    runner = runner or SequentialRunner()
+    codes = designs["design"].tolist()
+    results = flatten(runner.map(_check_codes, chunked(codes, chunks)))
+    out = designs.reset_index(drop=True).copy()
+    for column in COLUMNS:
+        out[column] = [r[column] for r in results]
+    out["passed"] = out["passed"].astype(bool)
+    return out
