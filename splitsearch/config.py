@@ -10,7 +10,7 @@ import tomllib
 from pathlib import Path
 from typing import Literal, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from .errors import ConfigError
 
@@ -24,6 +24,13 @@ class Strict(BaseModel):
 class RunSection(Strict):
     dir: str = Field("results/default", description="run folder for all outputs")
     jobs: int = Field(2, ge=-1, description="parallel workers (1: sequential, -1: all cores)")
+
+    @field_validator("jobs")
+    @classmethod
+    def _jobs_not_zero(cls, value: int) -> int:
+        if value == 0:
+            raise ValueError("must be >= 1, or -1 for all cores")
+        return value
 
 
 class SearchSection(Strict):

@@ -122,8 +122,17 @@ class UniversalModel:
 
     # -- numeric helpers
     def _gear_values(self, ratios) -> list[float]:
-        subs = gear_substitutions(self.design, ratios)
-        return [float(subs[s]) for s in self.gear_symbols]
+        """Float values of ``self.gear_symbols`` (same convention as :func:`gear_substitutions`)."""
+        key = tuple(float(k) for k in ratios[: self.design.n_pgs])
+        if len(key) < self.design.n_pgs or min(key) <= 0:
+            gear_substitutions(self.design, ratios)  # raises the descriptive error
+        values = {}
+        for (ring, sun), kind, k in zip(self.design.gear_symbols(), self.design.pg_kinds, key):
+            if kind == "p":
+                values[ring], values[sun] = k, 1.0
+            else:
+                values[ring], values[sun] = 1.0, 1.0 / k
+        return [values[s] for s in self.gear_symbols]
 
     def D_numeric(self, ratios) -> np.ndarray:
         """D (4×2) at gear ratios K."""

@@ -34,13 +34,13 @@ def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
 
 def screen_run(run_dir: Path, stage: str = "rank", jobs: int = 1) -> tuple[pd.DataFrame, dict]:
     """Run one screening stage on the run folder's previous table; write ``STAGE.{parquet,csv}``."""
+    runner = make_runner(jobs)  # validates jobs before any file is touched
     source = STAGE_INPUT[stage]
     designs = report.read_table(
         run_dir, source, hint=f"run `splitsearch {source} --run {run_dir}` first"
     )
     run_dir = report.prepare_run_dir(run_dir)
     start = time.perf_counter()
-    runner = make_runner(jobs)
     table = rank_stage(designs, runner=runner)
     seconds = time.perf_counter() - start
     passed = table[table["passed"]]

@@ -38,9 +38,9 @@ def check_design(design: Design) -> dict:
     det_ev = _simplified_det(D_ev)
     det_mg = _simplified_det(D_mg)
     if det_ev == 0:
-        reasons.append("D_EV rank-deficient (det ≡ 0): engine and output speeds not independent")
+        reasons.append("D_EV rank-deficient (det ≡ 0): ω_e and ω_out do not follow from the MG speeds (Eq. 4.9)")
     if det_mg == 0:
-        reasons.append("D_MG rank-deficient (det ≡ 0): MG1 and MG2 speeds not independent")
+        reasons.append("D_MG rank-deficient (det ≡ 0): the MG speeds do not follow from ω_e and ω_out (Eq. 4.8)")
     passed = not reasons
     return {
         "passed": passed,

@@ -1,0 +1,178 @@
+"""The CLI end to end on the real two-PG space (in-process via ``main(argv)``, plus one subprocess)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from splitsearch.cli import main
+
+
+def run_cli(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def screened_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("run")
+    assert main(["enumerate", "--run", str(run)]) == 0
+    assert main(["screen", "--stage", "rank", "--run", str(run), "--jobs", "2"]) == 0
+    return run
+
+
+def test_enumerate_and_rank_write_tables_and_summary(screened_run):
+    run = screened_run
+    for name in ("enumerate", "rank"):
+        parquet = pd.read_parquet(run / f"{name}.parquet")
+        csv = pd.read_csv(run / f"{name}.csv", keep_default_na=False)
+        assert len(parquet) == len(csv) == 1164
+        assert list(parquet["design"]) == list(csv["design"])
+    enum = pd.read_parquet(run / "enumerate.parquet")
+    assert {"design_id", "design", "kind", "D", "mirror"} <= set(enum.columns)
+    rank = pd.read_parquet(run / "rank.parquet")
+    assert rank["passed"].dtype == bool
+    assert (rank.loc[rank["passed"], "reason"] == "").all()
+    assert (rank.loc[~rank["passed"], "reason"] != "").all()
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["enumerate"]["total_found"] == 1164
+    assert summary["enumerate"]["thesis_total"] == 1152
+    assert summary["rank"]["in"] == 1164 and summary["rank"]["passed"] == int(rank["passed"].sum())
+    assert not list(run.glob(".*tmp"))  # no temporary files left behind
+
+
+def test_rank_tables_do_not_depend_on_jobs(screened_run, tmp_path):
+    run1 = tmp_path / "seq"
+    assert main(["enumerate", "--run", str(run1)]) == 0
+    assert main(["screen", "--stage", "rank", "--run", str(run1), "--jobs", "1"]) == 0
+    a = pd.read_parquet(run1 / "rank.parquet")
+    b = pd.read_parquet(screened_run / "rank.parquet")
+    assert a.equals(b)
+    assert (run1 / "rank.csv").read_bytes() == (screened_run / "rank.csv").read_bytes()
+
+
+def test_show_worked_example_json(capsys):
+    code, out, _ = run_cli(capsys, "show", "R0 CC S0 0R", "--k1", "2", "--k2", "2", "--json")
+    assert code == 0
+    info = json.loads(out)
+    assert info["mechanical_points"] == {"MG1_standstill": "3/2", "MG2_standstill": None}
+    assert info["D_at_K"] == "[[-2, 0], [3, 3], [-1, 0], [0, -2]]"
+    code, out, _ = run_cli(capsys, "show", "R0 CC SS 0R", "--json")
+    assert json.loads(out)["mechanical_points"] == {"MG1_standstill": "3/2", "MG2_standstill": "0"}
+
+
+def test_show_text_names_published_design(capsys):
+    code, out, _ = run_cli(capsys, "show", "C0 0C SR RS")
+    assert code == 0
+    assert "GM 2-PG two-mode" in out and "mode 2" in out
+    assert "w_MG1 =" in out and "mechanical point, MG1" in out
+
+
+def test_main_job_on_a_config(tmp_path, capsys):
+    config = tmp_path / "job.toml"
+    config.write_text(f'[run]\ndir = "{tmp_path / "out"}"\njobs = 1\n[search]\npgs = 2\nstages = ["rank"]\n')
+    code, out, err = run_cli(capsys, "run", "--config", str(config))
+    assert code == 0, err
+    assert (tmp_path / "out" / "rank.parquet").is_file()
+    assert "passed" in out
+
+
+def _one_line_error(code, err):
+    assert code == 2
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "argv, fragment",
+    [
+        (["enumerate", "--bogus"], "No such option"),
+        (["show", "C0 0C SO RS"], "digit 0"),
+        (["show", "C0 CC S0 RS"], "one shaft only"),
+        (["screen", "--stage", "warp"], "--stage"),
+        (["enumerate", "--pgs", "3"], "only 2 is supported"),
+        (["show", "C0 0C S0 RS", "--k1", "-2"], "must be > 0"),
+        (["screen", "--stage", "rank", "--jobs", "0"], "must be >= 1"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(capsys, argv, fragment):
+    code, _, err = run_cli(capsys, *argv)
+    _one_line_error(code, err)
+    assert fragment in err
+
+
+def test_missing_input_table(tmp_path, capsys):
+    run = tmp_path / "empty"
+    code, _, err = run_cli(capsys, "screen", "--stage", "rank", "--run", str(run))
+    _one_line_error(code, err)
+    assert "missing input table" in err and "splitsearch enumerate" in err
+    assert not run.exists()  # nothing created for a failed stage
+
+
+def test_unwritable_run_folder(tmp_path, capsys):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    code, _, err = run_cli(capsys, "enumerate", "--run", str(blocker / "run"))
+    _one_line_error(code, err)
+    assert "cannot write to run folder" in err
+
+
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("[run]\njobz = 2\n", "[run.jobz] unknown key"),
+        ("[run]\njobs = 0\n", "[run.jobs] 0"),
+        ("[search]\nstages = []\n", "[search.stages]"),
+        ("[search]\npgs = 3\n", "[search.pgs] 3"),
+        ("[run\n", "not valid TOML"),
+    ],
+)
+def test_bad_config_is_one_line_and_exit_2(tmp_path, capsys, text, fragment):
+    config = tmp_path / "bad.toml"
+    config.write_text(text)
+    code, _, err = run_cli(capsys, "run", "--config", str(config))
+    _one_line_error(code, err)
+    assert fragment in err
+
+
+def test_interrupted_write_leaves_old_table_intact(tmp_path, monkeypatch, capsys):
+    run = tmp_path / "run"
+    assert main(["enumerate", "--run", str(run)]) == 0
+    before = (run / "enumerate.csv").read_bytes()
+
+    def interrupted(self, path, *args, **kwargs):
+        Path(path).write_text("half a tab")
+        raise KeyboardInterrupt
+
+    def disk_full(self, path, *args, **kwargs):
+        Path(path).write_text("half a tab")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(pd.DataFrame, "to_csv", interrupted)
+    assert main(["enumerate", "--run", str(run)]) == 130  # Ctrl-C
+    assert (run / "enumerate.csv").read_bytes() == before
+    assert not [p for p in run.iterdir() if p.name.startswith(".")]
+    capsys.readouterr()
+    monkeypatch.setattr(pd.DataFrame, "to_csv", disk_full)
+    code, _, err = run_cli(capsys, "enumerate", "--run", str(run))
+    _one_line_error(code, err)
+    assert "No space left" in err
+    assert (run / "enumerate.csv").read_bytes() == before
+    assert not [p for p in run.iterdir() if p.name.startswith(".")]
+
+
+def test_console_script_exit_codes():
+    exe = Path(sys.executable).with_name("splitsearch")
+    if not exe.exists():
+        pytest.skip("console script not installed next to this interpreter")
+    ok = subprocess.run([str(exe), "show", "C R S out"], capture_output=True, text=True)
+    assert ok.returncode == 0 and "mechanical point" in ok.stdout
+    bad = subprocess.run([str(exe), "show", "XX"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "Traceback" not in bad.stderr and bad.stderr.startswith("error: ")
+    helped = subprocess.run([str(exe), "screen", "--help"], capture_output=True, text=True)
+    assert helped.returncode == 0 and "rank" in helped.stdout
