@@ -6,6 +6,7 @@ what is allowed: ``configs/default.toml: [run.jobs] 0: Input should be greater t
 
 from __future__ import annotations
 
+import re
 import tomllib
 from pathlib import Path
 from typing import Literal, TypeVar
@@ -45,13 +46,30 @@ class MainConfig(Strict):
     search: SearchSection = SearchSection()
 
 
-def format_validation_error(source: str, exc: ValidationError) -> str:
+_BOUNDS = (
+    (re.compile(r"Input should be greater than or equal to (\S+)"), r"must be >= \1"),
+    (re.compile(r"Input should be greater than (\S+)"), r"must be > \1"),
+    (re.compile(r"Input should be less than or equal to (\S+)"), r"must be <= \1"),
+    (re.compile(r"Input should be less than (\S+)"), r"must be < \1"),
+    (re.compile(r"^Value error, "), ""),
+)
+
+
+def format_validation_error(source: str, exc: ValidationError, model: type[BaseModel] | None = None) -> str:
+    """One line: ``source: [section.key] value: what is allowed``."""
     err = exc.errors()[0]
     loc = ".".join(str(p) for p in err["loc"])
     value = err.get("input")
     if err["type"] == "extra_forbidden":
-        return f"{source}: [{loc}] unknown key (allowed keys are the documented ones; check the spelling)"
-    return f"{source}: [{loc}] {value!r}: {err['msg']}"
+        return f"{source}: [{loc}] unknown key; check the spelling against the documented keys"
+    if err["type"] == "missing":
+        return f"{source}: [{loc}] is required"
+    message = err["msg"]
+    for pattern, replacement in _BOUNDS:
+        message = pattern.sub(replacement, message)
+    if isinstance(value, dict):  # a section-level check: the message names the values
+        return f"{source}: [{loc}] {message}"
+    return f"{source}: [{loc}] {value!r}: {message}"
 
 
 def load_model(path: Path, model: type[M]) -> M:

@@ -1,0 +1,259 @@
+"""Vehicle configs (``configs/*.toml``) validated into typed objects, and the assembled powertrain.
+
+A vehicle file names its component maps (shipped names or JSON paths) and sizes; the design may
+be given in the file (``[design] code = ...``) or chosen by code at run time, so the same vehicle
+runs with any design. Errors name the field, the value and what is allowed:
+``configs/x.toml: [vehicle.mass_kg] -5: must be > 0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Literal, Optional
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from .components import Battery, Engine, MotorGenerator
+from .config import Strict, load_model
+from .design import Design
+from .errors import ConfigError, DesignCodeError
+from .model import UniversalModel, mechanical_points
+
+RADPS_PER_RPM = np.pi / 30.0
+
+
+class VehicleSection(Strict):
+    name: str = "vehicle"
+    mass_kg: float = Field(gt=0, description="test mass; see mass_includes_components")
+    mass_includes_components: bool = Field(True, description="false: add the MG and battery masses (Table 4.1's mass excludes them)")
+    drag_coefficient: float = Field(gt=0, lt=3)
+    frontal_area_m2: float = Field(gt=0, lt=50)
+    rolling_resistance_coefficient: float = Field(ge=0, lt=0.5)
+    wheel_radius_m: float = Field(gt=0, lt=3)
+    final_drive_ratio: float = Field(gt=0, lt=50)
+    wheel_inertia_kgm2: float = Field(0.0, ge=0)
+    air_density_kgpm3: float = Field(1.2, gt=0, lt=5)
+    gravity_mps2: float = Field(9.81, gt=0, lt=30)
+    accessory_power_w: float = Field(0.0, ge=0)
+    max_brake_force_n: Optional[float] = Field(None, gt=0, description="friction brakes; default 1 g")
+
+
+class EngineSection(Strict):
+    map: str
+    rated_power_kw: Optional[float] = Field(None, gt=0, description="torque-scale the map to this power")
+    idle_speed_rpm: Optional[float] = Field(None, gt=0, description="lowest fuelled speed; default map minimum")
+    max_speed_rpm: Optional[float] = Field(None, gt=0, description="default map maximum")
+
+
+class MachineSection(Strict):
+    map: str
+    rated_power_kw: Optional[float] = Field(None, gt=0, description="torque-scale the map to this power")
+    max_speed_rpm: Optional[float] = Field(None, gt=0, description="default: the map's top speed")
+    time_constant_s: float = Field(0.05, gt=0, lt=5, description="first-order torque lag (simulation)")
+
+
+class BatterySection(Strict):
+    map: str
+    modules: int = Field(ge=1, description="modules in series")
+    strings: int = Field(1, ge=1, description="parallel strings")
+    temperature_c: float = Field(25.0, ge=-40, le=80)
+    soc_min: float = Field(0.4, ge=0, le=1)
+    soc_max: float = Field(0.8, ge=0, le=1)
+    soc_initial: float = Field(0.6, ge=0, le=1)
+
+    @model_validator(mode="after")
+    def _window(self):
+        if not self.soc_min < self.soc_max:
+            raise ValueError(f"soc_min {self.soc_min} must be < soc_max {self.soc_max}")
+        if not self.soc_min <= self.soc_initial <= self.soc_max:
+            raise ValueError(f"soc_initial {self.soc_initial} must lie in [soc_min, soc_max]")
+        return self
+
+
+class DesignSection(Strict):
+    code: Optional[str] = Field(None, description="design code; omit to choose the design at run time")
+    mode2: Optional[str] = Field(None, description="second-mode code of a dual-mode design")
+    gear_ratios: list[float] = Field(default_factory=lambda: [2.0, 2.0], min_length=1, description="K = R/S per PG")
+
+    @model_validator(mode="after")
+    def _ratios(self):
+        if any(not k > 0 for k in self.gear_ratios):
+            raise ValueError(f"gear_ratios {self.gear_ratios}: every K must be > 0")
+        return self
+
+
+class ControllerSection(Strict):
+    type: Literal["rule-based"] = "rule-based"
+    ev_power_kw: float = Field(12.0, ge=0, description="P_ev of Table 2.1: electric drive below it")
+    ev_speed_limit_mps: float = Field(12.5, ge=0, description="engine on above this speed")
+    engine_max_power_kw: float = Field(40.0, gt=0, description="P_emax of Table 2.1")
+    engine_min_power_kw: float = Field(4.0, ge=0, description="least power once the engine runs")
+    soc_target: float = Field(0.6, ge=0, le=1)
+    engine_on_below_soc: float = Field(0.5, ge=0, le=1, description="charging demand switches the engine on")
+    charge_power_kw: float = Field(8.0, ge=0, description="P_ch at soc_min; falls linearly to 0 at soc_target")
+    min_on_off_time_s: float = Field(3.0, ge=0)
+    engine_speed_bandwidth_radps: float = Field(4.0, gt=0, description="engine-speed PI (Eq. 6.4) bandwidth")
+    shift_speed_tolerance_radps: float = Field(10.0, gt=0, description="synchronous-shift tolerance")
+
+
+class DriverSection(Strict):
+    kp: float = Field(2.0, ge=0, description="PI gain on the normalised speed error")
+    ki: float = Field(0.5, ge=0)
+    speed_norm_mps: float = Field(1.0, gt=0, description="speed error that gives full pedal from kp")
+    max_accel_mps2: float = Field(4.0, gt=0, description="acceleration at full pedal (normalisation)")
+    feedforward: bool = Field(True, description="add the cycle's acceleration and road load to the pedal")
+
+
+class SimulationSection(Strict):
+    step_s: float = Field(0.1, gt=0, le=1.0, description="fixed integration step")
+
+
+class VehicleConfig(Strict):
+    vehicle: VehicleSection
+    engine: EngineSection
+    mg1: MachineSection
+    mg2: MachineSection
+    battery: BatterySection
+    design: DesignSection = DesignSection()
+    controller: ControllerSection = ControllerSection()
+    driver: DriverSection = DriverSection()
+    simulation: SimulationSection = SimulationSection()
+
+
+def load_vehicle_config(path: Path) -> VehicleConfig:
+    return load_model(Path(path), VehicleConfig)
+
+
+@dataclass
+class Powertrain:
+    """A vehicle with its components and one design (two-DOF, any Table 3.1-style code)."""
+
+    config: VehicleConfig
+    design: Design
+    gear_ratios: tuple[float, ...]
+    engine: Engine
+    mg1: MotorGenerator
+    mg2: MotorGenerator
+    battery: Battery
+    mode2: Optional[Design] = None
+    name: str = ""
+    limits: dict = field(default_factory=dict)
+
+    @property
+    def vehicle(self) -> VehicleSection:
+        return self.config.vehicle
+
+    @cached_property
+    def mass_kg(self) -> float:
+        m = self.vehicle.mass_kg
+        if not self.vehicle.mass_includes_components:
+            m += self.mg1.mass_kg + self.mg2.mass_kg + self.battery.mass_kg
+        return m
+
+    @cached_property
+    def output_inertia_kgm2(self) -> float:
+        """Vehicle inertia at the output node, m R_tire² / K² (Eq. 3.17), plus the wheels'."""
+        v = self.vehicle
+        return (self.mass_kg * v.wheel_radius_m**2 + v.wheel_inertia_kgm2) / v.final_drive_ratio**2
+
+    @cached_property
+    def inertias(self) -> np.ndarray:
+        """Diagonal of J (Eq. 3.17): engine, output, MG1, MG2 (kg·m²); a zero map inertia gets a small floor."""
+        floor = 1e-3
+        return np.array(
+            [
+                max(self.engine.inertia_kgm2, floor),
+                self.output_inertia_kgm2,
+                max(self.mg1.inertia_kgm2, floor),
+                max(self.mg2.inertia_kgm2, floor),
+            ]
+        )
+
+    @cached_property
+    def models(self) -> tuple[UniversalModel, ...]:
+        return tuple(UniversalModel(d) for d in ([self.design] + ([self.mode2] if self.mode2 else [])))
+
+    def speed_mps(self, output_speed_radps):
+        return np.asarray(output_speed_radps) * self.vehicle.wheel_radius_m / self.vehicle.final_drive_ratio
+
+    def output_speed_radps(self, speed_mps):
+        return np.asarray(speed_mps) * self.vehicle.final_drive_ratio / self.vehicle.wheel_radius_m
+
+    def road_load_force_n(self, speed_mps):
+        """Rolling resistance plus aerodynamic drag on a flat road (Eq. 2.19 bracket, divided by R_tire)."""
+        v = np.asarray(speed_mps, dtype=float)
+        veh = self.vehicle
+        rolling = self.mass_kg * veh.gravity_mps2 * veh.rolling_resistance_coefficient * np.clip(v / 0.05, 0.0, 1.0)
+        return rolling + 0.5 * veh.air_density_kgpm3 * veh.frontal_area_m2 * veh.drag_coefficient * v * np.abs(v)
+
+    @property
+    def engine_idle_speed_radps(self) -> float:
+        rpm = self.config.engine.idle_speed_rpm
+        return rpm * RADPS_PER_RPM if rpm else self.engine.min_speed_radps
+
+    @property
+    def engine_max_speed_radps(self) -> float:
+        rpm = self.config.engine.max_speed_rpm
+        return rpm * RADPS_PER_RPM if rpm else self.engine.max_speed_radps
+
+    def mg_max_speed_radps(self, which: int) -> float:
+        section = self.config.mg1 if which == 1 else self.config.mg2
+        machine = self.mg1 if which == 1 else self.mg2
+        return section.max_speed_rpm * RADPS_PER_RPM if section.max_speed_rpm else machine.max_speed_radps
+
+    def describe(self) -> dict:
+        mp = mechanical_points(self.design, list(self.gear_ratios))
+        return {
+            "vehicle": self.vehicle.name,
+            "design": self.design.code,
+            "mode2": self.mode2.code if self.mode2 else None,
+            "gear_ratios_K": list(self.gear_ratios),
+            "mass_kg": round(self.mass_kg, 1),
+            "engine": f"{self.engine.name} ({self.engine.rated_power_w / 1e3:.1f} kW)",
+            "mg1": f"{self.mg1.name} ({self.mg1.rated_power_w / 1e3:.1f} kW)",
+            "mg2": f"{self.mg2.name} ({self.mg2.rated_power_w / 1e3:.1f} kW)",
+            "battery": f"{self.battery.name} {self.battery.modules}s{self.battery.strings}p "
+            f"({self.battery.voc(0.5):.0f} V, {self.battery.capacity_ah:.1f} Ah)",
+            "mechanical_points": [None if v is None else float(v) for v in (mp.mg1, mp.mg2)],
+        }
+
+
+def build_powertrain(
+    config: VehicleConfig,
+    design: str | None = None,
+    mode2: str | None = None,
+    gear_ratios: list[float] | None = None,
+) -> Powertrain:
+    """Assemble components and a design (the argument wins over the config's ``[design]``)."""
+    code = design or config.design.code
+    if not code:
+        raise ConfigError("no design: give --design CODE or set [design] code in the vehicle file")
+    d = Design.parse(code)
+    second = mode2 if mode2 is not None else (config.design.mode2 if design is None else None)
+    d2 = Design.parse(second) if second else None
+    ratios = list(gear_ratios or config.design.gear_ratios)
+    if len(ratios) < d.n_pgs:
+        raise ConfigError(f"[design.gear_ratios] {ratios}: design {d.code!r} has {d.n_pgs} PGs, give one K each")
+    from .screen.rank import check_design
+
+    for item in [d] + ([d2] if d2 else []):
+        verdict = check_design(item)
+        if not verdict["passed"]:
+            raise DesignCodeError(f"design {item.code!r} fails the rank check: {verdict['reason']}")
+    engine = Engine.load(config.engine.map)
+    if config.engine.rated_power_kw:
+        engine = engine.scaled(config.engine.rated_power_kw * 1e3)
+    machines = []
+    for section in (config.mg1, config.mg2):
+        machine = MotorGenerator.load(section.map)
+        if section.rated_power_kw:
+            machine = machine.scaled(section.rated_power_kw * 1e3)
+        from dataclasses import replace
+
+        machines.append(replace(machine, time_constant_s=section.time_constant_s))
+    b = config.battery
+    battery = Battery.load(b.map, b.modules, b.strings, b.temperature_c)
+    return Powertrain(config, d, tuple(ratios[: d.n_pgs] if d2 is None else ratios), engine, machines[0], machines[1], battery, d2, config.vehicle.name)
