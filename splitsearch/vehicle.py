@@ -88,7 +88,11 @@ class DesignSection(Strict):
 class ControllerSection(Strict):
     type: Literal["rule-based"] = "rule-based"
     ev_power_kw: float = Field(12.0, ge=0, description="P_ev of Table 2.1: electric drive below it")
+    ev_off_power_fraction: float = Field(0.5, gt=0, le=1, description="hysteresis: a running engine stops below this fraction of P_ev")
     ev_speed_limit_mps: float = Field(12.5, ge=0, description="engine on above this speed")
+    braking_engine: Literal["off", "idle"] = Field(
+        "off", description="Table 2.1 engine power 0 when braking: 'off' stops it, 'idle' keeps it idling above ev_speed_limit_mps"
+    )
     engine_max_power_kw: float = Field(40.0, gt=0, description="P_emax of Table 2.1")
     engine_min_power_kw: float = Field(4.0, ge=0, description="least power once the engine runs")
     soc_target: float = Field(0.6, ge=0, le=1)
@@ -97,6 +101,8 @@ class ControllerSection(Strict):
     min_on_off_time_s: float = Field(3.0, ge=0)
     engine_speed_bandwidth_radps: float = Field(4.0, gt=0, description="engine-speed PI (Eq. 6.4) bandwidth")
     shift_speed_tolerance_radps: float = Field(10.0, gt=0, description="synchronous-shift tolerance")
+    shift_up_speed_mps: float = Field(10.0, ge=0, description="dual-mode: seek the shift to mode 2 above this speed")
+    shift_down_speed_mps: float = Field(8.0, ge=0, description="dual-mode: seek the shift back to mode 1 below this speed")
 
 
 class DriverSection(Strict):
