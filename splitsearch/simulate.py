@@ -44,7 +44,8 @@ LITERS_PER_GALLON = 3.785411784
 AUDIT_TOLERANCE = 1e-3  # energy imbalance / energy throughput
 REGEN_MIN_SPEED_MPS = 0.5
 FUEL_ON_SPEED_FRACTION = 0.6  # a cranked engine is fuelled from this fraction of its idle speed
-SPEEDER_MARGIN = 0.9  # share of MG1's torque range the engine torque may load (the rest is for speed control)  # below this the friction brakes alone stop and hold the vehicle
+SPEEDER_MARGIN = 0.9
+SPEED_MARGIN = 0.9  # engine-speed commands keep the MGs this far inside their speed limits  # share of MG1's torque range the engine torque may load (the rest is for speed control)  # below this the friction brakes alone stop and hold the vehicle
 
 
 # ----------------------------------------------------------------------------------- numeric model per mode
@@ -287,7 +288,8 @@ def simulate(
         for i in range(2):
             a, b = mm.N[i, 0], mm.N[i, 1]
             if abs(a) > 1e-12:
-                bounds = sorted(((-w_mg_max[i] - b * w_out) / a, (w_mg_max[i] - b * w_out) / a))
+                w_lim = SPEED_MARGIN * w_mg_max[i]
+                bounds = sorted(((-w_lim - b * w_out) / a, (w_lim - b * w_out) / a))
                 lo, hi = max(lo, bounds[0]), min(hi, bounds[1])
         wanted_mode = mode
         if join_row is not None:
@@ -304,6 +306,12 @@ def simulate(
             fuelled = w_e >= FUEL_ON_SPEED_FRACTION * w_idle
             t_e = min(p_e / max(w_cmd, 1.0), float(engine.max_torque(w_e))) if fuelled else 0.0
             flags["engine_torque"][k] = fuelled and p_e / max(w_cmd, 1.0) > float(engine.max_torque(w_e)) + 1e-9
+        elif lo >= FUEL_ON_SPEED_FRACTION * w_idle:
+            # "off", but the MG speed limits keep the engine turning: idle it (zero torque) rather
+            # than have MG1 drag it round unfuelled
+            w_cmd = _sat(max(lo, w_idle), 0.0, max(min(w_emax, hi), w_idle))
+            fuelled = w_e >= FUEL_ON_SPEED_FRACTION * w_idle
+            t_e = 0.0
         else:
             w_cmd = max(lo, 0.0)
             fuelled = False
@@ -327,12 +335,21 @@ def simulate(
         t_ext_out = -t_road
         A = np.array([[mm.M[0, 2], mm.M[0, 3]], [mm.drive[2], mm.drive[3]]])
         rhs = np.array([alpha - mm.M[0, 0] * t_e - mm.M[0, 1] * t_ext_out, t_drive_pt - mm.drive[0] * t_e - mm.drive[1] * t_ext_out])
-        if abs(np.linalg.det(A)) > 1e-12 * np.abs(A).max() ** 2:
-            cmd = np.linalg.solve(A, rhs)
-        else:
-            cmd = mm.static @ np.array([t_e, -t_drive_pt])
         lo1, hi1 = mg1.torque_limits(w_mg[0])
         lo2, hi2 = mg2.torque_limits(w_mg[1])
+        if abs(np.linalg.det(A)) > 1e-12 * np.abs(A).max() ** 2:
+            A_inv = np.linalg.inv(A)
+            cmd = A_inv @ rhs
+            # engine-speed control has priority: if the speeder (MG1) cannot supply its share,
+            # give the driver less output torque rather than lose the engine speed
+            slope = A_inv[0, 1]  # d T_MG1 / d T_drive
+            if (cmd[0] > hi1 or cmd[0] < lo1) and abs(slope) > 1e-12:
+                target = _sat(cmd[0], float(lo1), float(hi1))
+                delta = (target - cmd[0]) / slope  # change of the output torque that frees MG1
+                if min(-t_drive_pt, 0.0) <= delta <= max(-t_drive_pt, 0.0):  # only by reducing it
+                    cmd = cmd + A_inv[:, 1] * delta
+        else:
+            cmd = mm.static @ np.array([t_e, -t_drive_pt])
         c1, c2 = _sat(cmd[0], float(lo1), float(hi1)), _sat(cmd[1], float(lo2), float(hi2))
         flags["mg1_torque"][k] = c1 != cmd[0]
         flags["mg2_torque"][k] = c2 != cmd[1]
@@ -567,7 +584,26 @@ def summarize(pt: Powertrain, cycle: Cycle, frame: pd.DataFrame, e: dict, fuel_g
             if n:
                 over_limits[name] = n
     follows = bool((err_s <= 2.0).all())
+    exceeded = {}
+    for name in ("mg1_speed", "mg2_speed", "engine_speed"):
+        hit = frame[f"limit_{name}"].to_numpy()
+        if hit.any():
+            exceeded[name] = {"seconds": float(hit.sum() * dt), "first_time_s": float(seconds[int(np.argmax(hit))])}
+    parts = []
+    if follows:
+        parts.append(f"follows {cycle.name} within 2 mph at every second (max {err_s.max():.2f} mph)")
+    else:
+        binding = ", ".join(f"{k} ({v} steps)" for k, v in sorted(over_limits.items(), key=lambda kv: -kv[1])) or "none flagged"
+        parts.append(
+            f"off {cycle.name} by more than 2 mph for {int((err_s > 2.0).sum())} s, worst {err_s.max():.2f} mph at "
+            f"t = {seconds[worst]:.0f} s; limits active then: {binding}"
+        )
+    for name, info in exceeded.items():
+        parts.append(f"{name.replace('_', ' ')} limit exceeded for {info['seconds']:.1f} s from t = {info['first_time_s']:.1f} s")
     return {
+        "verdict": "; ".join(parts),
+        "feasible": follows and not exceeded,
+        "limits_exceeded": exceeded,
         "cycle": cycle.name,
         "vehicle": pt.vehicle.name,
         "design": pt.design.code,
