@@ -149,6 +149,53 @@ def show_cli(
             typer.echo(f"mechanical point, {mg} at standstill: w_e/w_out = {text}")
 
 
+@app.command("simulate")
+def simulate_cli(
+    vehicle: Annotated[Path, typer.Option("--vehicle", help="Vehicle config (TOML), e.g. configs/prius_ths.toml.")],
+    cycle: Annotated[str, typer.Option("--cycle", help="Shipped cycle name (FTP75, UDDS, HWFET, US06, ...) or a CSV time_s,speed_mps.")],
+    design: Annotated[Optional[str], typer.Option("--design", help="Design code; default: the vehicle file's [design] code.")] = None,
+    mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design.")] = None,
+    controller: Annotated[str, typer.Option("--controller", help="Supervisory controller: rule-based (Table 2.1).")] = "rule-based",
+    step: Annotated[Optional[float], typer.Option("--step", help="Integration step in s (default: the vehicle file's).")] = None,
+    run: RunOption = DEFAULT_RUN,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
+):
+    """Forward-looking simulation of a vehicle with any design over a drive cycle (thesis ch. 2).
+
+    Writes RUN/simulate.parquet (time series), RUN/simulate.json (fuel, L/100 km, mpg, SOC,
+    SOC-corrected mpg, cycle following, limits, energy audit) and RUN/simulate_{speed,soc,engine_map}.png.
+    """
+    from .pipeline import simulate_run
+
+    info = _with_progress(
+        "simulating",
+        lambda progress: simulate_run(vehicle, cycle, run, design, mode2, controller, step, not no_plots, progress),
+    )
+    s, a = info["summary"], info["energy_audit"]
+    typer.echo(f"{s['vehicle']} | {s['design']}" + (f" / {s['mode2']}" if s["mode2"] else "") + f" | {s['cycle']}")
+    typer.echo(
+        f"fuel {s['fuel_g']:.1f} g, {s['fuel_l_per_100km']:.2f} L/100 km, {s['fuel_economy_mpg']:.1f} mpg; "
+        f"SOC {s['soc_start']:.3f} -> {s['soc_end']:.3f}; SOC-corrected {s['soc_corrected_mpg']:.1f} mpg"
+    )
+    typer.echo(s["verdict"])
+    typer.echo(
+        f"energy audit: imbalance {a['imbalance_relative']:.2e} of throughput (tolerance {a['tolerance_relative']:.0e}) "
+        + ("ok" if a["balanced"] else "NOT BALANCED")
+    )
+    typer.echo(f"wrote {run / 'simulate.parquet'}, simulate.json and plots ({info['seconds']:.1f} s)")
+
+
+def _with_progress(label: str, work):
+    """Run ``work(progress)`` with a progress bar on a terminal, silently otherwise."""
+    if not sys.stderr.isatty():
+        return work(None)
+    from rich.progress import Progress
+
+    with Progress(transient=True) as bar:
+        task = bar.add_task(label, total=1.0)
+        return work(lambda fraction: bar.update(task, completed=fraction))
+
+
 @app.command("run")
 def run_cli(
     config: Annotated[Path, typer.Option("--config", help="Main-job config (TOML).")] = DEFAULT_CONFIG,

@@ -6,6 +6,7 @@ what is allowed: ``configs/default.toml: [run.jobs] 0: Input should be greater t
 
 from __future__ import annotations
 
+import difflib
 import re
 import tomllib
 from pathlib import Path
@@ -57,11 +58,15 @@ _BOUNDS = (
 
 def format_validation_error(source: str, exc: ValidationError, model: type[BaseModel] | None = None) -> str:
     """One line: ``source: [section.key] value: what is allowed``."""
-    err = exc.errors()[0]
+    errors = exc.errors()
+    err = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
     loc = ".".join(str(p) for p in err["loc"])
     value = err.get("input")
     if err["type"] == "extra_forbidden":
-        return f"{source}: [{loc}] unknown key; check the spelling against the documented keys"
+        allowed = _fields_at(model, err["loc"][:-1]) if model is not None else []
+        close = difflib.get_close_matches(str(err["loc"][-1]), allowed, n=1)
+        hint = f"; did you mean {close[0]!r}?" if close else (f"; allowed: {', '.join(allowed)}" if allowed else "")
+        return f"{source}: [{loc}] unknown key{hint}"
     if err["type"] == "missing":
         return f"{source}: [{loc}] is required"
     message = err["msg"]
@@ -70,6 +75,16 @@ def format_validation_error(source: str, exc: ValidationError, model: type[BaseM
     if isinstance(value, dict):  # a section-level check: the message names the values
         return f"{source}: [{loc}] {message}"
     return f"{source}: [{loc}] {value!r}: {message}"
+
+
+def _fields_at(model: type[BaseModel], loc: tuple) -> list[str]:
+    for part in loc:
+        field = model.model_fields.get(str(part))
+        annotation = getattr(field, "annotation", None)
+        if not (isinstance(annotation, type) and issubclass(annotation, BaseModel)):
+            return []
+        model = annotation
+    return list(model.model_fields)
 
 
 def load_model(path: Path, model: type[M]) -> M:
@@ -84,4 +99,4 @@ def load_model(path: Path, model: type[M]) -> M:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(str(path), exc)) from None
+        raise ConfigError(format_validation_error(str(path), exc, model)) from None

@@ -108,3 +108,51 @@ def describe_design(code: str, ratios: list[float]) -> dict:
     except SingularDesignError as exc:
         out["mechanical_points"] = {"error": f"singular at these gear ratios: {exc}"}
     return out
+
+
+def simulate_run(
+    vehicle: Path,
+    cycle: str,
+    run_dir: Path,
+    design: str | None = None,
+    mode2: str | None = None,
+    controller: str = "rule-based",
+    step_s: float | None = None,
+    plots: bool = True,
+    progress=None,
+) -> dict:
+    """Forward-looking simulation (chapter 2): validates every input before anything is written,
+    then writes ``simulate.parquet`` (time series), ``simulate.json`` (summary, energy audit,
+    powertrain) and the ``simulate_*.png`` plots into ``run_dir``."""
+    from . import cycles
+    from .simulate import RuleBasedController, simulate
+    from .vehicle import build_powertrain, load_vehicle_config
+
+    if controller != "rule-based":
+        from .errors import ConfigError
+
+        raise ConfigError(f"--controller {controller!r}: allowed: rule-based")
+    config = load_vehicle_config(vehicle)
+    powertrain = build_powertrain(config, design, mode2)
+    trace = cycles.load(cycle)
+    if step_s is not None and not 0 < step_s <= 1:
+        from .errors import ConfigError
+
+        raise ConfigError(f"--step {step_s}: must be in (0, 1] s")
+    run_dir = report.prepare_run_dir(run_dir)
+    start = time.perf_counter()
+    result = simulate(powertrain, trace, RuleBasedController(powertrain), step_s, progress)
+    seconds = time.perf_counter() - start
+    info = {
+        "summary": result.summary,
+        "energy_audit": result.audit,
+        "powertrain": powertrain.describe(),
+        "vehicle_file": str(vehicle),
+        "controller": controller,
+        "seconds": round(seconds, 2),
+    }
+    report.write_frame(result.frame, run_dir, "simulate")
+    report.write_json(info, run_dir, "simulate")
+    if plots:
+        info["plots"] = [str(p) for p in result.plot(run_dir)]
+    return info

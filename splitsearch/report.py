@@ -83,3 +83,29 @@ def update_summary(run_dir: Path, key: str, value: dict) -> Path:
     path = run_dir / SUMMARY
     _atomic_write(path, lambda p: p.write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n"))
     return path
+
+
+def write_json(data: dict, run_dir: Path, name: str) -> Path:
+    """Write ``name.json`` atomically."""
+    run_dir = prepare_run_dir(run_dir)
+    path = run_dir / f"{name}.json"
+    _atomic_write(path, lambda p: p.write_text(json.dumps(data, indent=2, default=_json_default) + "\n"))
+    return path
+
+
+def write_frame(frame: pd.DataFrame, run_dir: Path, name: str) -> Path:
+    """Write one Parquet file atomically (time series)."""
+    run_dir = prepare_run_dir(run_dir)
+    path = run_dir / f"{name}.parquet"
+    _atomic_write(path, lambda p: frame.to_parquet(p, index=False))
+    return path
+
+
+def _json_default(value):
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

@@ -1,6 +1,7 @@
 """Forward-looking simulation of any two-DOF design (thesis sections 2.1, 2.4, 2.5, 6.1).
 
-Per fixed step (``[simulation] step_s``, 0.1 s by default; halving it changes fuel by < 1 %,
+Per fixed step (``[simulation] step_s``, 0.05 s by default, which resolves the 0.05 s MG torque
+lag; halving it changes fuel by < 1 %,
 ``tests/integration/test_simulate.py``):
 
 1. **Driver** (section 2.5): PI on the normalised speed error with conditional-integration
@@ -163,10 +164,10 @@ class SimulationResult:
     def to_frame(self) -> pd.DataFrame:
         return self.frame
 
-    def plot(self, folder) -> list:
+    def plot(self, folder, prefix: str = "simulate_") -> list:
         from .plots import plot_simulation
 
-        return plot_simulation(self, folder)
+        return plot_simulation(self, folder, prefix)
 
 
 LIMIT_FLAGS = (

@@ -114,7 +114,7 @@ class DriverSection(Strict):
 
 
 class SimulationSection(Strict):
-    step_s: float = Field(0.1, gt=0, le=1.0, description="fixed integration step")
+    step_s: float = Field(0.05, gt=0, le=1.0, description="fixed integration step (resolve the MG torque lag)")
 
 
 class VehicleConfig(Strict):

@@ -125,7 +125,7 @@ def test_unwritable_run_folder(tmp_path, capsys):
 @pytest.mark.parametrize(
     "text, fragment",
     [
-        ("[run]\njobz = 2\n", "[run.jobz] unknown key"),
+        ("[run]\njobz = 2\n", "[run.jobz] unknown key; did you mean 'jobs'?"),
         ("[run]\njobs = 0\n", "[run.jobs] 0"),
         ("[search]\nstages = []\n", "[search.stages]"),
         ("[search]\npgs = 3\n", "[search.pgs] 3"),
