@@ -157,6 +157,7 @@ def simulate_cli(
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design.")] = None,
     controller: Annotated[str, typer.Option("--controller", help="Supervisory controller: rule-based (Table 2.1).")] = "rule-based",
     step: Annotated[Optional[float], typer.Option("--step", help="Integration step in s (default: the vehicle file's).")] = None,
+    end: Annotated[Optional[float], typer.Option("--end", help="Stop the cycle at this time in s (e.g. the first 125 s).")] = None,
     run: RunOption = DEFAULT_RUN,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
 ):
@@ -169,7 +170,7 @@ def simulate_cli(
 
     info = _with_progress(
         "simulating",
-        lambda progress: simulate_run(vehicle, cycle, run, design, mode2, controller, step, not no_plots, progress),
+        lambda progress: simulate_run(vehicle, cycle, run, design, mode2, controller, step, not no_plots, progress, end),
     )
     s, a = info["summary"], info["energy_audit"]
     typer.echo(f"{s['vehicle']} | {s['design']}" + (f" / {s['mode2']}" if s["mode2"] else "") + f" | {s['cycle']}")

@@ -120,6 +120,7 @@ def simulate_run(
     step_s: float | None = None,
     plots: bool = True,
     progress=None,
+    end_s: float | None = None,
 ) -> dict:
     """Forward-looking simulation (chapter 2): validates every input before anything is written,
     then writes ``simulate.parquet`` (time series), ``simulate.json`` (summary, energy audit,
@@ -135,6 +136,8 @@ def simulate_run(
     config = load_vehicle_config(vehicle)
     powertrain = build_powertrain(config, design, mode2)
     trace = cycles.load(cycle)
+    if end_s is not None:
+        trace = trace.truncated(end_s)
     if step_s is not None and not 0 < step_s <= 1:
         from .errors import ConfigError
 
