@@ -35,6 +35,17 @@ app = typer.Typer(
 
 class Stage(str, Enum):
     rank = "rank"
+    drivability = "drivability"
+    mechanical_point = "mechanical-point"
+    mode_shift = "mode-shift"
+    all = "all"
+
+
+class FromStep(str, Enum):
+    enumerate = "enumerate"
+    rank = "rank"
+    drivability = "drivability"
+    mechanical_point = "mechanical-point"
 
 
 RunOption = Annotated[
@@ -83,24 +94,55 @@ def enumerate_cli(
 
 @app.command("screen")
 def screen_cli(
-    stage: Annotated[Stage, typer.Option("--stage", help="Screening stage to run.", case_sensitive=False)],
+    stage: Annotated[Stage, typer.Option("--stage", help="Screening stage to run, or all four in order.", case_sensitive=False)],
     run: RunOption = DEFAULT_RUN,
+    config: Annotated[
+        Optional[Path], typer.Option("--config", help="Screening criteria (TOML); default: the thesis's values (configs/screening.toml).")
+    ] = None,
+    from_step: Annotated[
+        Optional[FromStep], typer.Option("--from", help="Start from this earlier table's survivors instead of the previous stage's.")
+    ] = None,
     jobs: JobsOption = 1,
 ):
-    """Run a screening stage on the designs of a run folder.
+    """Run screening stages on the designs of a run folder (thesis ch. 4).
 
-    rank: keeps the designs whose D_EV and D_MG have full rank for generic gear ratios
-    (two degrees of freedom, thesis section 4.1). Reads RUN/enumerate.parquet, writes
-    RUN/rank.parquet and RUN/rank.csv (every design with passed, reason, determinants) and
-    updates RUN/summary.json.
+    rank: D_EV and D_MG have full rank for generic gear ratios (two DOF, section 4.1).
+    drivability: the 0-50 mph launch at 100 kW meets Eq. (4.11) and the battery limit at every
+    sample for some engine point and MG1 torque (section 4.2).
+    mechanical-point: the mode is input-split with an MP in the launch range (section 4.3).
+    mode-shift: a synchronous second mode is compound-split with an MP in the cruise range.
+    Each writes RUN/STAGE.parquet and .csv (every design examined, passed, reason, metrics);
+    RUN/summary.json keeps the counts, the criteria with their hash and the funnel
+    (also drawn as RUN/funnel.png).
     """
     from .pipeline import screen_run
+    from .plots import plot_funnel
 
-    table, info = screen_run(run, stage.value, jobs)
-    for kind, counts in info["by_kind"].items():
-        typer.echo(f"{kind:<12} in {counts['in']:>5}  passed {counts['passed']:>5}")
-    typer.echo(f"{'total':<12} in {info['in']:>5}  passed {info['passed']:>5}   ({info['seconds']:.2f} s, jobs={jobs})")
-    typer.echo(f"wrote {run / (stage.value + '.parquet')} and .csv")
+    table, info = screen_run(run, stage.value, jobs, config, from_step.value if from_step else None)
+    from .report import read_summary
+
+    rows = read_summary(run).get("funnel", [])
+    typer.echo(f"{'step':<18}{'in':>6}{'passed':>8}")
+    for row in rows:
+        typer.echo(f"{row['stage']:<18}{row['in']:>6}{row['passed']:>8}" + (f"   (from {row['from']})" if row.get("from") and row["stage"] != "rank" and row["from"] != _previous(row["stage"]) else ""))
+    plot_funnel(rows, run / "funnel.png")
+    last = stage.value if stage.value != "all" else "mode-shift"
+    survivors = table[table["passed"]]
+    if last == "mode-shift" and len(survivors):
+        typer.echo("survivors:")
+        for _, r in survivors.iterrows():
+            named = f"  = {r['published']}" if r.get("published") else ""
+            typer.echo(
+                f"  {r['design']:<12} -> {r['mode2']:<12} MPs {r['mp_mode1']} | {r['mp_mode2']}  "
+                f"({r['split_type_mode1']} -> {r['split_type_mode2']}){named}"
+            )
+    typer.echo(f"wrote {run / (last + '.parquet')} and .csv, summary.json, funnel.png ({info['seconds']:.2f} s, jobs={jobs})")
+
+
+def _previous(stage: str) -> str:
+    from .pipeline import PREVIOUS
+
+    return PREVIOUS.get(stage, "")
 
 
 @app.command("show")

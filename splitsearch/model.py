@@ -207,3 +207,75 @@ def _lambdify_matrix(args, matrix: sp.Matrix | None):
 def model_for(code: str) -> UniversalModel:
     """A cached :class:`UniversalModel` for a design code."""
     return UniversalModel(Design.parse(code))
+
+
+@dataclass(frozen=True)
+class ModeAnalysis:
+    """Mechanical points, lever lengths and split type of one mode at given gear ratios (exact)."""
+
+    mp_mg1: sp.Rational | None
+    mp_mg2: sp.Rational | None
+    alpha: sp.Rational | None  # MG1 lever length (Appendix B); None = infinite (MG speed ∝ ω_e − ω_out)
+    beta: sp.Rational | None
+    split_type: str  # input-split, compound-split, output-split, series
+
+    @property
+    def mechanical_points(self) -> list[sp.Rational]:
+        return [v for v in (self.mp_mg1, self.mp_mg2) if v is not None]
+
+
+def lever_lengths(N: sp.Matrix) -> list[sp.Rational | None]:
+    """Appendix B, Eqs. (B.2)-(B.3): ω_MGi = (α/R_ia) ω_i + (1 − α) R_oa ω_o. With unit input and
+    output gains, N[i] = (α K, (1 − α) K), so α = N[i,0] / (N[i,0] + N[i,1]); None when the sum is 0."""
+    out = []
+    for i in range(2):
+        a, b = sp.nsimplify(N[i, 0]), sp.nsimplify(N[i, 1])
+        out.append(None if a + b == 0 else sp.Rational(a / (a + b)))
+    return out
+
+
+def classify_split(alpha, beta) -> str:
+    """Appendix B: input-split when a lever length is 0 (an MG on the output path), output-split
+    when one is 1 (an MG on the input path), compound-split when neither; both 0/1: series."""
+    ends = [v for v in (alpha, beta) if v is not None and v in (0, 1)]
+    if len(ends) == 2:
+        return "series"
+    if any(v == 0 for v in ends):
+        return "input-split"
+    if any(v == 1 for v in ends):
+        return "output-split"
+    return "compound-split"
+
+
+def analyze_mode(design: Design, ratios) -> ModeAnalysis:
+    """MPs (section 4.3, Eq. 4.8), lever lengths and split type (Appendix B) of a design's mode."""
+    D = design.D_kinematic().subs(gear_substitutions(design, ratios))
+    N = mg_speed_matrix(D)
+    mps = []
+    for i in range(2):
+        a, b = sp.nsimplify(N[i, 0]), sp.nsimplify(N[i, 1])
+        mps.append(None if a == 0 else sp.Rational(-b / a))
+    alpha, beta = lever_lengths(N)
+    return ModeAnalysis(mps[0], mps[1], alpha, beta, classify_split(alpha, beta))
+
+
+def D_at(design: Design, ratios) -> np.ndarray:
+    """The 4-shaft kinematic D at gear ratios K, as floats."""
+    return np.array(design.D_kinematic().subs(gear_substitutions(design, ratios)).evalf(), dtype=float)
+
+
+def dynamics_matrix_numeric(D: np.ndarray, inertias) -> np.ndarray:
+    """Eq. (3.4) evaluated in numbers: M = J^-1/2 (I − E(EᵀE)^-1 Eᵀ) J^-1/2 with E = J^-1/2 D.
+
+    For stages that need only one gear-ratio point (screening): it skips the symbolic derivation
+    and equals :meth:`UniversalModel.dynamics_matrix` (tests/unit/test_model_properties.py).
+    """
+    j_inv_sqrt = 1.0 / np.sqrt(np.asarray(inertias, dtype=float))
+    E = j_inv_sqrt[:, None] * D
+    A = np.eye(len(j_inv_sqrt)) - E @ np.linalg.solve(E.T @ E, E.T)
+    return j_inv_sqrt[:, None] * A * j_inv_sqrt[None, :]
+
+
+def mg_speed_matrix_numeric(D: np.ndarray) -> np.ndarray:
+    """Eq. (4.8) in numbers: N = −D_MG^-T D_EVᵀ."""
+    return -np.linalg.solve(D[2:4].T, D[0:2].T)

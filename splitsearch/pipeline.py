@@ -11,13 +11,15 @@ import sympy as sp
 from . import report
 from .catalog import identify
 from .design import Design, D_to_text, gear_substitutions
-from .errors import SingularDesignError
+from .errors import ConfigError, SingularDesignError
 from .model import mechanical_points, mg_speed_matrix, ev_speed_matrix
 from .parallel import make_runner
 from .screen.rank import check_design, rank_stage
 from .space import enumerate_designs, space_summary
 
-STAGE_INPUT = {"rank": "enumerate"}
+STAGES = ("rank", "drivability", "mechanical-point", "mode-shift")
+PREVIOUS = {"rank": "enumerate", "drivability": "rank", "mechanical-point": "drivability", "mode-shift": "mechanical-point"}
+BASE_COLUMNS = ("design_id", "design", "kind", "mirror")
 
 
 def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
@@ -32,32 +34,98 @@ def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
     return table, summary
 
 
-def screen_run(run_dir: Path, stage: str = "rank", jobs: int = 1) -> tuple[pd.DataFrame, dict]:
-    """Run one screening stage on the run folder's previous table; write ``STAGE.{parquet,csv}``."""
+def screen_run(
+    run_dir: Path,
+    stage: str = "rank",
+    jobs: int = 1,
+    config: Path | None = None,
+    from_stage: str | None = None,
+) -> tuple[pd.DataFrame, dict]:
+    """Run one screening stage (or ``all`` in order) on a run folder.
+
+    Each stage reads the survivors of the previous stage (``from_stage`` to start from an earlier
+    table; ``enumerate`` means every design) and writes ``STAGE.{parquet,csv}`` with every
+    design it examined; ``summary.json`` gets the stage's counts, the criteria and their hash,
+    and the funnel.
+    """
+    from .screen.criteria import load_criteria
+
     runner = make_runner(jobs)  # validates jobs before any file is touched
-    source = STAGE_INPUT[stage]
-    designs = report.read_table(
-        run_dir, source, hint=f"run `splitsearch {source} --run {run_dir}` first"
-    )
+    stages = list(STAGES) if stage == "all" else [stage]
+    if stages[0] not in STAGES:
+        raise ConfigError(f"--stage {stage!r}: allowed: {', '.join(STAGES)}, all")
+    order = ["enumerate", *STAGES]
+    source = from_stage or PREVIOUS[stages[0]]
+    if source not in order or order.index(source) >= order.index(stages[0]):
+        allowed = ", ".join(order[: order.index(stages[0])])
+        raise ConfigError(f"--from {source!r}: must be a step before {stages[0]} ({allowed})")
+    criteria = load_criteria(config) if any(s != "rank" for s in stages) else None
+    table_in = report.read_table(run_dir, source, hint=f"run `splitsearch {'enumerate' if source == 'enumerate' else 'screen --stage ' + source} --run {run_dir}` first")
     run_dir = report.prepare_run_dir(run_dir)
-    start = time.perf_counter()
-    table = rank_stage(designs, runner=runner)
-    seconds = time.perf_counter() - start
-    passed = table[table["passed"]]
-    info = {
+    info = {}
+    for name in stages:
+        designs = table_in if source == "enumerate" else table_in[table_in["passed"]]
+        designs = designs[[c for c in BASE_COLUMNS if c in designs.columns]].reset_index(drop=True)
+        start = time.perf_counter()
+        table = _run_stage(name, designs, criteria, runner)
+        info = _stage_info(table, time.perf_counter() - start, jobs, source)
+        if name == "rank":
+            info["passed_but_singular_at_some_ratios"] = int((table.loc[table["passed"], "singular_when"] != "").sum())
+        if name == "drivability":
+            from .screen.drivability import launch_info
+
+            info["launch"] = launch_info(criteria)
+        if criteria is not None and name != "rank":
+            info["criteria_hash"] = criteria.digest()
+        report.write_table(table, run_dir, name)
+        report.update_summary(run_dir, name, info)
+        if criteria is not None:
+            report.update_summary(run_dir, "screening_criteria", {"hash": criteria.digest(), "file": str(config) if config else "(defaults)", **criteria.model_dump()})
+        report.update_summary(run_dir, "funnel", funnel(run_dir))
+        table_in, source = table, name
+    return table, info
+
+
+def _run_stage(name, designs, criteria, runner):
+    if name == "rank":
+        return rank_stage(designs, runner=runner)
+    if name == "drivability":
+        from .screen.drivability import drivability_stage
+
+        return drivability_stage(designs, criteria, runner)
+    if name == "mechanical-point":
+        from .screen.mechanical_point import mechanical_point_stage
+
+        return mechanical_point_stage(designs, criteria, runner)
+    from .screen.mode_shift import mode_shift_stage
+
+    return mode_shift_stage(designs, criteria, runner)
+
+
+def _stage_info(table: pd.DataFrame, seconds: float, jobs: int, source: str) -> dict:
+    return {
         "in": int(len(table)),
-        "passed": int(len(passed)),
+        "passed": int(table["passed"].sum()) if len(table) else 0,
+        "from": source,
         "by_kind": {
             kind: {"in": int(len(group)), "passed": int(group["passed"].sum())}
             for kind, group in table.groupby("kind", sort=True)
-        },
-        "passed_but_singular_at_some_ratios": int((passed["singular_when"] != "").sum()),
+        } if len(table) else {},
         "seconds": round(seconds, 3),
         "jobs": jobs,
     }
-    report.write_table(table, run_dir, stage)
-    report.update_summary(run_dir, stage, info)
-    return table, info
+
+
+def funnel(run_dir: Path) -> list[dict]:
+    """Designs in and out of each step run so far, in pipeline order (from summary.json)."""
+    summary = report.read_summary(run_dir)
+    rows = []
+    if "enumerate" in summary:
+        rows.append({"stage": "enumerate", "in": summary["enumerate"]["total_found"], "passed": summary["enumerate"]["total_found"]})
+    for name in STAGES:
+        if name in summary:
+            rows.append({"stage": name, "in": summary[name]["in"], "passed": summary[name]["passed"], "from": summary[name].get("from", "")})
+    return rows
 
 
 def describe_design(code: str, ratios: list[float]) -> dict:

@@ -92,3 +92,23 @@ def plot_engine_map(engine, speed_radps, torque_nm, mask, path: Path, title: str
     out = _save(fig, path)
     plt.close(fig)
     return out
+
+
+def plot_funnel(rows: list[dict], path: Path) -> Path:
+    """The screening funnel: designs in and passed per step."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(8, 0.6 * len(rows) + 1.5))
+    names = [r["stage"] for r in rows][::-1]
+    passed = [r["passed"] for r in rows][::-1]
+    inn = [r["in"] for r in rows][::-1]
+    ax.barh(names, inn, color="0.85", label="in")
+    ax.barh(names, passed, color="C0", label="passed")
+    for i, (a, b) in enumerate(zip(inn, passed)):
+        ax.text(max(a, 1) * 1.01, i, f"{b} / {a}", va="center", fontsize=9)
+    ax.set_xlabel("designs")
+    ax.set_xlim(0, max(inn + [1]) * 1.2)
+    ax.set_title("screening funnel")
+    ax.legend(loc="lower right")
+    out = _save(fig, path)
+    plt.close(fig)
+    return out

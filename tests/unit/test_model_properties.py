@@ -81,3 +81,17 @@ def test_accelerations_broadcast_over_batches():
     acc = model.acceleration(torques, [0.3, 20, 0.05, 0.05], [2, 2])
     assert acc.shape == (7, 3, 4)
     np.testing.assert_allclose(acc[2, 1], model.acceleration(torques[2, 1], [0.3, 20, 0.05, 0.05], [2, 2]))
+
+
+@SETTINGS
+@given(code=st.sampled_from(CODES), k=ratios, inertias=st.lists(positive, min_size=4, max_size=4))
+def test_numeric_eq_3_4_equals_the_lambdified_symbolic_model(code, k, inertias):
+    from splitsearch.design import Design
+    from splitsearch.model import D_at, dynamics_matrix_numeric, mg_speed_matrix_numeric
+
+    model = model_for(code)
+    D = D_at(Design.parse(code), k)
+    np.testing.assert_allclose(D, model.D_numeric(k), rtol=1e-12)
+    np.testing.assert_allclose(dynamics_matrix_numeric(D, inertias), model.dynamics_matrix(inertias, k), rtol=1e-8, atol=1e-10)
+    N = np.column_stack([model.mg_speeds(1.0, 0.0, k), model.mg_speeds(0.0, 1.0, k)])
+    np.testing.assert_allclose(mg_speed_matrix_numeric(D), N, rtol=1e-10, atol=1e-12)

@@ -1,0 +1,88 @@
+"""Screening criteria (``configs/screening.toml``), validated; defaults are the thesis's values."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Optional
+
+from pydantic import Field, model_validator
+
+from ..config import Strict, load_model
+
+
+class Range(Strict):
+    low: float
+    high: float
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not self.low <= self.high:
+            raise ValueError(f"empty range: low {self.low} > high {self.high}")
+        return self
+
+
+class Grid(Strict):
+    """An inclusive grid start:step:stop (like MATLAB's 1000:50:3000)."""
+
+    start: float
+    stop: float
+    step: float = Field(gt=0)
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not self.start <= self.stop:
+            raise ValueError(f"empty grid: start {self.start} > stop {self.stop}")
+        return self
+
+    def values(self):
+        import numpy as np
+
+        n = int(round((self.stop - self.start) / self.step))
+        return self.start + self.step * np.arange(n + 1)
+
+
+class DrivabilityCriteria(Strict):
+    """Section 4.2 and Fig. 4.6: launch 0 -> final speed in ``duration_s`` at constant wheel power."""
+
+    power_kw: float = Field(100.0, gt=0, description="constant wheel power of the launch")
+    final_speed_mph: float = Field(50.0, gt=0)
+    duration_s: float = Field(15.0, gt=0, description="the launch must reach final_speed_mph by then")
+    step_s: float = Field(0.5, gt=0, description="sample time along the launch")
+    engine_speed_rpm: Grid = Grid(start=1000, stop=3000, step=50)
+    throttle: Grid = Grid(start=0.0, stop=1.0, step=0.05)
+    mg1_torque_nm: Grid = Grid(start=-300, stop=300, step=15)
+    engine_accel_limit_rpm_per_s: float = Field(3000.0, gt=0, description="|dω_e/dt| bound of Eq. (4.11)")
+    soc: float = Field(0.55, ge=0, le=1, description="battery SOC for its power limits")
+
+
+class MechanicalPointCriteria(Strict):
+    """Section 4.3 ranges (after Grewe et al., 2007); the worked example's cruise range is 0.75-1."""
+
+    launch: Range = Range(low=1.5, high=4.0)
+    cruise: Range = Range(low=0.5, high=1.0)
+
+
+class ScreeningCriteria(Strict):
+    vehicle: str = Field("configs/hmmwv.toml", description="vehicle file (relative to the working folder)")
+    gear_ratios: list[float] = Field(default_factory=lambda: [2.0, 2.0], min_length=2, max_length=2)
+    mg1_power_kw: Optional[float] = Field(30.0, gt=0, description="MG1 size (overrides the vehicle file)")
+    mg2_power_kw: Optional[float] = Field(30.0, gt=0, description="MG2 size (overrides the vehicle file)")
+    drivability: DrivabilityCriteria = DrivabilityCriteria()
+    mechanical_point: MechanicalPointCriteria = MechanicalPointCriteria()
+
+    @model_validator(mode="after")
+    def _ratios(self):
+        if any(not k > 0 for k in self.gear_ratios):
+            raise ValueError(f"gear_ratios {self.gear_ratios}: every K must be > 0")
+        return self
+
+    def digest(self) -> str:
+        """A hash of the criteria (recorded in summary.json)."""
+        text = json.dumps(self.model_dump(), sort_keys=True)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def load_criteria(path: Path | None) -> ScreeningCriteria:
+    return ScreeningCriteria() if path is None else load_model(Path(path), ScreeningCriteria)

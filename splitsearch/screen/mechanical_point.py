@@ -1,0 +1,80 @@
+"""The mechanical-point stage (thesis section 4.3, Eq. 4.8, Appendix B).
+
+For each design's own mode at the screening gear ratios: the mechanical points (ω_e/ω_out with
+MG1 or MG2 at standstill, exact rationals), the lever lengths α, β and the split type
+(input-split when a lever length is 0, output-split when one is 1, compound-split otherwise;
+Appendix B). A design passes when its mode can launch: it is input-split with a mechanical
+point inside the launch range (inclusive, exact comparison; default 1.5-4 after Grewe et al.).
+"""
+
+from __future__ import annotations
+
+import pandas as pd
+import sympy as sp
+
+from ..design import Design
+from ..errors import SingularDesignError
+from ..model import ModeAnalysis, analyze_mode
+from ..parallel import Runner, SequentialRunner, chunked, flatten
+from .criteria import Range, ScreeningCriteria
+
+COLUMNS = ("passed", "reason", "mp_mg1", "mp_mg2", "alpha", "beta", "split_type", "launch_mp")
+
+
+def in_range(value, r: Range) -> bool:
+    """Inclusive and exact: the bounds are turned into rationals (1.5 stays 3/2)."""
+    return value is not None and sp.nsimplify(r.low, rational=True) <= value <= sp.nsimplify(r.high, rational=True)
+
+
+def fmt(value) -> str:
+    """An exact value as text ('3/2'), '' for none."""
+    return "" if value is None else str(value)
+
+
+def analysis_columns(a: ModeAnalysis) -> dict:
+    return {
+        "mp_mg1": fmt(a.mp_mg1),
+        "mp_mg2": fmt(a.mp_mg2),
+        "alpha": "inf" if a.alpha is None else str(a.alpha),
+        "beta": "inf" if a.beta is None else str(a.beta),
+        "split_type": a.split_type,
+    }
+
+
+def check_design(code: str, criteria: ScreeningCriteria) -> dict:
+    design = Design.parse(code)
+    try:
+        a = analyze_mode(design, criteria.gear_ratios)
+    except SingularDesignError as exc:
+        return {"passed": False, "reason": f"singular at K = {criteria.gear_ratios}: {exc}", "mp_mg1": "", "mp_mg2": "",
+                "alpha": "", "beta": "", "split_type": "", "launch_mp": ""}
+    launch = criteria.mechanical_point.launch
+    hits = [mp for mp in a.mechanical_points if in_range(mp, launch)]
+    out = analysis_columns(a)
+    out["launch_mp"] = fmt(hits[0]) if hits else ""
+    if a.split_type != "input-split":
+        out.update(passed=False, reason=f"{a.split_type} mode cannot launch (needs input-split)")
+    elif not hits:
+        mps = ", ".join(fmt(m) for m in a.mechanical_points) or "none"
+        out.update(passed=False, reason=f"no mechanical point in the launch range [{launch.low:g}, {launch.high:g}] (MPs: {mps})")
+    else:
+        out.update(passed=True, reason="")
+    return out
+
+
+def _check_codes(item):
+    codes, criteria_json = item
+    criteria = ScreeningCriteria.model_validate_json(criteria_json)
+    return [check_design(code, criteria) for code in codes]
+
+
+def mechanical_point_stage(designs: pd.DataFrame, criteria: ScreeningCriteria, runner: Runner | None = None, chunks: int = 8) -> pd.DataFrame:
+    runner = runner or SequentialRunner()
+    codes = designs["design"].tolist()
+    payload = criteria.model_dump_json()
+    results = flatten(runner.map(_check_codes, [(c, payload) for c in chunked(codes, chunks)])) if codes else []
+    out = designs.reset_index(drop=True).copy()
+    for column in COLUMNS:
+        out[column] = [r[column] for r in results]
+    out["passed"] = out["passed"].astype(bool)
+    return out
