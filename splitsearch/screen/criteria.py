@@ -49,6 +49,9 @@ class DrivabilityCriteria(Strict):
     power_kw: float = Field(100.0, gt=0, description="constant wheel power of the launch")
     final_speed_mph: float = Field(50.0, gt=0)
     duration_s: float = Field(15.0, gt=0, description="the launch must reach final_speed_mph by then")
+    start_speed_mps: float = Field(
+        0.0, ge=0, description="0: constant power from rest (Fig. 4.6); > 0: constant force P/v_start below this speed (a gentler start)"
+    )
     step_s: float = Field(0.5, gt=0, description="sample time along the launch")
     engine_speed_rpm: Grid = Grid(start=1000, stop=3000, step=50)
     throttle: Grid = Grid(start=0.0, stop=1.0, step=0.05)

@@ -49,9 +49,11 @@ class LaunchProfile:
 def launch_profile(criteria: ScreeningCriteria, powertrain) -> LaunchProfile:
     """Fig. 4.6: constant wheel power from rest.
 
-    The start: at constant power the force P/v is unbounded only at t = 0 itself. The first
-    ``START_S`` are integrated analytically (v = sqrt(2 P t / m), road load negligible at walking
-    pace), then RK4 at 10 ms; the samples are t = step_s, 2 step_s, ... (t = 0 is not a sample),
+    The start: at constant power the force P/v is unbounded only at t = 0 itself. By default the
+    first ``START_S`` are integrated analytically (v = sqrt(2 P t / m), road load negligible at
+    walking pace), then RK4 at 10 ms; with ``start_speed_mps`` > 0 the force is held at
+    P / v_start below that speed (a gentler, slower launch; the summary says if 50 mph is still
+    reached in time); the samples are t = step_s, 2 step_s, ... (t = 0 is not a sample),
     up to the time the final speed is reached, or ``duration_s``.
     """
     c = criteria.drivability
@@ -59,13 +61,19 @@ def launch_profile(criteria: ScreeningCriteria, powertrain) -> LaunchProfile:
     power = c.power_kw * 1e3
     v_final = c.final_speed_mph * MPS_PER_MPH
 
+    v_start = c.start_speed_mps
+
     def accel(v):
-        return (power / v - float(powertrain.road_load_force_n(v))) / mass
+        return (power / max(v, v_start) - float(powertrain.road_load_force_n(v))) / mass
 
     h = 0.01
-    t = START_S
-    v = float(np.sqrt(2 * power * t / mass))
-    ts, vs = [0.0, t], [0.0, v]
+    if v_start > 0:
+        t, v = 0.0, 0.0
+        ts, vs = [0.0], [0.0]
+    else:
+        t = START_S
+        v = float(np.sqrt(2 * power * t / mass))
+        ts, vs = [0.0, t], [0.0, v]
     reached = None
     while t < c.duration_s - 1e-12:
         k1 = accel(v)
