@@ -152,6 +152,9 @@ def show_cli(
     k2: Annotated[float, typer.Option("--k2", help="Gear ratio K of PG2.")] = 2.0,
     k3: Annotated[float, typer.Option("--k3", help="Gear ratio K of PG3 (three-PG designs).")] = 2.0,
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
+    plot: Annotated[bool, typer.Option("--plot", help="Draw the lever diagram and MG speed/torque/power vs ratio (PNG).")] = False,
+    mode2: Annotated[Optional[str], typer.Option("--mode2", help="A second mode to plot beside the first.")] = None,
+    out: Annotated[Path, typer.Option("--out", help="Where --plot writes its PNG.")] = Path("results/show.png"),
 ):
     """Print a design's D matrix, kinematic relations (Eqs. 4.8/4.9) and mechanical points.
 
@@ -161,6 +164,15 @@ def show_cli(
     from .pipeline import describe_design
 
     info = describe_design(code, [k1, k2, k3])
+    if plot:
+        from .design import Design
+        from .plots import plot_design
+        from .report import prepare_run_dir
+
+        prepare_run_dir(out.parent)
+        second = Design.parse(mode2) if mode2 else None
+        plot_design(Design.parse(code), [k1, k2, k3], out, second)
+        info["plot"] = str(out)
     if as_json:
         typer.echo(json.dumps(info, indent=2))
         return
@@ -189,6 +201,8 @@ def show_cli(
             value = mp[f"{mg}_standstill"]
             text = "none (this MG stands still only with the output)" if value is None else value
             typer.echo(f"mechanical point, {mg} at standstill: w_e/w_out = {text}")
+    if plot:
+        typer.echo(f"plot: {out}")
 
 
 @app.command("simulate")
@@ -251,10 +265,18 @@ def run_cli(
     run = Path(cfg.run.dir)
     _, summary = enumerate_run(run, cfg.search.pgs)
     typer.echo(f"enumerate   {summary['total_found']:>5} designs (thesis Eq. 4.5: {summary['thesis_total']})")
-    for stage in cfg.search.stages:
-        _, info = screen_run(run, stage, cfg.run.jobs)
-        typer.echo(f"{stage:<11} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)")
-    typer.echo(f"results in {run}/ (summary.json, *.parquet, *.csv)")
+    from .pipeline import PREVIOUS, STAGES
+    from .plots import plot_funnel
+    from .report import read_summary
+
+    stages = [s for s in STAGES if s in cfg.search.stages]
+    previous = "enumerate"
+    for stage in stages:
+        table, info = screen_run(run, stage, cfg.run.jobs, Path(cfg.search.criteria), previous if previous != PREVIOUS[stage] else None)
+        typer.echo(f"{stage:<17} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)")
+        previous = stage
+    plot_funnel(read_summary(run).get("funnel", []), run / "funnel.png")
+    typer.echo(f"results in {run}/ (summary.json, funnel.png, *.parquet, *.csv)")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -37,7 +37,10 @@ class RunSection(Strict):
 
 class SearchSection(Strict):
     pgs: Literal[2] = Field(2, description="number of planetary gears (only 2 for now)")
-    stages: list[Literal["rank"]] = Field(default_factory=lambda: ["rank"], min_length=1)
+    stages: list[Literal["rank", "drivability", "mechanical-point", "mode-shift"]] = Field(
+        default_factory=lambda: ["rank", "drivability", "mechanical-point", "mode-shift"], min_length=1
+    )
+    criteria: str = Field("configs/screening.toml", description="screening criteria file")
 
 
 class MainConfig(Strict):

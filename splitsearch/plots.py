@@ -112,3 +112,88 @@ def plot_funnel(rows: list[dict], path: Path) -> Path:
     out = _save(fig, path)
     plt.close(fig)
     return out
+
+
+SHAFT_COLORS = {"engine": "C3", "output": "C0", "MG1": "C2", "MG2": "C1"}
+
+
+def plot_design(design, ratios, path: Path, mode2=None) -> Path:
+    """Lever diagram (one lever per PG) and the MG speed, torque and power against the
+    input/output speed ratio, normalised to the engine (speed 1, torque 1: Figs. 3.2, B.2-B.5),
+    for each mode given (mode 1 solid, mode 2 dashed)."""
+    import sympy as sp
+
+    from .design import gear_substitutions
+    from .model import analyze_mode, mg_speed_matrix, mg_torque_matrix
+
+    plt = _pyplot()
+    modes = [design] + ([mode2] if mode2 is not None else [])
+    fig = plt.figure(figsize=(13, 7.5))
+    grid = fig.add_gridspec(3, 2 + len(modes), width_ratios=[1.0] * len(modes) + [1.6, 1.6])
+    for m, mode in enumerate(modes):
+        _lever(fig.add_subplot(grid[:, m]), mode, ratios, f"mode {m + 1}: {mode.code}")
+    r = np.linspace(0.2, 5.0, 400)
+    axes = [fig.add_subplot(grid[i, len(modes):]) for i in range(3)]
+    for m, mode in enumerate(modes):
+        D = mode.D_kinematic().subs(gear_substitutions(mode, ratios))
+        N = np.array(mg_speed_matrix(D).evalf(), dtype=float)
+        Ts = np.array(mg_torque_matrix(D).evalf(), dtype=float)
+        w_out = 1.0 / r
+        speed = N[:, 0][:, None] * 1.0 + N[:, 1][:, None] * w_out[None, :]
+        torque = Ts[:, 0][:, None] * 1.0 + Ts[:, 1][:, None] * (-r)[None, :]  # output torque = r (power 1)
+        power = speed * torque
+        style = "-" if m == 0 else "--"
+        for i, name in enumerate(("MG1", "MG2")):
+            for ax, values in zip(axes, (speed, torque, power)):
+                ax.plot(r, values[i], style, color=SHAFT_COLORS[name], label=f"{name} mode {m + 1}")
+        analysis = analyze_mode(mode, ratios)
+        for mp in analysis.mechanical_points:
+            for ax in axes:
+                ax.axvline(float(mp), color="0.5", ls=style, lw=0.7)
+    for ax, label in zip(axes, ("speed / engine speed", "torque / engine torque", "power / engine power")):
+        ax.set_ylabel(label)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_ylim(-4, 4)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, ncol=2, loc="upper right")
+    axes[-1].set_xlabel("input/output speed ratio ω_e/ω_out (mechanical points dotted)")
+    ks = ", ".join(f"K{i + 1} = {k:g}" for i, k in enumerate(ratios[: design.n_pgs]))
+    fig.suptitle(f"{design.code}" + (f"  /  {mode2.code}" if mode2 is not None else "") + f"   ({ks})")
+    out = _save(fig, path)
+    plt.close(fig)
+    return out
+
+
+def _lever(ax, design, ratios, title):
+    """One vertical lever per PG: sun, carrier, ring at heights set by the tooth ratio (carrier
+    between, S–C : C–R = R : S); shafts linked across PGs by coloured lines."""
+    ax.set_title(title, fontsize=9)
+    positions = {}
+    labels = design.row_labels
+    for j in range(design.n_pgs):
+        k = float(ratios[j])
+        ys = {"S": 0.0, "C": k / (1 + k), "R": 1.0}
+        x = j * 1.0
+        ax.plot([x, x], [0, 1], color="k", lw=2)
+        for node, y in ys.items():
+            row = next((i for i, rw in enumerate(design.rows) if rw[j] == node), None)
+            if row is None:
+                ax.plot([x - 0.15, x + 0.15], [y, y], color="k", lw=1)
+                ax.text(x + 0.18, y, f"{node} (ground)", va="center", fontsize=7)
+                ax.plot([x - 0.1, x - 0.05, x, x + 0.05, x + 0.1], [y - 0.03] * 5, "k|", ms=4)
+                continue
+            shaft = labels[row]
+            color = SHAFT_COLORS.get(shaft, "0.4")
+            ax.plot(x, y, "o", color=color, ms=9)
+            ax.text(x + 0.1, y, f"{node}{j + 1}: {shaft}", va="center", fontsize=8, color=color)
+            positions.setdefault(shaft, []).append((x, y))
+    if design.mg2_on_output:
+        for x, y in positions.get("output", []):
+            ax.text(x + 0.1, y - 0.06, "+ MG2", fontsize=8, color=SHAFT_COLORS["MG2"])
+    for shaft, pts in positions.items():
+        if len(pts) > 1:
+            xs, ys = zip(*pts)
+            ax.plot(xs, ys, color=SHAFT_COLORS.get(shaft, "0.4"), lw=1, ls=":")
+    ax.set_xlim(-0.5, design.n_pgs + 0.2)
+    ax.set_ylim(-0.15, 1.15)
+    ax.axis("off")

@@ -176,3 +176,59 @@ def test_console_script_exit_codes():
     assert bad.returncode == 2 and "Traceback" not in bad.stderr and bad.stderr.startswith("error: ")
     helped = subprocess.run([str(exe), "screen", "--help"], capture_output=True, text=True)
     assert helped.returncode == 0 and "rank" in helped.stdout
+
+
+def test_screen_all_stages_and_from(screened_run, capsys):
+    run = screened_run
+    code, out, err = run_cli(capsys, "screen", "--stage", "all", "--run", str(run), "--config", "configs/screening.toml", "--jobs", "2")
+    assert code == 0, err
+    for name in ("drivability", "mechanical-point", "mode-shift"):
+        assert (run / f"{name}.parquet").is_file() and (run / f"{name}.csv").is_file()
+    assert (run / "funnel.png").stat().st_size > 5000
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["screening_criteria"]["hash"] == summary["drivability"]["criteria_hash"]
+    drv = pd.read_parquet(run / "drivability.parquet")
+    assert len(drv) == summary["rank"]["passed"]  # every rank survivor examined, none dropped
+    assert (drv.loc[~drv["passed"], "reason"] != "").all()
+    # the mechanical-point and mode-shift stages on the rank survivors
+    code, out, _ = run_cli(capsys, "screen", "--stage", "mechanical-point", "--from", "rank", "--run", str(run))
+    assert code == 0 and "(from rank)" in out
+    code, out, _ = run_cli(capsys, "screen", "--stage", "mode-shift", "--run", str(run))
+    assert code == 0
+    shift = pd.read_parquet(run / "mode-shift.parquet")
+    survivors = shift[shift["passed"]]
+    assert {"C0 0C S0 RS", "R0 CC S0 0S"} <= set(survivors["design"])
+    assert {"mode2", "mp_mode1", "mp_mode2", "split_type_mode1", "split_type_mode2"} <= set(shift.columns)
+    assert "GM 2-PG two-mode" in out and "Timken two-mode" in out
+
+
+@pytest.mark.parametrize(
+    "text, fragment",
+    [
+        ("[mechanical_point]\nlaunch = { low = 4.0, high = 1.5 }\n", "empty range"),
+        ("[drivability]\npower_kw = -100\n", "[drivability.power_kw] -100: must be > 0"),
+        ("[drivability]\npowr_kw = 100\n", "did you mean 'power_kw'?"),
+        ("[drivability]\nengine_speed_rpm = { start = 3000, stop = 1000, step = 50 }\n", "empty grid"),
+    ],
+)
+def test_bad_screening_criteria(screened_run, tmp_path, capsys, text, fragment):
+    config = tmp_path / "criteria.toml"
+    config.write_text(text)
+    before = (screened_run / "summary.json").read_text()
+    code, _, err = run_cli(capsys, "screen", "--stage", "drivability", "--run", str(screened_run), "--config", str(config))
+    _one_line_error(code, err)
+    assert fragment in err
+    assert (screened_run / "summary.json").read_text() == before
+
+
+def test_from_must_come_before_the_stage(screened_run, capsys):
+    code, _, err = run_cli(capsys, "screen", "--stage", "rank", "--from", "drivability", "--run", str(screened_run))
+    _one_line_error(code, err)
+    assert "must be a step before rank" in err
+
+
+def test_show_plot_writes_a_png(tmp_path, capsys):
+    out_png = tmp_path / "gm.png"
+    code, out, err = run_cli(capsys, "show", "C0 0C S0 RS", "--mode2", "C0 0C SR RS", "--plot", "--out", str(out_png))
+    assert code == 0, err
+    assert out_png.stat().st_size > 20_000 and "plot:" in out
