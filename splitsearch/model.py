@@ -77,13 +77,8 @@ def mechanical_points(design: Design, ratios) -> MechanicalPoints:
     When N[i,0] = 0 the MG's speed does not depend on the engine and it stands still only with the
     output: there is no mechanical point for that MG (None). Computed in exact rationals.
     """
-    D = design.D_kinematic().subs(gear_substitutions(design, ratios))
-    N = mg_speed_matrix(D)
-    points = []
-    for i in range(2):
-        a, b = sp.nsimplify(N[i, 0]), sp.nsimplify(N[i, 1])
-        points.append(None if a == 0 else sp.Rational(-b / a))
-    return MechanicalPoints(*points)
+    analysis = analyze_mode(design, ratios)
+    return MechanicalPoints(analysis.mp_mg1, analysis.mp_mg2)
 
 
 class UniversalModel:

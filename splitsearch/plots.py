@@ -121,7 +121,6 @@ def plot_design(design, ratios, path: Path, mode2=None) -> Path:
     """Lever diagram (one lever per PG) and the MG speed, torque and power against the
     input/output speed ratio, normalised to the engine (speed 1, torque 1: Figs. 3.2, B.2-B.5),
     for each mode given (mode 1 solid, mode 2 dashed)."""
-    import sympy as sp
 
     from .design import gear_substitutions
     from .model import analyze_mode, mg_speed_matrix, mg_torque_matrix

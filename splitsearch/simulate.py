@@ -29,7 +29,6 @@ After the run :func:`energy_audit` checks fuel, battery, road, brake and compone
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Protocol
 

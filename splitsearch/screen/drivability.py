@@ -26,8 +26,8 @@ import pandas as pd
 
 from ..cycles import MPS_PER_MPH
 from ..design import Design
-from ..errors import SingularDesignError
-from ..parallel import Runner, SequentialRunner, chunked, flatten
+from ..parallel import Runner
+from .base import apply_checks
 from .criteria import ScreeningCriteria
 
 RADPS_PER_RPM = np.pi / 30.0
@@ -118,7 +118,6 @@ def check_design(code: str, criteria: ScreeningCriteria) -> dict:
     from ..model import D_at, dynamics_matrix_numeric, mg_speed_matrix_numeric
 
     criteria, pt, profile = _setup(criteria.model_dump_json())
-    c = criteria.drivability
     design = Design.parse(code)
     D = D_at(design, criteria.gear_ratios)
     scale = np.abs(D).max()
@@ -129,7 +128,7 @@ def check_design(code: str, criteria: ScreeningCriteria) -> dict:
     if abs(M[1, 3]) < 1e-12 * np.abs(M).max():
         return _result(False, "MG2 torque cannot act on the output (M[out, MG2] = 0)", 0.0, "mg2_torque", -np.inf, 0)
     g = _grids(criteria.model_dump_json())
-    engine, mg1, mg2 = pt.engine, pt.mg1, pt.mg2
+    mg1, mg2 = pt.mg1, pt.mg2
     w_e, t1, T_e = g["w_e"], g["t1"], g["T_e"]
     acc_lim, w1_max, w2_max = g["acc_lim"], g["w1_max"], g["w2_max"]
     p_lo, p_hi, p_scale, t1_scale, t2_scale = g["p_lo"], g["p_hi"], g["p_scale"], g["t1_scale"], g["t2_scale"]
@@ -218,23 +217,9 @@ def _result(passed, reason, t, binding, margin, samples) -> dict:
     }
 
 
-def _check_codes(item) -> list[dict]:
-    codes, criteria_json = item
-    criteria = ScreeningCriteria.model_validate_json(criteria_json)
-    return [check_design(code, criteria) for code in codes]
-
-
 def drivability_stage(designs: pd.DataFrame, criteria: ScreeningCriteria, runner: Runner | None = None, chunks: int = 16) -> pd.DataFrame:
     """The drivability stage over a design table; adds :data:`COLUMNS`, keeps every row in order."""
-    runner = runner or SequentialRunner()
-    codes = designs["design"].tolist()
-    payload = criteria.model_dump_json()
-    results = flatten(runner.map(_check_codes, [(chunk, payload) for chunk in chunked(codes, chunks)])) if codes else []
-    out = designs.reset_index(drop=True).copy()
-    for column in COLUMNS:
-        out[column] = [r[column] for r in results]
-    out["passed"] = out["passed"].astype(bool)
-    return out
+    return apply_checks(designs, check_design, COLUMNS, criteria, runner, chunks)
 
 
 def launch_info(criteria: ScreeningCriteria) -> dict:

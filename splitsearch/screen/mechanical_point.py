@@ -15,7 +15,8 @@ import sympy as sp
 from ..design import Design
 from ..errors import SingularDesignError
 from ..model import ModeAnalysis, analyze_mode
-from ..parallel import Runner, SequentialRunner, chunked, flatten
+from ..parallel import Runner
+from .base import apply_checks
 from .criteria import Range, ScreeningCriteria
 
 COLUMNS = ("passed", "reason", "mp_mg1", "mp_mg2", "alpha", "beta", "split_type", "launch_mp")
@@ -62,19 +63,6 @@ def check_design(code: str, criteria: ScreeningCriteria) -> dict:
     return out
 
 
-def _check_codes(item):
-    codes, criteria_json = item
-    criteria = ScreeningCriteria.model_validate_json(criteria_json)
-    return [check_design(code, criteria) for code in codes]
-
-
 def mechanical_point_stage(designs: pd.DataFrame, criteria: ScreeningCriteria, runner: Runner | None = None, chunks: int = 8) -> pd.DataFrame:
-    runner = runner or SequentialRunner()
-    codes = designs["design"].tolist()
-    payload = criteria.model_dump_json()
-    results = flatten(runner.map(_check_codes, [(c, payload) for c in chunked(codes, chunks)])) if codes else []
-    out = designs.reset_index(drop=True).copy()
-    for column in COLUMNS:
-        out[column] = [r[column] for r in results]
-    out["passed"] = out["passed"].astype(bool)
-    return out
+    """The mechanical-point stage over a design table; adds :data:`COLUMNS`, keeps every row in order."""
+    return apply_checks(designs, check_design, COLUMNS, criteria, runner, chunks)

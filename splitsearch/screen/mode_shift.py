@@ -18,7 +18,8 @@ from ..catalog import identify
 from ..design import NODES, Design
 from ..errors import SingularDesignError
 from ..model import analyze_mode
-from ..parallel import Runner, SequentialRunner, chunked, flatten
+from ..parallel import Runner
+from .base import apply_checks
 from .criteria import ScreeningCriteria
 from .mechanical_point import fmt, in_range
 from .rank import check_design as rank_check
@@ -115,19 +116,6 @@ def _published(code1: str, code2: str) -> str:
     return "; ".join(parts)
 
 
-def _check_codes(item):
-    codes, criteria_json = item
-    criteria = ScreeningCriteria.model_validate_json(criteria_json)
-    return [check_design(code, criteria) for code in codes]
-
-
 def mode_shift_stage(designs: pd.DataFrame, criteria: ScreeningCriteria, runner: Runner | None = None, chunks: int = 8) -> pd.DataFrame:
-    runner = runner or SequentialRunner()
-    codes = designs["design"].tolist()
-    payload = criteria.model_dump_json()
-    results = flatten(runner.map(_check_codes, [(c, payload) for c in chunked(codes, chunks)])) if codes else []
-    out = designs.reset_index(drop=True).copy()
-    for column in COLUMNS:
-        out[column] = [r[column] for r in results]
-    out["passed"] = out["passed"].astype(bool)
-    return out
+    """The mode-shift stage over a design table; adds :data:`COLUMNS`, keeps every row in order."""
+    return apply_checks(designs, check_design, COLUMNS, criteria, runner, chunks)

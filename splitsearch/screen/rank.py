@@ -21,7 +21,8 @@ import sympy as sp
 
 from ..design import Design
 from ..model import split_D
-from ..parallel import Runner, SequentialRunner, chunked, flatten
+from ..parallel import Runner
+from .base import apply_checks
 
 COLUMNS = ("passed", "reason", "det_D_EV", "det_D_MG", "singular_when")
 
@@ -77,8 +78,9 @@ def _vanishing_factors(design: Design, dets) -> list[str]:
     return out
 
 
-def _check_codes(codes: list[str]) -> list[dict]:
-    return [check_design(Design.parse(code)) for code in codes]
+def check_code(code: str, _criteria=None) -> dict:
+    """:func:`check_design` for a design code (the rank stage needs no criteria)."""
+    return check_design(Design.parse(code))
 
 
 def rank_stage(designs: pd.DataFrame, runner: Runner | None = None, chunks: int = 8) -> pd.DataFrame:
@@ -86,11 +88,4 @@ def rank_stage(designs: pd.DataFrame, runner: Runner | None = None, chunks: int 
 
     Every input row is kept, in input order; the result does not depend on the runner.
     """
-    runner = runner or SequentialRunner()
-    codes = designs["design"].tolist()
-    results = flatten(runner.map(_check_codes, chunked(codes, chunks)))
-    out = designs.reset_index(drop=True).copy()
-    for column in COLUMNS:
-        out[column] = [r[column] for r in results]
-    out["passed"] = out["passed"].astype(bool)
-    return out
+    return apply_checks(designs, check_code, COLUMNS, None, runner, chunks)
