@@ -10,6 +10,7 @@ from typing import Optional
 from pydantic import Field, model_validator
 
 from ..config import Strict, load_model
+from ..errors import ConfigError
 
 
 class Range(Strict):
@@ -88,4 +89,18 @@ class ScreeningCriteria(Strict):
 
 
 def load_criteria(path: Path | None) -> ScreeningCriteria:
-    return ScreeningCriteria() if path is None else load_model(Path(path), ScreeningCriteria)
+    """Criteria from a TOML file (defaults without one). A relative ``vehicle`` path is taken from
+    the working folder, or else from the criteria file's folder."""
+    if path is None:
+        return ScreeningCriteria()
+    criteria = load_model(Path(path), ScreeningCriteria)
+    vehicle = Path(criteria.vehicle)
+    if not vehicle.exists():
+        beside = Path(path).parent / vehicle
+        if vehicle.is_absolute() or not beside.exists():
+            raise ConfigError(
+                f"{path}: [vehicle] {criteria.vehicle!r} not found (relative paths are taken from the working folder, "
+                f"then from {str(Path(path).parent)!r})"
+            )
+        criteria = criteria.model_copy(update={"vehicle": str(beside)})
+    return criteria
