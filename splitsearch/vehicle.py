@@ -18,6 +18,7 @@ from pydantic import Field, model_validator
 
 from .components import Battery, Engine, MotorGenerator
 from .config import Strict, load_model
+from .screen.criteria import Grid
 from .design import Design
 from .errors import ConfigError, DesignCodeError
 from .model import UniversalModel, mechanical_points
@@ -117,6 +118,19 @@ class SimulationSection(Strict):
     step_s: float = Field(0.05, gt=0, le=1.0, description="fixed integration step (resolve the MG torque lag)")
 
 
+class DPGridSection(Strict):
+    """Grids of the deterministic DP (Table 5.2 by default)."""
+
+    engine_speed_rpm: Grid = Field(default_factory=lambda: Grid(start=1000, stop=3000, step=50))
+    soc: Grid = Field(default_factory=lambda: Grid(start=0.4, stop=0.7, step=0.003))
+    throttle: Grid = Field(default_factory=lambda: Grid(start=0.0, stop=1.0, step=0.025))
+    mg1_torque_nm: Grid = Field(default_factory=lambda: Grid(start=-300, stop=300, step=15))
+    engine_off: bool = Field(True, description="engine off as a state (ω_e = 0, no fuel)")
+    engine_accel_limit_rpm_per_s: float = Field(3000.0, gt=0, description="|dω_e/dt| bound of Eq. (5.12)")
+    soc_final: Optional[float] = Field(None, ge=0, le=1, description="SOC_f of Eq. (5.11); default: the initial SOC")
+    soc_weight: float = Field(1e6, ge=0, description="α of Eq. (5.11), g per unit SOC²")
+
+
 class VehicleConfig(Strict):
     vehicle: VehicleSection
     engine: EngineSection
@@ -127,6 +141,7 @@ class VehicleConfig(Strict):
     controller: ControllerSection = ControllerSection()
     driver: DriverSection = DriverSection()
     simulation: SimulationSection = SimulationSection()
+    ddp: DPGridSection = DPGridSection()
 
 
 def load_vehicle_config(path: Path) -> VehicleConfig:

@@ -1,0 +1,520 @@
+"""Deterministic dynamic programming over a drive cycle (thesis section 5.1, Eqs. 5.9-5.12).
+
+States: engine speed ω_e on a grid (plus, optionally, the engine-off state ω_e = 0) and SOC on
+a grid; the vehicle speed comes from the cycle. Controls: engine throttle and MG1 torque. For a
+step from t_k to t_k+1 (1 s) the cycle gives the output acceleration; the two-DOF dynamics of
+the design (Eq. 3.4) then give the MG2 torque and the engine acceleration (the quasi-static
+form of this is Eq. 5.10). The friction brakes take what MG2 cannot regenerate.
+
+Energy consistency: torques are held over the step and the speeds move linearly (explicit
+Euler), and every power term — fuel rate, MG electrical power, road load — is evaluated at the
+step's mid-point speeds. Then Σ T·ω̄·Δt equals the change of kinetic energy exactly, and no
+energy can be created by the discretisation (a DP exploits any such gap).
+
+Engine-off transitions: off → off holds the engine at rest (a one-way clutch: the engine shaft
+is an extra constraint, one DOF left); off → on cranks the unfuelled engine with MG1 and lands
+on the speed grid; on → off stops the engine within the step, its torque (≤ 0, friction and
+clutch) found from the dynamics with ω̇_e = −ω_e/Δt.
+
+The mechanical part of a transition does not depend on SOC: it is computed once per engine
+speed and control (:func:`stage_transitions`), then the battery (Eqs. 2.12-2.13) is broadcast
+over the SOC grid. The next state's cost-to-go is interpolated linearly in ω_e and SOC.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ConfigError
+from .model import D_at, dynamics_matrix_numeric, mg_speed_matrix_numeric
+
+RADPS_PER_RPM = np.pi / 30.0
+INFEASIBLE = np.inf
+
+
+@dataclass(frozen=True)
+class Grids:
+    engine_speed_radps: np.ndarray
+    soc: np.ndarray
+    throttle: np.ndarray
+    mg1_torque_nm: np.ndarray
+    engine_off: bool
+    engine_accel_limit_radps2: float
+
+    @classmethod
+    def from_config(cls, section) -> "Grids":
+        grids = cls(
+            engine_speed_radps=section.engine_speed_rpm.values() * RADPS_PER_RPM,
+            soc=section.soc.values(),
+            throttle=section.throttle.values(),
+            mg1_torque_nm=section.mg1_torque_nm.values(),
+            engine_off=section.engine_off,
+            engine_accel_limit_radps2=section.engine_accel_limit_rpm_per_s * RADPS_PER_RPM,
+        )
+        for name in ("engine_speed_radps", "soc", "throttle", "mg1_torque_nm"):
+            if len(getattr(grids, name)) < 2:
+                raise ConfigError(f"[ddp.{name}] needs at least 2 grid points")
+        return grids
+
+    @property
+    def n_on(self) -> int:
+        return len(self.engine_speed_radps)
+
+    @property
+    def n_states(self) -> int:
+        """Engine-speed states: the on grid, plus one off state (index n_on) when enabled."""
+        return self.n_on + (1 if self.engine_off else 0)
+
+
+@dataclass
+class StepTransitions:
+    """All mechanically feasible transitions of one step, independent of SOC (flat arrays)."""
+
+    src: np.ndarray  # source engine-speed state (0..n_on-1 on, n_on = off)
+    throttle_idx: np.ndarray  # -1 where the throttle is not used (engine off / cranking / stopping)
+    mg1_idx: np.ndarray
+    kind: np.ndarray  # 0 on->on, 1 off->off, 2 off->on (crank), 3 on->off (stop)
+    dest_speed: np.ndarray  # next engine speed (rad/s), 0 for off
+    fuel_g: np.ndarray
+    battery_power_w: np.ndarray  # MG electrical power + accessories (W, > 0 discharging)
+    detail: dict = field(default_factory=dict)  # torques and speeds, for trajectories and audits
+
+
+@dataclass(frozen=True)
+class DPProblem:
+    """A design, a vehicle and a cycle prepared for the DP (numbers only)."""
+
+    powertrain: object
+    speeds_mps: np.ndarray  # cycle speed at each step boundary (N + 1)
+    dt_s: float
+    grids: Grids
+    M: np.ndarray
+    M_locked: np.ndarray  # engine shaft held at rest (off state)
+    N: np.ndarray
+
+    @classmethod
+    def build(cls, powertrain, cycle, grids: Grids, dt_s: float = 1.0) -> "DPProblem":
+        if cycle.duration_s < 2 * dt_s:
+            raise ConfigError(f"cycle {cycle.name}: {cycle.duration_s:g} s is shorter than two DP steps of {dt_s:g} s")
+        n = int(np.floor(cycle.duration_s / dt_s + 1e-9))
+        times = cycle.time_s[0] + dt_s * np.arange(n + 1)
+        D = D_at(powertrain.design, powertrain.gear_ratios)
+        J = powertrain.inertias
+        D_locked = np.column_stack([D, np.array([1.0, 0.0, 0.0, 0.0])])
+        return cls(
+            powertrain,
+            cycle.speed_at(times),
+            dt_s,
+            grids,
+            dynamics_matrix_numeric(D, J),
+            dynamics_matrix_numeric(D_locked, J),
+            mg_speed_matrix_numeric(D),
+        )
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.speeds_mps) - 1
+
+
+def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: bool | None = None) -> StepTransitions:
+    """The SOC-independent part of step k for every engine-speed state and control (vectorised).
+
+    Each transition is checked against Eq. (5.12): engine speed within its grid, |ω̇_e| within
+    the limit, MG speeds at both ends of the step and MG torques (at mid-step speed) within
+    their limits, and a friction-brake torque that only brakes.
+    """
+    pt, g = problem.powertrain, problem.grids
+    M, ML, N = problem.M, problem.M_locked, problem.N
+    dt = problem.dt_s
+    r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
+    v0, v1 = problem.speeds_mps[k], problem.speeds_mps[k + 1]
+    w_out0, w_out1 = v0 * fd / r_w, v1 * fd / r_w
+    dw_out = (w_out1 - w_out0) / dt
+    w_out_mid = 0.5 * (w_out0 + w_out1)
+    t_road = float(pt.road_load_force_n(0.5 * (v0 + v1))) * r_w / fd
+    engine, mg1, mg2 = pt.engine, pt.mg1, pt.mg2
+    w_lo, w_hi = g.engine_speed_radps[0], g.engine_speed_radps[-1]
+    w1_max, w2_max = pt.mg_max_speed_radps(1), pt.mg_max_speed_radps(2)
+    acc_lim = g.engine_accel_limit_radps2
+    p_acc = pt.vehicle.accessory_power_w
+    on_speeds = g.engine_speed_radps if source_speeds is None else np.atleast_1d(np.asarray(source_speeds, dtype=float))
+    from_off = g.engine_off if from_off is None else (from_off and g.engine_off)
+    E, H, G = len(on_speeds), len(g.throttle), len(g.mg1_torque_nm)
+    OFF = g.n_on  # index of the off state
+    # MG1 torques are tried smallest magnitude first, so that ties (e.g. at standstill, where every
+    # torque costs nothing) go to the smallest torque; indices still refer to the grid
+    mg1_order = np.argsort(np.abs(g.mg1_torque_nm), kind="stable")
+    t1_all = g.mg1_torque_nm[mg1_order]
+
+    parts = []
+
+    def finish(src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on):
+        """Common checks and power terms for a batch of candidate transitions (1-D arrays)."""
+        w_e_mid = 0.5 * (w_e0 + w_e1)
+        w1_0 = N[0, 0] * w_e0 + N[0, 1] * w_out0
+        w1_1 = N[0, 0] * w_e1 + N[0, 1] * w_out1
+        w2_0 = N[1, 0] * w_e0 + N[1, 1] * w_out0
+        w2_1 = N[1, 0] * w_e1 + N[1, 1] * w_out1
+        w1_mid, w2_mid = 0.5 * (w1_0 + w1_1), 0.5 * (w2_0 + w2_1)
+        lo1, hi1 = mg1.torque_limits(w1_mid)
+        lo2, hi2 = mg2.torque_limits(w2_mid)
+        braking = t_brake < 0  # MG2 at its regeneration limit: judged at the speed _with_brake used
+        ok = (
+            (np.maximum(np.abs(w1_0), np.abs(w1_1)) <= w1_max)
+            & (np.maximum(np.abs(w2_0), np.abs(w2_1)) <= w2_max)
+            & (t1 >= lo1 - 1e-9) & (t1 <= hi1 + 1e-9)
+            & ((t2 >= lo2 - 1e-9) | braking) & (t2 <= hi2 + 1e-9)
+            & (t_brake <= 1e-9)
+        )
+        fuel = np.where(fuel_on, engine.fuel_rate(w_e_mid, t_e), 0.0) * dt
+        p_batt = mg1.electrical_power(w1_mid, t1) + mg2.electrical_power(w2_mid, t2) + p_acc
+        keep = np.flatnonzero(ok)
+        parts.append({
+            "src": src[keep], "thr": thr[keep], "mg1": mg1i[keep], "kind": np.full(keep.size, kind),
+            "dest": w_e1[keep], "fuel": fuel[keep], "p": p_batt[keep],
+            "t_e": t_e[keep], "t1": t1[keep], "t2": t2[keep], "t_brake": t_brake[keep],
+            "w_e_mid": w_e_mid[keep], "w1_mid": w1_mid[keep], "w2_mid": w2_mid[keep],
+        })
+
+    def solve_mg2(M_, t_e, t1, t_out):
+        """MG2 torque for the imposed output acceleration; friction brake when MG2 cannot regenerate enough."""
+        t2 = (dw_out - M_[1, 0] * t_e - M_[1, 1] * t_out - M_[1, 2] * t1) / M_[1, 3]
+        return t2
+
+    # ---- on -> on: throttle x MG1 torque from every on state. A cheap first pass on the full
+    # (state, throttle, MG1) grid without braking keeps the candidates whose next engine speed can
+    # be in range; braking only raises MG2's torque, so it is re-solved on those alone.
+    t_e_grid = engine.torque_from_throttle(g.throttle[None, :], on_speeds[:, None])  # (E, H)
+    t2_free = (dw_out - M[1, 0] * t_e_grid[:, :, None] - M[1, 1] * (-t_road) - M[1, 2] * t1_all[None, None, :]) / M[1, 3]
+    dw_e_free = M[0, 0] * t_e_grid[:, :, None] + M[0, 1] * (-t_road) + M[0, 2] * t1_all[None, None, :] + M[0, 3] * t2_free
+    w1_free = on_speeds[:, None, None] + dt * dw_e_free
+    margin = (w_hi - w_lo) + acc_lim * dt  # braking changes ω̇_e by a bounded amount; keep a wide band
+    band = margin if dw_out < 0 else 1e-9  # no braking while the vehicle does not decelerate
+    cand = np.flatnonzero(((w1_free >= w_lo - band) & (w1_free <= w_hi + band)).ravel())
+    src, thr_i, mg1_pos = np.unravel_index(cand, (E, H, G))
+    w0 = on_speeds[src]
+    t_e = t_e_grid[src, thr_i]
+    t1 = t1_all[mg1_pos]
+    mg1_i = mg1_order[mg1_pos]
+    t2, t_brake = _with_brake(M, dw_out, t_e, t1, -t_road, w0, w_out_mid, N, mg2)
+    dw_e = M[0, 0] * t_e + M[0, 1] * (-t_road + t_brake) + M[0, 2] * t1 + M[0, 3] * t2
+    w1 = w0 + dt * dw_e
+    in_range = (w1 >= w_lo - 1e-9) & (w1 <= w_hi + 1e-9) & (np.abs(dw_e) <= acc_lim)
+    sel = np.flatnonzero(in_range)
+    finish(src[sel], thr_i[sel], mg1_i[sel], 0, w0[sel], w1[sel], t_e[sel], t1[sel], t2[sel], t_brake[sel], True)
+
+    if from_off:
+        zeros = np.zeros(G)
+        # ---- off -> off: engine held at rest (one DOF), MG1 torque is the control
+        t2, t_brake = _with_brake(ML, dw_out, zeros, t1_all, -t_road, zeros, w_out_mid, N, mg2)
+        finish(np.full(G, OFF), np.full(G, -1), mg1_order, 1, zeros, zeros, zeros, t1_all, t2, t_brake, False)
+        # ---- off -> on: crank the unfuelled engine with MG1, land on the speed grid
+        t2, t_brake = _with_brake(M, dw_out, zeros, t1_all, -t_road, zeros, w_out_mid, N, mg2)
+        dw_e = M[0, 1] * (-t_road + t_brake) + M[0, 2] * t1_all + M[0, 3] * t2
+        w1 = dt * dw_e
+        ok = (w1 >= w_lo - 1e-9) & (w1 <= w_hi + 1e-9) & (np.abs(dw_e) <= acc_lim)
+        sel = np.flatnonzero(ok)
+        finish(np.full(sel.size, OFF), np.full(sel.size, -1), mg1_order[sel], 2, zeros[sel], w1[sel], zeros[sel], t1_all[sel], t2[sel], t_brake[sel], False)
+    if g.engine_off and E:
+        # ---- on -> off: stop the engine within the step; engine torque (≤ 0) and MG2 from the dynamics
+        w0 = np.repeat(on_speeds, G)
+        src = np.repeat(np.arange(E), G)
+        mg1_pos = np.tile(np.arange(G), E)
+        t1 = t1_all[mg1_pos]
+        mg1_i = mg1_order[mg1_pos]
+        dw_e = -w0 / dt
+        # rows 0 and 1 of Ω̇ = M T with unknowns T_e (engine node) and T_MG2
+        det = M[0, 0] * M[1, 3] - M[0, 3] * M[1, 0]
+        r0 = dw_e - M[0, 1] * (-t_road) - M[0, 2] * t1
+        r1 = dw_out - M[1, 1] * (-t_road) - M[1, 2] * t1
+        t_e = (r0 * M[1, 3] - M[0, 3] * r1) / det
+        t2 = (M[0, 0] * r1 - M[1, 0] * r0) / det
+        ok = (t_e <= 1e-9) & (np.abs(dw_e) <= acc_lim)
+        sel = np.flatnonzero(ok)
+        finish(src[sel], np.full(sel.size, -1), mg1_i[sel], 3, w0[sel], np.zeros(sel.size), t_e[sel], t1[sel], t2[sel], np.zeros(sel.size), False)
+
+    cat = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    return StepTransitions(
+        src=cat["src"], throttle_idx=cat["thr"], mg1_idx=cat["mg1"], kind=cat["kind"], dest_speed=cat["dest"],
+        fuel_g=cat["fuel"], battery_power_w=cat["p"],
+        detail={k: cat[k] for k in ("t_e", "t1", "t2", "t_brake", "w_e_mid", "w1_mid", "w2_mid")},
+    )
+
+
+def _with_brake(M, dw_out, t_e, t1, t_out, w_e0, w_out_mid, N, mg2):
+    """MG2 torque for the imposed output acceleration; if it would regenerate beyond MG2's limit,
+    MG2 stays at the limit and the friction brake supplies the rest (brake torque ≤ 0)."""
+    t2 = (dw_out - M[1, 0] * t_e - M[1, 1] * t_out - M[1, 2] * t1) / M[1, 3]
+    w2 = N[1, 0] * w_e0 + N[1, 1] * w_out_mid  # approximate speed for the regen limit
+    lo2, _ = mg2.torque_limits(w2)
+    need_brake = (t2 < lo2) & (dw_out < 0)
+    t2b = np.where(need_brake, lo2, t2)
+    t_brake = np.where(need_brake, (dw_out - M[1, 0] * t_e - M[1, 1] * t_out - M[1, 2] * t1 - M[1, 3] * t2b) / M[1, 1], 0.0)
+    return t2b, t_brake
+
+
+# ----------------------------------------------------------------------------------- the DP
+BIG = 1e9  # cost of an infeasible state (g); finite so that interpolation stays finite
+FEASIBLE_BELOW = 1e6  # any interpolation weight on an infeasible neighbour above 1e-3 counts as infeasible
+
+
+@dataclass
+class Backward:
+    """Cost-to-go J[k] over (engine-speed state, SOC) and the policy (kind, throttle, MG1 indices)."""
+
+    cost_to_go: np.ndarray  # (N + 1, n_states, n_soc)
+    policy: np.ndarray  # (N, n_states, n_soc, 3) int16; -2 where infeasible
+    terminal: str
+
+
+def terminal_cost(grids: Grids, mode: str, soc_final: float, weight: float) -> np.ndarray:
+    """J_N over (state, SOC): Eq. (5.11)'s α (SOC_N − SOC_f)² (``penalty``), a hard band of one SOC
+    grid step around SOC_f (``hard``), or nothing (``free``, for the thesis's interpolation)."""
+    soc = grids.soc
+    if mode == "penalty":
+        row = weight * (soc - soc_final) ** 2
+    elif mode == "hard":
+        step = soc[1] - soc[0]
+        row = np.where(np.abs(soc - soc_final) <= step * (1 + 1e-9), 0.0, BIG)
+    elif mode == "free":
+        row = np.zeros_like(soc)
+    else:
+        raise ConfigError(f"terminal {mode!r}: allowed: penalty, hard, free")
+    return np.tile(row, (grids.n_states, 1))
+
+
+def soc_step(problem: DPProblem, tr: StepTransitions, soc: np.ndarray):
+    """Next SOC (F × S) by Eqs. (2.12)-(2.13) — the physical root I = (V_oc − sqrt(V_oc² − 4PR)) / 2R —
+    and the battery-feasibility mask (power limits at the current SOC, next SOC on the grid)."""
+    batt = problem.powertrain.battery
+    voc, r_dis, r_chg, p_lo, p_hi = _battery_columns(batt, soc)
+    P = tr.battery_power_w[:, None]
+    R = np.where(P >= 0, r_dis[None, :], r_chg[None, :])
+    disc = np.maximum(voc[None, :] ** 2 - 4.0 * P * R, 0.0)
+    current = (voc[None, :] - np.sqrt(disc)) / (2.0 * R)
+    nxt = soc[None, :] - current * problem.dt_s / batt.capacity_c
+    ok = (P >= p_lo[None, :] - 1e-9) & (P <= p_hi[None, :] + 1e-9)
+    g = problem.grids.soc
+    ok &= (nxt >= g[0] - 1e-12) & (nxt <= g[-1] + 1e-12)
+    return nxt, ok
+
+
+def _battery_columns(batt, soc):
+    voc = batt.voc(soc)
+    r_dis = np.interp(soc, batt.soc, batt.r_dis_ohm)
+    r_chg = np.interp(soc, batt.soc, batt.r_chg_ohm)
+    p_lo, p_hi = batt.power_limits(soc)
+    return voc, r_dis, r_chg, p_lo, p_hi
+
+
+def interpolate_cost(problem: DPProblem, J_next: np.ndarray, tr: StepTransitions, soc_next: np.ndarray) -> np.ndarray:
+    """J_{k+1} at (next engine speed, next SOC), bilinear on the grids; the off state is its own row."""
+    g = problem.grids
+    w = g.engine_speed_radps
+    dw = w[1] - w[0]
+    a = np.clip((tr.dest_speed - w[0]) / dw, 0.0, len(w) - 1.0)
+    i0 = np.minimum(np.floor(a).astype(int), len(w) - 2)
+    f = a - i0
+    off = (tr.kind == 1) | (tr.kind == 3)
+    i0 = np.where(off, g.n_on, i0)
+    i1 = np.where(off, g.n_on, i0 + 1)
+    f = np.where(off, 0.0, f)
+    row = (1 - f)[:, None] * J_next[i0] + f[:, None] * J_next[i1]  # J_{k+1} at the next engine speed, (F, S)
+    s = g.soc
+    ds = s[1] - s[0]
+    shift = (s[None, :] - soc_next) / ds  # grid steps the SOC moves down
+    if np.all(np.abs(shift) <= 1.0):
+        # the SOC moves less than one grid step: neighbours are shifted slices (no gather)
+        padded = np.pad(row, ((0, 0), (1, 1)), constant_values=BIG)
+        below, here, above = padded[:, :-2], padded[:, 1:-1], padded[:, 2:]
+        down = np.clip(shift, 0.0, 1.0)
+        up = np.clip(-shift, 0.0, 1.0)
+        return here * (1 - down - up) + below * down + above * up
+    b = np.clip((soc_next - s[0]) / ds, 0.0, len(s) - 1.0)
+    j0 = np.minimum(np.floor(b).astype(int), len(s) - 2)
+    h = b - j0
+    return (1 - h) * np.take_along_axis(row, j0, axis=1) + h * np.take_along_axis(row, j0 + 1, axis=1)
+
+
+def transition_costs(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray) -> np.ndarray:
+    """fuel + J_{k+1} for every transition (rows) and current SOC (columns); BIG where infeasible."""
+    soc = problem.grids.soc
+    soc_next, ok = soc_step(problem, tr, soc)
+    soc_next = np.where(ok, soc_next, soc[None, :])  # masked entries: any in-grid value will do
+    cost = tr.fuel_g[:, None] + interpolate_cost(problem, J_next, tr, soc_next)
+    return np.where(ok & (cost < FEASIBLE_BELOW), cost, BIG)
+
+
+def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: float = 0.55, weight: float = 1e6, progress=None) -> Backward:
+    """Eqs. (5.7)-(5.8) backwards from J_N; ties go to the first transition in a fixed order."""
+    g = problem.grids
+    n, n_states, n_soc = problem.n_steps, g.n_states, len(g.soc)
+    J = np.empty((n + 1, n_states, n_soc))
+    J[n] = terminal_cost(g, terminal, soc_final, weight)
+    policy = np.full((n, n_states, n_soc, 3), -2, dtype=np.int16)
+    for k in range(n - 1, -1, -1):
+        tr = stage_transitions(problem, k)
+        J[k] = BIG
+        if tr.src.size:
+            cost = transition_costs(problem, tr, J[k + 1])
+            best_cost, best_row = segment_argmin(tr.src, cost, n_states)
+            J[k] = best_cost
+            has = best_row >= 0
+            rows = np.where(has, best_row, 0)
+            chosen = np.stack([tr.kind[rows], tr.throttle_idx[rows], tr.mg1_idx[rows]], axis=-1).astype(np.int16)
+            policy[k] = np.where(has[..., None], chosen, -2)
+        if progress and k % 50 == 0:
+            progress((n - k) / n)
+    return Backward(J, policy, terminal)
+
+
+def segment_argmin(src: np.ndarray, cost: np.ndarray, n_states: int):
+    """Per source state and SOC: the least cost and the first row that attains it (−1: none feasible)."""
+    order = np.argsort(src, kind="stable")
+    s_sorted = src[order]
+    c_sorted = cost[order]
+    starts = np.flatnonzero(np.r_[True, s_sorted[1:] != s_sorted[:-1]])
+    states = s_sorted[starts]
+    mins = np.minimum.reduceat(c_sorted, starts, axis=0)  # (segments, S)
+    seg = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(s_sorted)]))
+    is_min = c_sorted == mins[seg]
+    big_index = np.iinfo(np.int64).max
+    idx = np.where(is_min, order[:, None], big_index)
+    first = np.minimum.reduceat(idx, starts, axis=0)
+    best_cost = np.full((n_states, cost.shape[1]), BIG)
+    best_row = np.full((n_states, cost.shape[1]), -1, dtype=np.int64)
+    feasible = mins < FEASIBLE_BELOW
+    best_cost[states] = np.where(feasible, mins, BIG)
+    best_row[states] = np.where(feasible, first, -1)
+    return best_cost, best_row
+
+
+# ----------------------------------------------------------------------------------- forward pass
+@dataclass
+class DPResult:
+    """The optimal trajectory from one initial SOC: per-step table, fuel and audit."""
+
+    frame: "object"
+    fuel_g: float
+    soc_start: float
+    soc_end: float
+    feasible: bool
+    infeasible_step: int | None
+    audit: dict
+
+    def to_frame(self):
+        return self.frame
+
+
+def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0: bool = False) -> DPResult:
+    """Follow the optimum from (engine off or at the lowest grid speed, SOC0), re-optimising each
+    step against the interpolated cost-to-go from the actual (off-grid) state."""
+    import pandas as pd
+
+    g, pt = problem.grids, problem.powertrain
+    on = engine_on0 or not g.engine_off
+    w_e = float(g.engine_speed_radps[0]) if on else 0.0
+    soc = float(soc0)
+    rows = []
+    infeasible = None
+    r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
+    for k in range(problem.n_steps):
+        tr = stage_transitions(problem, k, source_speeds=[w_e] if on else [], from_off=not on)
+        if tr.src.size == 0:
+            infeasible = k
+            break
+        cost, soc_next, ok = _costs_at(problem, tr, backward.cost_to_go[k + 1], soc)
+        best = int(np.argmin(cost))
+        if not cost[best] < FEASIBLE_BELOW:
+            infeasible = k
+            break
+        d = {key: float(v[best]) for key, v in tr.detail.items()}
+        v0, v1 = problem.speeds_mps[k], problem.speeds_mps[k + 1]
+        rows.append({
+            "step": k, "time_s": k * problem.dt_s, "speed_mps": v0, "speed_next_mps": v1,
+            "engine_on": bool(on), "kind": int(tr.kind[best]),
+            "throttle": float(g.throttle[tr.throttle_idx[best]]) if tr.throttle_idx[best] >= 0 else 0.0,
+            "engine_speed_radps": w_e, "engine_speed_next_radps": float(tr.dest_speed[best]),
+            "engine_torque_nm": d["t_e"], "mg1_torque_nm": d["t1"], "mg2_torque_nm": d["t2"], "brake_torque_nm": d["t_brake"],
+            "engine_speed_mid_radps": d["w_e_mid"], "mg1_speed_mid_radps": d["w1_mid"], "mg2_speed_mid_radps": d["w2_mid"],
+            "output_speed_mid_radps": 0.5 * (v0 + v1) * fd / r_w,
+            "fuel_g": float(tr.fuel_g[best]), "battery_power_w": float(tr.battery_power_w[best]),
+            "soc": soc, "soc_next": float(soc_next[best]),
+        })
+        soc = float(soc_next[best])
+        kind = int(tr.kind[best])
+        on = kind in (0, 2)
+        w_e = float(tr.dest_speed[best]) if on else 0.0
+    frame = pd.DataFrame(rows)
+    fuel = float(frame["fuel_g"].sum()) if len(frame) else 0.0
+    audit = audit_trajectory(problem, frame) if len(frame) else {}
+    return DPResult(frame, fuel, float(soc0), soc, infeasible is None, infeasible, audit)
+
+
+def _costs_at(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, soc: float):
+    """fuel + J_{k+1} for each transition from one actual SOC (general interpolation)."""
+    soc_arr = np.array([soc])
+    soc_next, ok = soc_step(problem, tr, soc_arr)
+    g = problem.grids
+    w = g.engine_speed_radps
+    a = np.clip((tr.dest_speed - w[0]) / (w[1] - w[0]), 0.0, len(w) - 1.0)
+    i0 = np.minimum(np.floor(a).astype(int), len(w) - 2)
+    f = a - i0
+    off = (tr.kind == 1) | (tr.kind == 3)
+    i1 = np.where(off, g.n_on, i0 + 1)
+    i0 = np.where(off, g.n_on, i0)
+    f = np.where(off, 0.0, f)
+    row = (1 - f)[:, None] * J_next[i0] + f[:, None] * J_next[i1]
+    s = g.soc
+    b = np.clip((soc_next[:, 0] - s[0]) / (s[1] - s[0]), 0.0, len(s) - 1.0)
+    j0 = np.minimum(np.floor(b).astype(int), len(s) - 2)
+    h = b - j0
+    idx = np.arange(len(row))
+    value = (1 - h) * row[idx, j0] + h * row[idx, j0 + 1]
+    cost = np.where(ok[:, 0], tr.fuel_g + value, BIG)
+    return cost, soc_next[:, 0], ok[:, 0]
+
+
+def audit_trajectory(problem: DPProblem, frame) -> dict:
+    """Energy balance of a DP trajectory: Σ T·ω̄·Δt over the nodes against the kinetic-energy change
+    (exact for the discretisation), the battery's SOC change against its Coulomb count, and the
+    constraint margins that were used."""
+    pt = problem.powertrain
+    J = pt.inertias
+    dt = problem.dt_s
+    r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
+    N = problem.N
+    t_road = pt.road_load_force_n(0.5 * (frame["speed_mps"] + frame["speed_next_mps"]).to_numpy()) * r_w / fd
+    w_out0 = frame["speed_mps"].to_numpy() * fd / r_w
+    w_out1 = frame["speed_next_mps"].to_numpy() * fd / r_w
+    w_e0 = frame["engine_speed_radps"].to_numpy()
+    w_e1 = frame["engine_speed_next_radps"].to_numpy()
+
+    def kinetic(w_e, w_out):
+        w1 = N[0, 0] * w_e + N[0, 1] * w_out
+        w2 = N[1, 0] * w_e + N[1, 1] * w_out
+        return 0.5 * (J[0] * w_e**2 + J[1] * w_out**2 + J[2] * w1**2 + J[3] * w2**2)
+
+    work = (
+        frame["engine_torque_nm"] * frame["engine_speed_mid_radps"]
+        + frame["mg1_torque_nm"] * frame["mg1_speed_mid_radps"]
+        + frame["mg2_torque_nm"] * frame["mg2_speed_mid_radps"]
+        + (frame["brake_torque_nm"] - t_road) * frame["output_speed_mid_radps"]
+    ).to_numpy() * dt
+    dke = kinetic(w_e1, w_out1) - kinetic(w_e0, w_out0)
+    # the engine-stop steps dissipate the engine's kinetic energy in its own (negative) torque
+    residual = work - dke
+    throughput = np.abs(work).sum() + 1.0
+    fuel_j = float(frame["fuel_g"].sum()) * pt.engine.fuel_lhv_j_per_g
+    return {
+        "mechanical_imbalance_j": float(residual.sum()),
+        "mechanical_imbalance_relative": float(np.abs(residual).sum() / throughput),
+        "largest_step_imbalance_j": float(np.abs(residual).max()),
+        "tolerance_relative": 1e-9,
+        "balanced": bool(np.abs(residual).sum() / throughput <= 1e-9),
+        "engine_work_mj": float((frame["engine_torque_nm"] * frame["engine_speed_mid_radps"]).sum() * dt / 1e6),
+        "fuel_energy_mj": fuel_j / 1e6,
+        "soc_change": float(frame["soc_next"].iloc[-1] - frame["soc"].iloc[0]),
+    }

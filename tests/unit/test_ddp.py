@@ -1,0 +1,177 @@
+"""The vectorised DP against a slow, obvious nested-loop twin on a tiny grid (parity), and its
+energy consistency."""
+
+import math
+
+import numpy as np
+import pytest
+
+from splitsearch.cycles import Cycle
+from splitsearch.ddp import BIG, FEASIBLE_BELOW, DPProblem, Grids, backward_pass, forward_pass
+from splitsearch.model import model_for
+from splitsearch.screen.criteria import Grid
+from splitsearch.vehicle import build_powertrain, load_vehicle_config
+
+
+def tiny(engine_off=True):
+    config = load_vehicle_config("configs/prius_ths.toml")
+    pt = build_powertrain(config)
+    section = config.ddp.model_copy(update={
+        "engine_speed_rpm": Grid(start=1000, stop=1600, step=100),
+        "soc": Grid(start=0.55, stop=0.65, step=0.025),
+        "throttle": Grid(start=0.0, stop=1.0, step=0.25),
+        "mg1_torque_nm": Grid(start=-40, stop=40, step=5),
+        "engine_off": engine_off,
+    })
+    cycle = Cycle("tiny", np.arange(7.0), np.array([0.0, 1.5, 3.0, 4.0, 3.5, 2.0, 0.0]))
+    return DPProblem.build(pt, cycle, Grids.from_config(section)), pt
+
+
+def slow_accelerations(D, J, T):
+    """Ω̇ from the block system [[J, D], [Dᵀ, 0]] [Ω̇; F] = [T; 0] (Eq. 3.2), solved directly."""
+    n = D.shape[1]
+    block = np.block([[np.diag(J), D], [D.T, np.zeros((n, n))]])
+    return np.linalg.solve(block, np.concatenate([T, np.zeros(n)]))[:4]
+
+
+def slow_backward(problem, pt, soc_final, weight):
+    g = problem.grids
+    model = model_for(pt.design.code)
+    D = model.D_numeric(pt.gear_ratios)
+    D_locked = np.column_stack([D, [1.0, 0.0, 0.0, 0.0]])
+    J = pt.inertias
+    Nm = np.column_stack([model.mg_speeds(1.0, 0.0, pt.gear_ratios), model.mg_speeds(0.0, 1.0, pt.gear_ratios)])
+    r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
+    dt = problem.dt_s
+    n_on = g.n_on
+    states = list(range(n_on)) + ([n_on] if g.engine_off else [])
+    t1_order = sorted(range(len(g.mg1_torque_nm)), key=lambda i: abs(g.mg1_torque_nm[i]))
+    w_lo, w_hi = g.engine_speed_radps[0], g.engine_speed_radps[-1]
+    cost_to_go = np.zeros((problem.n_steps + 1, g.n_states, len(g.soc)))
+    for s in states:
+        for j, soc in enumerate(g.soc):
+            cost_to_go[-1, s, j] = weight * (soc - soc_final) ** 2
+    policy = {}
+
+    def interp(Jn, dest_state, dest_w, soc_next):
+        s_axis = g.soc
+        if dest_state == n_on:
+            row = Jn[n_on]
+        else:
+            w = g.engine_speed_radps
+            a = min(max((dest_w - w[0]) / (w[1] - w[0]), 0.0), len(w) - 1.0)
+            i0 = min(int(math.floor(a)), len(w) - 2)
+            f = a - i0
+            row = (1 - f) * Jn[i0] + f * Jn[i0 + 1]
+        return float(np.interp(soc_next, s_axis, row))
+
+    for k in range(problem.n_steps - 1, -1, -1):
+        v0, v1 = problem.speeds_mps[k], problem.speeds_mps[k + 1]
+        w_out0, w_out1 = v0 * fd / r_w, v1 * fd / r_w
+        dw_out = (w_out1 - w_out0) / dt
+        w_out_mid = 0.5 * (w_out0 + w_out1)
+        t_road = float(pt.road_load_force_n(0.5 * (v0 + v1))) * r_w / fd
+        Jn = cost_to_go[k + 1]
+        for s in states:
+            candidates = []  # (kind, throttle index, mg1 index, torques...)
+            if s < n_on:
+                w0 = g.engine_speed_radps[s]
+                for h, thr in enumerate(g.throttle):
+                    for i in t1_order:
+                        candidates.append((0, h, i, w0, float(pt.engine.torque_from_throttle(thr, w0)), g.mg1_torque_nm[i]))
+                if g.engine_off:
+                    for i in t1_order:
+                        candidates.append((3, -1, i, w0, None, g.mg1_torque_nm[i]))
+            else:
+                for i in t1_order:
+                    candidates.append((1, -1, i, 0.0, 0.0, g.mg1_torque_nm[i]))
+                for i in t1_order:
+                    candidates.append((2, -1, i, 0.0, 0.0, g.mg1_torque_nm[i]))
+            results = []
+            for kind, h, i, w0, t_e, t1 in candidates:
+                Dk = D_locked if kind == 1 else D
+                if kind == 3:  # stop: unknowns T_e and T_MG2 with both accelerations imposed
+                    base = slow_accelerations(Dk, J, np.array([0.0, -t_road, t1, 0.0]))
+                    de = slow_accelerations(Dk, J, np.array([1.0, 0.0, 0.0, 0.0]))
+                    d2 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 0.0, 1.0]))
+                    A = np.array([[de[0], d2[0]], [de[1], d2[1]]])
+                    t_e, t2 = np.linalg.solve(A, np.array([-w0 / dt - base[0], dw_out - base[1]]))
+                    t_brake = 0.0
+                    if t_e > 1e-9:
+                        continue
+                else:
+                    base = slow_accelerations(Dk, J, np.array([t_e, -t_road, t1, 0.0]))
+                    d2 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 0.0, 1.0]))
+                    t2 = (dw_out - base[1]) / d2[1]
+                    lo2_start, _ = pt.mg2.torque_limits(Nm[1, 0] * w0 + Nm[1, 1] * w_out_mid)
+                    t_brake = 0.0
+                    if t2 < lo2_start and dw_out < 0:
+                        t2 = float(lo2_start)
+                        rest = slow_accelerations(Dk, J, np.array([t_e, -t_road, t1, t2]))
+                        t_brake = (dw_out - rest[1]) / slow_accelerations(Dk, J, np.array([0.0, 1.0, 0.0, 0.0]))[1]
+                acc = slow_accelerations(Dk, J, np.array([t_e, -t_road + t_brake, t1, t2]))
+                w1 = 0.0 if kind in (1, 3) else w0 + dt * acc[0]
+                dw_e = -w0 / dt if kind == 3 else (0.0 if kind == 1 else acc[0])
+                if kind in (0, 2) and not (w_lo - 1e-9 <= w1 <= w_hi + 1e-9):
+                    continue
+                if abs(dw_e) > g.engine_accel_limit_radps2:
+                    continue
+                wm1_0, wm2_0 = Nm @ np.array([w0, w_out0])
+                wm1_1, wm2_1 = Nm @ np.array([w1, w_out1])
+                wm1, wm2 = 0.5 * (wm1_0 + wm1_1), 0.5 * (wm2_0 + wm2_1)
+                lo1, hi1 = pt.mg1.torque_limits(wm1)
+                lo2, hi2 = pt.mg2.torque_limits(wm2)
+                if max(abs(wm1_0), abs(wm1_1)) > pt.mg_max_speed_radps(1) or max(abs(wm2_0), abs(wm2_1)) > pt.mg_max_speed_radps(2):
+                    continue
+                if not (lo1 - 1e-9 <= t1 <= hi1 + 1e-9) or t2 > hi2 + 1e-9 or (t2 < lo2 - 1e-9 and not t_brake < 0) or t_brake > 1e-9:
+                    continue
+                fuel = float(pt.engine.fuel_rate(0.5 * (w0 + w1), t_e)) * dt if kind == 0 else 0.0
+                p = float(pt.mg1.electrical_power(wm1, t1) + pt.mg2.electrical_power(wm2, t2)) + pt.vehicle.accessory_power_w
+                dest = n_on if kind in (1, 3) else None
+                results.append((kind, h, i, fuel, p, dest, w1))
+            for j, soc in enumerate(g.soc):
+                best, choice = BIG, (-2, -2, -2)
+                for kind, h, i, fuel, p, dest, w1 in results:
+                    p_lo, p_hi = pt.battery.power_limits(soc)
+                    if not (p_lo - 1e-9 <= p <= p_hi + 1e-9):
+                        continue
+                    soc_next = soc - float(pt.battery.current(soc, p)) * dt / pt.battery.capacity_c
+                    if not (g.soc[0] - 1e-12 <= soc_next <= g.soc[-1] + 1e-12):
+                        continue
+                    c = fuel + interp(Jn, dest, w1, soc_next)
+                    if c < FEASIBLE_BELOW and c < best:
+                        best, choice = c, (kind, h, i)
+                cost_to_go[k, s, j] = best
+                policy[(k, s, j)] = choice
+    return cost_to_go, policy
+
+
+@pytest.mark.parametrize("engine_off", [True, False])
+def test_vectorised_dp_equals_nested_loops(engine_off):
+    problem, pt = tiny(engine_off)
+    fast = backward_pass(problem, "penalty", 0.6, 1e4)
+    slow_J, slow_policy = slow_backward(problem, pt, 0.6, 1e4)
+    feasible = slow_J < FEASIBLE_BELOW
+    assert feasible[0].any(), "the tiny case must have feasible states"
+    assert ((fast.cost_to_go < FEASIBLE_BELOW) == feasible).all()
+    # the twin takes another route to the dynamics (the block system 3.2), so agreement is to rounding
+    np.testing.assert_allclose(fast.cost_to_go[feasible], slow_J[feasible], rtol=1e-12, atol=1e-12)
+    for (k, s, j), choice in slow_policy.items():
+        assert tuple(int(x) for x in fast.policy[k, s, j]) == choice, (k, s, j)
+
+
+def test_trajectory_energy_closes_exactly():
+    problem, pt = tiny(True)
+    result = forward_pass(problem, backward_pass(problem, "penalty", 0.6, 1e4), 0.6)
+    assert result.feasible
+    assert result.audit["balanced"], result.audit
+    assert result.audit["mechanical_imbalance_relative"] < 1e-12
+
+
+def test_engine_off_can_only_lower_the_fuel():
+    on_only = tiny(False)[0]
+    with_off = tiny(True)[0]
+    a = forward_pass(on_only, backward_pass(on_only, "penalty", 0.6, 1e4), 0.6, engine_on0=True)
+    b = forward_pass(with_off, backward_pass(with_off, "penalty", 0.6, 1e4), 0.6, engine_on0=True)
+    assert a.feasible and b.feasible
+    assert b.fuel_g <= a.fuel_g + 1e-9
