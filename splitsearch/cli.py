@@ -242,6 +242,42 @@ def simulate_cli(
     typer.echo(f"wrote {run / 'simulate.parquet'}, simulate.json and plots ({info['seconds']:.1f} s)")
 
 
+@app.command("ddp")
+def ddp_cli(
+    vehicle: Annotated[Path, typer.Option("--vehicle", help="Vehicle config (TOML); its [ddp] section holds the grids.")],
+    cycle: Annotated[str, typer.Option("--cycle", help="Shipped cycle name or a CSV time_s,speed_mps.")],
+    design: Annotated[Optional[str], typer.Option("--design", help="Design code; default: the vehicle file's.")] = None,
+    mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second mode (dual-mode DDP: not implemented yet).")] = None,
+    charge: Annotated[str, typer.Option("--charge", help="Charge sustaining: interpolate (thesis Figs. 5.3-5.4), hard (SOC_N = SOC_0), penalty (Eq. 5.11).")] = "interpolate",
+    no_engine_off: Annotated[bool, typer.Option("--no-engine-off", help="Drop the engine-off state (the thesis's grid exactly).")] = False,
+    soc_target: Annotated[Optional[float], typer.Option("--soc-target", help="Target/initial SOC (default: the vehicle's initial SOC).")] = None,
+    end: Annotated[Optional[float], typer.Option("--end", help="Stop the cycle at this time in s.")] = None,
+    run: RunOption = DEFAULT_RUN,
+    no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
+):
+    """Deterministic dynamic programming fuel benchmark of one design over a cycle (thesis section 5.1).
+
+    Writes RUN/ddp.parquet and .csv (fuel_g, fuel_economy_mpg, SOC, SOC-corrected mpg, solve_s),
+    RUN/ddp_trajectory.parquet, RUN/ddp.json (with the energy audit) and Fig. 5.2-style plots.
+    """
+    from .pipeline import ddp_run
+
+    s = _with_progress(
+        "dynamic programming",
+        lambda progress: ddp_run(vehicle, cycle, run, design, mode2, charge, False if no_engine_off else None, soc_target, end, not no_plots, progress),
+    )
+    if not s["feasible"]:
+        typer.echo(f"error: no feasible path through {s['cycle']}: the optimum breaks off at step {s['infeasible_step']} "
+                   f"(diagnostics kept in {run / 'ddp.json'})", err=True)
+        raise typer.Exit(2)
+    typer.echo(f"{s['vehicle']} | {s['design']} | {s['cycle']} | {s['grid']} | {s['charge_sustaining']}")
+    typer.echo(f"fuel {s['fuel_g']:.1f} g, {s['fuel_economy_mpg']:.2f} mpg, SOC {s['soc_start']:.3f} -> {s['soc_end']:.3f}; "
+               f"SOC-corrected {s['soc_corrected_mpg']:.2f} mpg")
+    a = s["audit"]
+    typer.echo(f"energy audit: mechanical imbalance {a['mechanical_imbalance_relative']:.1e} (tolerance {a['tolerance_relative']:.0e})")
+    typer.echo(f"wrote {run / 'ddp.parquet'}, ddp_trajectory.parquet, ddp.json ({s['solve_s']:.1f} s)")
+
+
 def _with_progress(label: str, work):
     """Run ``work(progress)`` with a progress bar on a terminal, silently otherwise."""
     if not sys.stderr.isatty():

@@ -358,8 +358,7 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
         tr = stage_transitions(problem, k)
         J[k] = BIG
         if tr.src.size:
-            cost = transition_costs(problem, tr, J[k + 1])
-            best_cost, best_row = segment_argmin(tr.src, cost, n_states)
+            best_cost, best_row = chunked_best(problem, tr, J[k + 1], n_states)
             J[k] = best_cost
             has = best_row >= 0
             rows = np.where(has, best_row, 0)
@@ -368,6 +367,43 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
         if progress and k % 50 == 0:
             progress((n - k) / n)
     return Backward(J, policy, terminal)
+
+
+CHUNK_ROWS = 4096  # transitions per block: keeps the (rows × SOC) temporaries in cache
+
+
+def chunked_best(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, n_states: int):
+    """:func:`segment_argmin` of :func:`transition_costs`, in blocks of whole source states.
+
+    Transitions are grouped by source state, blocks never split a source, so each block's
+    per-source minimum is final; the result is the same as one pass over all rows.
+    """
+    order = np.argsort(tr.src, kind="stable")
+    src_sorted = tr.src[order]
+    bounds = np.flatnonzero(np.r_[True, src_sorted[1:] != src_sorted[:-1], True])
+    best_cost = np.full((n_states, len(problem.grids.soc)), BIG)
+    best_row = np.full(best_cost.shape, -1, dtype=np.int64)
+    start = 0
+    while start < len(bounds) - 1:
+        stop = start + 1
+        while stop < len(bounds) - 1 and bounds[stop + 1] - bounds[start] <= CHUNK_ROWS:
+            stop += 1
+        rows = order[bounds[start]:bounds[stop]]
+        sub = _subset(tr, rows)
+        cost = transition_costs(problem, sub, J_next)
+        c, r = segment_argmin(sub.src, cost, n_states)
+        hit = r >= 0
+        best_cost[hit] = c[hit]
+        best_row[hit] = rows[r[hit]]
+        start = stop
+    return best_cost, best_row
+
+
+def _subset(tr: StepTransitions, rows: np.ndarray) -> StepTransitions:
+    return StepTransitions(
+        tr.src[rows], tr.throttle_idx[rows], tr.mg1_idx[rows], tr.kind[rows], tr.dest_speed[rows],
+        tr.fuel_g[rows], tr.battery_power_w[rows], {k: v[rows] for k, v in tr.detail.items()},
+    )
 
 
 def segment_argmin(src: np.ndarray, cost: np.ndarray, n_states: int):
@@ -518,3 +554,81 @@ def audit_trajectory(problem: DPProblem, frame) -> dict:
         "fuel_energy_mj": fuel_j / 1e6,
         "soc_change": float(frame["soc_next"].iloc[-1] - frame["soc"].iloc[0]),
     }
+
+
+# ----------------------------------------------------------------------------------- the benchmark
+@dataclass
+class DDPBenchmark:
+    """Fuel economy of one design on one cycle by DDP, charge-sustained by the chosen method."""
+
+    summary: dict
+    trajectory: DPResult
+    traces: list
+
+
+def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_target: float = 0.55,
+          soc_spread: float = 0.03, n_traces: int = 5, weight: float = 1e6, progress=None) -> DDPBenchmark:
+    """DDP benchmark (section 5.1) with a charge-sustaining method:
+
+    * ``interpolate`` (the thesis's Figs. 5.3-5.4): one backward pass with the terminal penalty of
+      Eq. (5.11) towards ``soc_target``, forward traces from several initial SOCs around it, and
+      the fuel interpolated (least squares, linear) to zero SOC change;
+    * ``hard``: SOC_N within one SOC grid step of SOC_0 = ``soc_target``;
+    * ``penalty``: Eq. (5.11) alone, one trace from ``soc_target``.
+    """
+    import time
+
+    from .cycles import M_PER_MILE
+    from .simulate import LITERS_PER_GALLON
+
+    start = time.perf_counter()
+    problem = DPProblem.build(powertrain, cycle, grids)
+    terminal = "hard" if charge == "hard" else "penalty"
+    if charge not in ("interpolate", "hard", "penalty"):
+        raise ConfigError(f"charge {charge!r}: allowed: interpolate, hard, penalty")
+    backward = backward_pass(problem, terminal, soc_target, weight, progress)
+    socs = [soc_target] if charge != "interpolate" else list(np.linspace(soc_target - soc_spread, soc_target + soc_spread, n_traces))
+    traces = [forward_pass(problem, backward, s) for s in socs]
+    main = min(traces, key=lambda r: abs(r.soc_start - soc_target))
+    seconds = time.perf_counter() - start
+    distance_m = float(np.trapezoid(problem.speeds_mps, dx=problem.dt_s))
+    miles = distance_m / M_PER_MILE
+    density = powertrain.engine.fuel_density_g_per_l
+
+    def mpg(fuel_g):
+        return miles / (fuel_g / density / LITERS_PER_GALLON) if fuel_g > 0 else float("inf")
+
+    feasible = [t for t in traces if t.feasible]
+    corrected = float("nan")
+    if charge == "interpolate" and len(feasible) >= 2:
+        dsoc = np.array([t.soc_end - t.soc_start for t in feasible])
+        fuel = np.array([t.fuel_g for t in feasible])
+        slope, intercept = np.polyfit(dsoc, fuel, 1)
+        corrected_fuel = float(intercept)
+        corrected = mpg(corrected_fuel)
+    elif main.feasible:
+        corrected_fuel = main.fuel_g
+        corrected = mpg(main.fuel_g)
+    summary = {
+        "design": powertrain.design.code,
+        "mode2": powertrain.mode2.code if powertrain.mode2 else None,
+        "vehicle": powertrain.vehicle.name,
+        "cycle": cycle.name,
+        "grid": (
+            f"w_e {len(grids.engine_speed_radps)} x SOC {len(grids.soc)} x throttle {len(grids.throttle)} x "
+            f"T_MG1 {len(grids.mg1_torque_nm)}" + (" + engine off" if grids.engine_off else "")
+        ),
+        "engine_off": grids.engine_off,
+        "charge_sustaining": charge,
+        "feasible": main.feasible,
+        "infeasible_step": main.infeasible_step,
+        "fuel_g": main.fuel_g,
+        "fuel_economy_mpg": mpg(main.fuel_g) if main.feasible else float("nan"),
+        "soc_start": main.soc_start,
+        "soc_end": main.soc_end,
+        "soc_corrected_mpg": corrected,
+        "traces": [{"soc_start": t.soc_start, "soc_end": t.soc_end, "fuel_g": t.fuel_g, "feasible": t.feasible} for t in traces],
+        "audit": main.audit,
+        "solve_s": round(seconds, 2),
+    }
+    return DDPBenchmark(summary, main, traces)

@@ -227,3 +227,48 @@ def simulate_run(
     if plots:
         info["plots"] = [str(p) for p in result.plot(run_dir)]
     return info
+
+
+def ddp_run(
+    vehicle: Path,
+    cycle: str,
+    run_dir: Path,
+    design: str | None = None,
+    mode2: str | None = None,
+    charge: str = "interpolate",
+    engine_off: bool | None = None,
+    soc_target: float | None = None,
+    end_s: float | None = None,
+    plots: bool = True,
+    progress=None,
+) -> dict:
+    """DDP fuel benchmark of one design (section 5.1); validates before writing ``ddp.*``."""
+    from . import cycles
+    from .ddp import Grids, solve
+    from .vehicle import build_powertrain, load_vehicle_config
+
+    config = load_vehicle_config(vehicle)
+    powertrain = build_powertrain(config, design, mode2)
+    if powertrain.mode2 is not None:
+        raise ConfigError("--mode2: dual-mode DDP (the mode as a decision) is not implemented yet; benchmark each mode alone")
+    section = config.ddp if engine_off is None else config.ddp.model_copy(update={"engine_off": engine_off})
+    grids = Grids.from_config(section)
+    trace = cycles.load(cycle)
+    if end_s is not None:
+        trace = trace.truncated(end_s)
+    target = soc_target if soc_target is not None else (section.soc_final or config.battery.soc_initial)
+    if not grids.soc[0] < target < grids.soc[-1]:
+        raise ConfigError(f"--soc-target {target}: must lie inside the SOC grid ({grids.soc[0]:g}, {grids.soc[-1]:g})")
+    run_dir = report.prepare_run_dir(run_dir)
+    bench = solve(powertrain, trace, grids, charge, target, weight=section.soc_weight, progress=progress)
+    summary = bench.summary
+    row = {k: summary[k] for k in ("design", "mode2", "vehicle", "cycle", "grid", "engine_off", "charge_sustaining", "feasible",
+                                   "fuel_g", "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "solve_s")}
+    report.write_table(pd.DataFrame([row]), run_dir, "ddp")
+    report.write_frame(bench.trajectory.frame, run_dir, "ddp_trajectory")
+    report.write_json(summary, run_dir, "ddp")
+    if plots and len(bench.trajectory.frame):
+        from .plots import plot_ddp
+
+        summary["plots"] = [str(p) for p in plot_ddp(bench, powertrain, run_dir)]
+    return summary

@@ -196,3 +196,27 @@ def _lever(ax, design, ratios, title):
     ax.set_xlim(-0.5, design.n_pgs + 0.2)
     ax.set_ylim(-0.15, 1.15)
     ax.axis("off")
+
+
+def plot_ddp(bench, powertrain, folder) -> list[Path]:
+    """Fig. 5.2-style panels (speed, SOC, engine command, MG1 torque) and the engine points on BSFC."""
+    plt = _pyplot()
+    folder = Path(folder)
+    f = bench.trajectory.frame
+    s = bench.summary
+    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
+    axes[0].plot(f["time_s"], f["speed_mps"] / MPS_PER_MPH, color="C0")
+    axes[0].set_ylabel("speed [mph]")
+    axes[1].plot(f["time_s"], f["soc"], color="C1")
+    axes[1].set_ylabel("SOC [-]")
+    axes[2].plot(f["time_s"], f["throttle"], color="C3", lw=0.8)
+    axes[2].set_ylabel("engine throttle [-]")
+    axes[3].plot(f["time_s"], f["mg1_torque_nm"], color="C2", lw=0.8)
+    axes[3].set_ylabel("MG1 torque [N·m]")
+    axes[3].set_xlabel("time [s]")
+    axes[0].set_title(f"DDP — {s['vehicle']} — {s['design']} — {s['cycle']} ({s['fuel_economy_mpg']:.1f} mpg)")
+    out = [_save(fig, folder / "ddp_fig52.png")]
+    plt.close(fig)
+    on = f["fuel_g"] > 0
+    out.append(plot_engine_map(powertrain.engine, f["engine_speed_mid_radps"], f["engine_torque_nm"], on, folder / "ddp_engine_map.png", "DDP engine operating points"))
+    return out
