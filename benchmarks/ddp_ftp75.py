@@ -1,0 +1,61 @@
+"""Wall time and peak memory of one DDP solve (issue goal: FTP75, Table 5.2 grid, < 20 s, < 2 GB).
+
+Run: ``.venv/bin/python benchmarks/ddp_ftp75.py [--vehicle configs/hmmwv.toml] [--design CODE]
+[--cycle FTP75] [--end S] [--no-engine-off]``. Prints the backward-pass time per step, so the time
+for the whole cycle can be read off a shorter run, and how it grows with each grid dimension
+(``--scaling``).
+"""
+
+import argparse
+import resource
+import time
+
+from splitsearch import cycles
+from splitsearch.ddp import DPProblem, Grids, backward_pass, forward_pass
+from splitsearch.screen.criteria import Grid
+from splitsearch.vehicle import build_powertrain, load_vehicle_config
+
+
+def run(config, design, cycle, section, soc):
+    pt = build_powertrain(config, design)
+    grids = Grids.from_config(section)
+    problem = DPProblem.build(pt, cycle, grids)
+    t0 = time.perf_counter()
+    backward = backward_pass(problem, "penalty", soc, section.soc_weight)
+    t1 = time.perf_counter()
+    result = forward_pass(problem, backward, soc)
+    return problem.n_steps, t1 - t0, time.perf_counter() - t1, result
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--vehicle", default="configs/hmmwv.toml")
+    parser.add_argument("--design", default="C0 0C S0 RS")
+    parser.add_argument("--cycle", default="FTP75")
+    parser.add_argument("--end", type=float, default=None)
+    parser.add_argument("--no-engine-off", action="store_true")
+    parser.add_argument("--scaling", action="store_true", help="also halve each grid dimension in turn")
+    args = parser.parse_args()
+    config = load_vehicle_config(args.vehicle)
+    cycle = cycles.load(args.cycle)
+    if args.end:
+        cycle = cycle.truncated(args.end)
+    section = config.ddp.model_copy(update={"engine_off": not args.no_engine_off})
+    soc = config.battery.soc_initial
+    steps, back, fwd, result = run(config, args.design, cycle, section, soc)
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(
+        f"{config.vehicle.name} | {args.design} | {cycle.name} | engine off {section.engine_off}: {steps} steps, "
+        f"backward {back:.1f} s ({1000 * back / steps:.1f} ms/step), forward {fwd:.1f} s, peak RSS {peak_mb:.0f} MB, "
+        f"feasible {result.feasible}, fuel {result.fuel_g:.1f} g"
+    )
+    if args.scaling:
+        for name in ("engine_speed_rpm", "soc", "throttle", "mg1_torque_nm"):
+            grid = getattr(section, name)
+            coarser = section.model_copy(update={name: Grid(start=grid.start, stop=grid.stop, step=grid.step * 2)})
+            s2, b2, _, _ = run(config, args.design, cycle, coarser, soc)
+            print(f"  {name} step x2 (about half the points): backward {b2:.1f} s ({b2 / back:.2f} of full)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,87 @@
+"""The ddp command on a coarse grid and a short cycle: outputs, audit, and bad input."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from splitsearch.cli import main
+
+COARSE = """
+[ddp]
+engine_speed_rpm = { start = 1000, stop = 2000, step = 100 }
+soc = { start = 0.5, stop = 0.7, step = 0.01 }
+throttle = { start = 0.0, stop = 1.0, step = 0.25 }
+mg1_torque_nm = { start = -50, stop = 50, step = 5 }
+"""
+
+
+def coarse_prius(tmp_path, extra=COARSE):
+    text = Path("configs/prius_ths.toml").read_text()
+    text = text[: text.index("[ddp]")] + text[text.index("[simulation]"):]
+    path = tmp_path / "prius_coarse.toml"
+    path.write_text(text + extra)
+    return path
+
+
+def short_cycle(tmp_path, speeds):
+    path = tmp_path / "short.csv"
+    pd.DataFrame({"time_s": np.arange(len(speeds), dtype=float), "speed_mps": speeds}).to_csv(path, index=False)
+    return path
+
+
+def test_ddp_command_outputs(tmp_path, capsys):
+    vehicle = coarse_prius(tmp_path)
+    cycle = short_cycle(tmp_path, [0, 1, 2.5, 4, 5, 5.5, 5, 3, 1, 0])
+    run = tmp_path / "run"
+    code = main(["ddp", "--vehicle", str(vehicle), "--cycle", str(cycle), "--run", str(run), "--soc-target", "0.6"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    table = pd.read_parquet(run / "ddp.parquet")
+    assert list(table.columns[:4]) == ["design", "mode2", "vehicle", "cycle"]
+    assert table["feasible"].iloc[0]
+    info = json.loads((run / "ddp.json").read_text())
+    assert info["audit"]["balanced"]
+    assert len(info["traces"]) == 5
+    trajectory = pd.read_parquet(run / "ddp_trajectory.parquet")
+    assert len(trajectory) == 9  # one row per 1 s step
+    assert (run / "ddp_fig52.png").stat().st_size > 10_000
+    assert "mpg" in out
+
+
+@pytest.mark.parametrize(
+    "extra, argv, fragment",
+    [
+        (COARSE, ["--cycle-len", "1"], "shorter than two DP steps"),
+        (COARSE.replace("stop = 2000", "stop = 500"), [], "empty grid"),
+        (COARSE.replace("step = 0.25", "step = 5"), [], "needs at least 2 grid points"),
+        (COARSE, ["--charge", "magic"], "allowed: interpolate, hard, penalty"),
+        (COARSE, ["--soc-target", "0.9"], "must lie inside the SOC grid"),
+    ],
+)
+def test_ddp_bad_input(tmp_path, capsys, extra, argv, fragment):
+    vehicle = coarse_prius(tmp_path, extra)
+    speeds = [0, 1] if "--cycle-len" in argv else [0, 1, 2, 1, 0]
+    argv = [a for a in argv if a not in ("--cycle-len", "1")]
+    cycle = short_cycle(tmp_path, speeds)
+    run = tmp_path / "run"
+    code = main(["ddp", "--vehicle", str(vehicle), "--cycle", str(cycle), "--run", str(run), *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and fragment in err and "Traceback" not in err, err
+    assert not (run / "ddp.parquet").exists()
+
+
+def test_ddp_infeasible_cycle_names_the_step(tmp_path, capsys):
+    # the HMMWV's input-split mode alone overspeeds MG2 above ~22 m/s: a 30 m/s cruise cannot be driven
+    cycle = short_cycle(tmp_path, [30.0] * 6)
+    text = Path("configs/hmmwv.toml").read_text()
+    text = text[: text.index("[ddp]")] + text[text.index("[simulation]"):] + COARSE.replace("stop = 0.7", "stop = 0.6")
+    vehicle = tmp_path / "h.toml"
+    vehicle.write_text(text)
+    run = tmp_path / "run"
+    code = main(["ddp", "--vehicle", str(vehicle), "--design", "C0 0C S0 RS", "--cycle", str(cycle), "--run", str(run), "--no-plots"])
+    err = capsys.readouterr().err
+    assert code == 2 and "step 0" in err
+    assert (run / "ddp.json").is_file()  # diagnostics kept
