@@ -267,8 +267,13 @@ def ddp_cli(
         lambda progress: ddp_run(vehicle, cycle, run, design, mode2, charge, False if no_engine_off else None, soc_target, end, not no_plots, progress),
     )
     if not s["feasible"]:
-        typer.echo(f"error: no feasible path through {s['cycle']}: the optimum breaks off at step {s['infeasible_step']} "
-                   f"(diagnostics kept in {run / 'ddp.json'})", err=True)
+        d = s["infeasibility"]
+        typer.echo(
+            f"error: {s['design']} cannot follow {s['cycle']}: no feasible transition at step {d['step']} "
+            f"(t = {d['time_s']:g} s, {d['speed_mps'][0]:.2f} -> {d['speed_mps'][1]:.2f} m/s); binding: {d['binding_constraint']} "
+            f"(diagnostics kept in {run / 'ddp.json'})",
+            err=True,
+        )
         raise typer.Exit(2)
     typer.echo(f"{s['vehicle']} | {s['design']} | {s['cycle']} | {s['grid']} | {s['charge_sustaining']}")
     typer.echo(f"fuel {s['fuel_g']:.1f} g, {s['fuel_economy_mpg']:.2f} mpg, SOC {s['soc_start']:.3f} -> {s['soc_end']:.3f}; "

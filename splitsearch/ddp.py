@@ -80,45 +80,74 @@ class StepTransitions:
     fuel_g: np.ndarray
     battery_power_w: np.ndarray  # MG electrical power + accessories (W, > 0 discharging)
     detail: dict = field(default_factory=dict)  # torques and speeds, for trajectories and audits
+    dest_mode: np.ndarray | None = None  # mode after the step (dual-mode designs); None: all 0
+
+
+@dataclass(frozen=True)
+class ModeNumbers:
+    """One mode's numbers: Eq. (3.4) with the engine free (M) and held at rest (M_locked), Eq. (4.8) (N)."""
+
+    M: np.ndarray
+    M_locked: np.ndarray
+    N: np.ndarray
 
 
 @dataclass(frozen=True)
 class DPProblem:
-    """A design, a vehicle and a cycle prepared for the DP (numbers only)."""
+    """A design (one or two modes), a vehicle and a cycle prepared for the DP (numbers only)."""
 
     powertrain: object
     speeds_mps: np.ndarray  # cycle speed at each step boundary (N + 1)
     dt_s: float
     grids: Grids
-    M: np.ndarray
-    M_locked: np.ndarray  # engine shaft held at rest (off state)
-    N: np.ndarray
+    modes: tuple
+    join_mg: int | None = None  # dual mode: the MG (0, 1) whose shaft the clutch joins
+    shift_tolerance_radps: float = 10.0
 
     @classmethod
-    def build(cls, powertrain, cycle, grids: Grids, dt_s: float = 1.0) -> "DPProblem":
+    def build(cls, powertrain, cycle, grids: Grids, dt_s: float = 1.0, shift_tolerance_radps: float | None = None) -> "DPProblem":
         if cycle.duration_s < 2 * dt_s:
             raise ConfigError(f"cycle {cycle.name}: {cycle.duration_s:g} s is shorter than two DP steps of {dt_s:g} s")
         n = int(np.floor(cycle.duration_s / dt_s + 1e-9))
         times = cycle.time_s[0] + dt_s * np.arange(n + 1)
-        D = D_at(powertrain.design, powertrain.gear_ratios)
         J = powertrain.inertias
-        D_locked = np.column_stack([D, np.array([1.0, 0.0, 0.0, 0.0])])
-        return cls(
-            powertrain,
-            cycle.speed_at(times),
-            dt_s,
-            grids,
-            dynamics_matrix_numeric(D, J),
-            dynamics_matrix_numeric(D_locked, J),
-            mg_speed_matrix_numeric(D),
-        )
+        modes = []
+        designs = [powertrain.design] + ([powertrain.mode2] if powertrain.mode2 is not None else [])
+        for design in designs:
+            D = D_at(design, powertrain.gear_ratios)
+            D_locked = np.column_stack([D, np.array([1.0, 0.0, 0.0, 0.0])])
+            modes.append(ModeNumbers(dynamics_matrix_numeric(D, J), dynamics_matrix_numeric(D_locked, J), mg_speed_matrix_numeric(D)))
+        join = None
+        if len(designs) == 2:
+            from .simulate import _joining_row
+
+            join = _joining_row(powertrain) - 2
+        tol = shift_tolerance_radps if shift_tolerance_radps is not None else powertrain.config.controller.shift_speed_tolerance_radps
+        return cls(powertrain, cycle.speed_at(times), dt_s, grids, tuple(modes), join, tol)
 
     @property
     def n_steps(self) -> int:
         return len(self.speeds_mps) - 1
 
+    @property
+    def n_modes(self) -> int:
+        return len(self.modes)
 
-def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: bool | None = None) -> StepTransitions:
+    # single-mode shorthands
+    @property
+    def M(self) -> np.ndarray:
+        return self.modes[0].M
+
+    @property
+    def M_locked(self) -> np.ndarray:
+        return self.modes[0].M_locked
+
+    @property
+    def N(self) -> np.ndarray:
+        return self.modes[0].N
+
+
+def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: bool | None = None, mode: int = 0) -> StepTransitions:
     """The SOC-independent part of step k for every engine-speed state and control (vectorised).
 
     Each transition is checked against Eq. (5.12): engine speed within its grid, |ω̇_e| within
@@ -126,7 +155,8 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
     their limits, and a friction-brake torque that only brakes.
     """
     pt, g = problem.powertrain, problem.grids
-    M, ML, N = problem.M, problem.M_locked, problem.N
+    numbers = problem.modes[mode]
+    M, ML, N = numbers.M, numbers.M_locked, numbers.N
     dt = problem.dt_s
     r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
     v0, v1 = problem.speeds_mps[k], problem.speeds_mps[k + 1]
@@ -243,6 +273,43 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
     )
 
 
+def with_shifts(problem: DPProblem, k: int, tr: StepTransitions, mode: int, src_offset: int = 0) -> StepTransitions:
+    """Tag ``tr`` (mode ``mode``) with its destination mode and, for a dual-mode design, add a copy
+    of every transition that ends with the joining MG's shaft at rest (within the shift tolerance):
+    there the clutches can swap synchronously and the next step runs in the other mode."""
+    n = tr.src.size
+    tr.src = tr.src + src_offset
+    tr.dest_mode = np.full(n, mode)
+    if problem.join_mg is None or n == 0:
+        return tr
+    pt = problem.powertrain
+    w_out1 = problem.speeds_mps[k + 1] * pt.vehicle.final_drive_ratio / pt.vehicle.wheel_radius_m
+    N = problem.modes[mode].N
+    joined = N[problem.join_mg, 0] * tr.dest_speed + N[problem.join_mg, 1] * w_out1
+    rows = np.flatnonzero(np.abs(joined) <= problem.shift_tolerance_radps)
+    if rows.size == 0:
+        return tr
+    shifted = _subset(tr, rows)
+    shifted.dest_mode = np.full(rows.size, 1 - mode)
+    return _concat([tr, shifted])
+
+
+def _concat(parts: list[StepTransitions]) -> StepTransitions:
+    parts = [p for p in parts if p.src.size] or parts[:1]
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+    return StepTransitions(
+        cat("src"), cat("throttle_idx"), cat("mg1_idx"), cat("kind"), cat("dest_speed"), cat("fuel_g"), cat("battery_power_w"),
+        {k: np.concatenate([p.detail[k] for p in parts]) for k in parts[0].detail},
+        np.concatenate([p.dest_mode if p.dest_mode is not None else np.zeros(p.src.size, dtype=int) for p in parts]),
+    )
+
+
+def all_transitions(problem: DPProblem, k: int) -> StepTransitions:
+    """Step k for every mode, source states numbered mode × n_states + state, with shifts."""
+    n_states = problem.grids.n_states
+    return _concat([with_shifts(problem, k, stage_transitions(problem, k, mode=m), m, m * n_states) for m in range(problem.n_modes)])
+
+
 def _with_brake(M, dw_out, t_e, t1, t_out, w_e0, w_out_mid, N, mg2):
     """MG2 torque for the imposed output acceleration; if it would regenerate beyond MG2's limit,
     MG2 stays at the limit and the friction brake supplies the rest (brake torque ≤ 0)."""
@@ -265,8 +332,9 @@ class Backward:
     """Cost-to-go J[k] over (engine-speed state, SOC) and the policy (kind, throttle, MG1 indices)."""
 
     cost_to_go: np.ndarray  # (N + 1, n_states, n_soc)
-    policy: np.ndarray  # (N, n_states, n_soc, 3) int16; -2 where infeasible
+    policy: np.ndarray  # (N, n_modes·n_states, n_soc, 4): kind, throttle, MG1, next mode; -2 where infeasible
     terminal: str
+    blocked_step: int | None = None  # first step no input can drive, else the latest step no state can finish from
 
 
 def terminal_cost(grids: Grids, mode: str, soc_final: float, weight: float) -> np.ndarray:
@@ -318,8 +386,9 @@ def interpolate_cost(problem: DPProblem, J_next: np.ndarray, tr: StepTransitions
     i0 = np.minimum(np.floor(a).astype(int), len(w) - 2)
     f = a - i0
     off = (tr.kind == 1) | (tr.kind == 3)
-    i0 = np.where(off, g.n_on, i0)
-    i1 = np.where(off, g.n_on, i0 + 1)
+    base = 0 if tr.dest_mode is None else tr.dest_mode * g.n_states
+    i1 = np.where(off, g.n_on, i0 + 1) + base
+    i0 = np.where(off, g.n_on, i0) + base
     f = np.where(off, 0.0, f)
     row = (1 - f)[:, None] * J_next[i0] + f[:, None] * J_next[i1]  # J_{k+1} at the next engine speed, (F, S)
     s = g.soc
@@ -350,23 +419,30 @@ def transition_costs(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray
 def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: float = 0.55, weight: float = 1e6, progress=None) -> Backward:
     """Eqs. (5.7)-(5.8) backwards from J_N; ties go to the first transition in a fixed order."""
     g = problem.grids
-    n, n_states, n_soc = problem.n_steps, g.n_states, len(g.soc)
+    n, n_soc = problem.n_steps, len(g.soc)
+    n_states = g.n_states * problem.n_modes  # (mode, engine-speed state) pairs
     J = np.empty((n + 1, n_states, n_soc))
-    J[n] = terminal_cost(g, terminal, soc_final, weight)
-    policy = np.full((n, n_states, n_soc, 3), -2, dtype=np.int16)
+    J[n] = np.tile(terminal_cost(g, terminal, soc_final, weight), (problem.n_modes, 1))
+    policy = np.full((n, n_states, n_soc, 4), -2, dtype=np.int16)
+    locally_dead = []
     for k in range(n - 1, -1, -1):
-        tr = stage_transitions(problem, k)
+        tr = all_transitions(problem, k)
         J[k] = BIG
+        if tr.src.size == 0:
+            locally_dead.append(k)
         if tr.src.size:
             best_cost, best_row = chunked_best(problem, tr, J[k + 1], n_states)
             J[k] = best_cost
             has = best_row >= 0
             rows = np.where(has, best_row, 0)
-            chosen = np.stack([tr.kind[rows], tr.throttle_idx[rows], tr.mg1_idx[rows]], axis=-1).astype(np.int16)
+            chosen = np.stack([tr.kind[rows], tr.throttle_idx[rows], tr.mg1_idx[rows], tr.dest_mode[rows]], axis=-1).astype(np.int16)
             policy[k] = np.where(has[..., None], chosen, -2)
         if progress and k % 50 == 0:
             progress((n - k) / n)
-    return Backward(J, policy, terminal)
+    dead = [k for k in range(n) if not (J[k] < FEASIBLE_BELOW).any()]
+    # the first step that no input can drive at all; else the latest step no state can finish from
+    blocked = min(locally_dead) if locally_dead else (max(dead) if dead else None)
+    return Backward(J, policy, terminal, blocked)
 
 
 CHUNK_ROWS = 4096  # transitions per block: keeps the (rows × SOC) temporaries in cache
@@ -403,6 +479,7 @@ def _subset(tr: StepTransitions, rows: np.ndarray) -> StepTransitions:
     return StepTransitions(
         tr.src[rows], tr.throttle_idx[rows], tr.mg1_idx[rows], tr.kind[rows], tr.dest_speed[rows],
         tr.fuel_g[rows], tr.battery_power_w[rows], {k: v[rows] for k, v in tr.detail.items()},
+        None if tr.dest_mode is None else tr.dest_mode[rows],
     )
 
 
@@ -453,11 +530,12 @@ def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0
     on = engine_on0 or not g.engine_off
     w_e = float(g.engine_speed_radps[0]) if on else 0.0
     soc = float(soc0)
+    mode = 0
     rows = []
     infeasible = None
     r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
     for k in range(problem.n_steps):
-        tr = stage_transitions(problem, k, source_speeds=[w_e] if on else [], from_off=not on)
+        tr = with_shifts(problem, k, stage_transitions(problem, k, source_speeds=[w_e] if on else [], from_off=not on, mode=mode), mode)
         if tr.src.size == 0:
             infeasible = k
             break
@@ -470,6 +548,7 @@ def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0
         v0, v1 = problem.speeds_mps[k], problem.speeds_mps[k + 1]
         rows.append({
             "step": k, "time_s": k * problem.dt_s, "speed_mps": v0, "speed_next_mps": v1,
+            "mode": mode + 1, "mode_next": int(tr.dest_mode[best]) + 1,
             "engine_on": bool(on), "kind": int(tr.kind[best]),
             "throttle": float(g.throttle[tr.throttle_idx[best]]) if tr.throttle_idx[best] >= 0 else 0.0,
             "engine_speed_radps": w_e, "engine_speed_next_radps": float(tr.dest_speed[best]),
@@ -480,6 +559,7 @@ def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0
             "soc": soc, "soc_next": float(soc_next[best]),
         })
         soc = float(soc_next[best])
+        mode = int(tr.dest_mode[best])
         kind = int(tr.kind[best])
         on = kind in (0, 2)
         w_e = float(tr.dest_speed[best]) if on else 0.0
@@ -499,8 +579,9 @@ def _costs_at(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, soc: 
     i0 = np.minimum(np.floor(a).astype(int), len(w) - 2)
     f = a - i0
     off = (tr.kind == 1) | (tr.kind == 3)
-    i1 = np.where(off, g.n_on, i0 + 1)
-    i0 = np.where(off, g.n_on, i0)
+    base = 0 if tr.dest_mode is None else tr.dest_mode * g.n_states
+    i1 = np.where(off, g.n_on, i0 + 1) + base
+    i0 = np.where(off, g.n_on, i0) + base
     f = np.where(off, 0.0, f)
     row = (1 - f)[:, None] * J_next[i0] + f[:, None] * J_next[i1]
     s = g.soc
@@ -521,16 +602,18 @@ def audit_trajectory(problem: DPProblem, frame) -> dict:
     J = pt.inertias
     dt = problem.dt_s
     r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
-    N = problem.N
+    modes = frame["mode"].to_numpy() - 1 if "mode" in frame else np.zeros(len(frame), dtype=int)
+    modes_next = frame["mode_next"].to_numpy() - 1 if "mode_next" in frame else modes
     t_road = pt.road_load_force_n(0.5 * (frame["speed_mps"] + frame["speed_next_mps"]).to_numpy()) * r_w / fd
     w_out0 = frame["speed_mps"].to_numpy() * fd / r_w
     w_out1 = frame["speed_next_mps"].to_numpy() * fd / r_w
     w_e0 = frame["engine_speed_radps"].to_numpy()
     w_e1 = frame["engine_speed_next_radps"].to_numpy()
 
-    def kinetic(w_e, w_out):
-        w1 = N[0, 0] * w_e + N[0, 1] * w_out
-        w2 = N[1, 0] * w_e + N[1, 1] * w_out
+    def kinetic(w_e, w_out, mode_of_row):
+        Ns = np.stack([problem.modes[m].N for m in mode_of_row])
+        w1 = Ns[:, 0, 0] * w_e + Ns[:, 0, 1] * w_out
+        w2 = Ns[:, 1, 0] * w_e + Ns[:, 1, 1] * w_out
         return 0.5 * (J[0] * w_e**2 + J[1] * w_out**2 + J[2] * w1**2 + J[3] * w2**2)
 
     work = (
@@ -539,7 +622,9 @@ def audit_trajectory(problem: DPProblem, frame) -> dict:
         + frame["mg2_torque_nm"] * frame["mg2_speed_mid_radps"]
         + (frame["brake_torque_nm"] - t_road) * frame["output_speed_mid_radps"]
     ).to_numpy() * dt
-    dke = kinetic(w_e1, w_out1) - kinetic(w_e0, w_out0)
+    dke = kinetic(w_e1, w_out1, modes) - kinetic(w_e0, w_out0, modes)
+    shifted = modes_next != modes
+    shift_j = float((kinetic(w_e1, w_out1, modes_next) - kinetic(w_e1, w_out1, modes))[shifted].sum()) if shifted.any() else 0.0
     # the engine-stop steps dissipate the engine's kinetic energy in its own (negative) torque
     residual = work - dke
     throughput = np.abs(work).sum() + 1.0
@@ -553,6 +638,8 @@ def audit_trajectory(problem: DPProblem, frame) -> dict:
         "engine_work_mj": float((frame["engine_torque_nm"] * frame["engine_speed_mid_radps"]).sum() * dt / 1e6),
         "fuel_energy_mj": fuel_j / 1e6,
         "soc_change": float(frame["soc_next"].iloc[-1] - frame["soc"].iloc[0]),
+        "mode_shifts": int(shifted.sum()),
+        "shift_kinetic_mismatch_j": shift_j,
     }
 
 
@@ -591,6 +678,10 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
     traces = [forward_pass(problem, backward, s) for s in socs]
     main = min(traces, key=lambda r: abs(r.soc_start - soc_target))
     seconds = time.perf_counter() - start
+    diagnosis = None
+    if not main.feasible:
+        step = backward.blocked_step if backward.blocked_step is not None else main.infeasible_step
+        diagnosis = diagnose_step(problem, step, soc_target)
     distance_m = float(np.trapezoid(problem.speeds_mps, dx=problem.dt_s))
     miles = distance_m / M_PER_MILE
     density = powertrain.engine.fuel_density_g_per_l
@@ -621,7 +712,8 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
         "engine_off": grids.engine_off,
         "charge_sustaining": charge,
         "feasible": main.feasible,
-        "infeasible_step": main.infeasible_step,
+        "infeasible_step": None if diagnosis is None else diagnosis["step"],
+        "infeasibility": diagnosis,
         "fuel_g": main.fuel_g,
         "fuel_economy_mpg": mpg(main.fuel_g) if main.feasible else float("nan"),
         "soc_start": main.soc_start,
@@ -632,3 +724,61 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
         "solve_s": round(seconds, 2),
     }
     return DDPBenchmark(summary, main, traces)
+
+
+CONSTRAINT_NAMES = ("engine_speed", "engine_accel", "mg1_speed", "mg2_speed", "mg1_torque", "mg2_torque", "battery_power")
+
+
+def diagnose_step(problem: DPProblem, k: int, soc: float) -> dict:
+    """Which constraint of Eq. (5.12) (or the battery) blocks step k: for every engine speed and
+    control of every mode (engine on), count the inputs that fail *only* that constraint."""
+    g, pt = problem.grids, problem.powertrain
+    dt = problem.dt_s
+    r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
+    v0, v1 = problem.speeds_mps[k], problem.speeds_mps[k + 1]
+    w_out0, w_out1 = v0 * fd / r_w, v1 * fd / r_w
+    dw_out = (w_out1 - w_out0) / dt
+    t_road = float(pt.road_load_force_n(0.5 * (v0 + v1))) * r_w / fd
+    only = dict.fromkeys(CONSTRAINT_NAMES, 0)
+    total = 0
+    all_fails = []
+    for numbers in problem.modes:
+        M, N = numbers.M, numbers.N
+        w0 = g.engine_speed_radps[:, None, None]
+        t_e = pt.engine.torque_from_throttle(g.throttle[None, :, None], w0)
+        t1 = g.mg1_torque_nm[None, None, :]
+        t2 = (dw_out - M[1, 0] * t_e + M[1, 1] * t_road - M[1, 2] * t1) / M[1, 3]
+        dw_e = M[0, 0] * t_e - M[0, 1] * t_road + M[0, 2] * t1 + M[0, 3] * t2
+        w1 = w0 + dt * dw_e
+        wm1_0, wm2_0 = N[0, 0] * w0 + N[0, 1] * w_out0, N[1, 0] * w0 + N[1, 1] * w_out0
+        wm1_1, wm2_1 = N[0, 0] * w1 + N[0, 1] * w_out1, N[1, 0] * w1 + N[1, 1] * w_out1
+        wm1, wm2 = 0.5 * (wm1_0 + wm1_1), 0.5 * (wm2_0 + wm2_1)
+        lo1, hi1 = pt.mg1.torque_limits(wm1)
+        lo2, hi2 = pt.mg2.torque_limits(wm2)
+        p = pt.mg1.electrical_power(wm1, t1) + pt.mg2.electrical_power(wm2, t2) + pt.vehicle.accessory_power_w
+        p_lo, p_hi = pt.battery.power_limits(soc)
+        fails = {
+            "engine_speed": (w1 < g.engine_speed_radps[0]) | (w1 > g.engine_speed_radps[-1]),
+            "engine_accel": np.abs(dw_e) > g.engine_accel_limit_radps2,
+            "mg1_speed": np.maximum(np.abs(wm1_0), np.abs(wm1_1)) > pt.mg_max_speed_radps(1),
+            "mg2_speed": np.maximum(np.abs(wm2_0), np.abs(wm2_1)) > pt.mg_max_speed_radps(2),
+            "mg1_torque": (t1 < lo1) | (t1 > hi1),
+            "mg2_torque": (t2 < lo2) | (t2 > hi2),
+            "battery_power": (p < p_lo) | (p > p_hi),
+        }
+        fails = {name: np.broadcast_to(v, t2.shape) for name, v in fails.items()}
+        all_fails.append(fails)
+        count = sum(v.astype(int) for v in fails.values())
+        for name, v in fails.items():
+            only[name] += int((v & (count == 1)).sum())
+        total += int(t2.size)
+    if any(only.values()):
+        binding = max(only, key=only.get)
+    else:  # every input breaks several limits: name the one broken most often
+        broken = {name: 0 for name in CONSTRAINT_NAMES}
+        for numbers_fails in all_fails:
+            for name, v in numbers_fails.items():
+                broken[name] += int(v.sum())
+        binding = max(broken, key=broken.get)
+    return {"step": k, "time_s": k * dt, "speed_mps": [float(v0), float(v1)], "binding_constraint": binding,
+            "inputs_failing_only_this": only, "inputs": total}

@@ -249,8 +249,6 @@ def ddp_run(
 
     config = load_vehicle_config(vehicle)
     powertrain = build_powertrain(config, design, mode2)
-    if powertrain.mode2 is not None:
-        raise ConfigError("--mode2: dual-mode DDP (the mode as a decision) is not implemented yet; benchmark each mode alone")
     section = config.ddp if engine_off is None else config.ddp.model_copy(update={"engine_off": engine_off})
     grids = Grids.from_config(section)
     trace = cycles.load(cycle)

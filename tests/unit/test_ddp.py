@@ -157,7 +157,7 @@ def test_vectorised_dp_equals_nested_loops(engine_off):
     # the twin takes another route to the dynamics (the block system 3.2), so agreement is to rounding
     np.testing.assert_allclose(fast.cost_to_go[feasible], slow_J[feasible], rtol=1e-12, atol=1e-12)
     for (k, s, j), choice in slow_policy.items():
-        assert tuple(int(x) for x in fast.policy[k, s, j]) == choice, (k, s, j)
+        assert tuple(int(x) for x in fast.policy[k, s, j, :3]) == choice, (k, s, j)
 
 
 def test_trajectory_energy_closes_exactly():
