@@ -252,6 +252,8 @@ def ddp_cli(
     no_engine_off: Annotated[bool, typer.Option("--no-engine-off", help="Drop the engine-off state (the thesis's grid exactly).")] = False,
     soc_target: Annotated[Optional[float], typer.Option("--soc-target", help="Target/initial SOC (default: the vehicle's initial SOC).")] = None,
     end: Annotated[Optional[float], typer.Option("--end", help="Stop the cycle at this time in s.")] = None,
+    from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Benchmark every survivor of this screening run folder.")] = None,
+    jobs: JobsOption = 1,
     run: RunOption = DEFAULT_RUN,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
 ):
@@ -260,8 +262,19 @@ def ddp_cli(
     Writes RUN/ddp.parquet and .csv (fuel_g, fuel_economy_mpg, SOC, SOC-corrected mpg, solve_s),
     RUN/ddp_trajectory.parquet, RUN/ddp.json (with the energy audit) and Fig. 5.2-style plots.
     """
-    from .pipeline import ddp_run
+    from .pipeline import ddp_run, ddp_screen_run
 
+    if from_screen is not None:
+        if design or mode2:
+            raise typer.BadParameter("give either --from-screen or --design/--mode2", param_hint="--from-screen")
+        table = ddp_screen_run(vehicle, cycle, from_screen, run, jobs, charge, False if no_engine_off else None, soc_target, end)
+        if not len(table):
+            typer.echo(f"no survivors in {from_screen / 'mode-shift.parquet'}: nothing to benchmark")
+        for _, r in table.iterrows():
+            verdict = f"{r['soc_corrected_mpg']:.2f} mpg SOC-corrected" if r["feasible"] else _infeasible_text(r["infeasibility"])
+            typer.echo(f"{r['design']:<12} {str(r['mode2'] or ''):<12} {verdict}")
+        typer.echo(f"wrote {run / 'ddp.parquet'} and .csv")
+        return
     s = _with_progress(
         "dynamic programming",
         lambda progress: ddp_run(vehicle, cycle, run, design, mode2, charge, False if no_engine_off else None, soc_target, end, not no_plots, progress),
@@ -281,6 +294,12 @@ def ddp_cli(
     a = s["audit"]
     typer.echo(f"energy audit: mechanical imbalance {a['mechanical_imbalance_relative']:.1e} (tolerance {a['tolerance_relative']:.0e})")
     typer.echo(f"wrote {run / 'ddp.parquet'}, ddp_trajectory.parquet, ddp.json ({s['solve_s']:.1f} s)")
+
+
+def _infeasible_text(diagnosis_json: str) -> str:
+    d = json.loads(diagnosis_json)
+    return (f"cannot follow the cycle: no feasible transition at step {d['step']} (t = {d['time_s']:g} s, "
+            f"{d['speed_mps'][0]:.2f} -> {d['speed_mps'][1]:.2f} m/s), binding {d['binding_constraint']}")
 
 
 def _with_progress(label: str, work):
@@ -317,6 +336,16 @@ def run_cli(
         typer.echo(f"{stage:<17} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)")
         previous = stage
     plot_funnel(read_summary(run).get("funnel", []), run / "funnel.png")
+    if cfg.ddp.enabled and "mode-shift" in stages:
+        from .pipeline import ddp_screen_run
+
+        job = cfg.ddp
+        table = ddp_screen_run(Path(job.vehicle), job.cycle, run, run, cfg.run.jobs, job.charge, job.engine_off, None, job.end_s, job.grid_steps or None)
+        if not len(table):
+            typer.echo("ddp               no screening survivors to benchmark")
+        for _, r in table.iterrows():
+            verdict = f"{r['soc_corrected_mpg']:.2f} mpg SOC-corrected ({r['solve_s']:.0f} s)" if r["feasible"] else _infeasible_text(r["infeasibility"])
+            typer.echo(f"ddp               {r['design']} / {r['mode2']}: {verdict}")
     typer.echo(f"results in {run}/ (summary.json, funnel.png, *.parquet, *.csv)")
 
 

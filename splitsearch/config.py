@@ -10,7 +10,7 @@ import difflib
 import re
 import tomllib
 from pathlib import Path
-from typing import Literal, TypeVar
+from typing import Literal, Optional, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
@@ -43,11 +43,26 @@ class SearchSection(Strict):
     criteria: str = Field("configs/screening.toml", description="screening criteria file")
 
 
+class DDPJob(Strict):
+    """The DDP benchmark of the screening survivors (section 5.1)."""
+
+    enabled: bool = True
+    vehicle: str = Field("configs/hmmwv.toml", description="vehicle file; its [ddp] section holds the grids")
+    cycle: str = "FTP75"
+    end_s: Optional[float] = Field(None, gt=1, description="stop the cycle early (short CI runs)")
+    charge: Literal["interpolate", "hard", "penalty"] = "interpolate"
+    engine_off: bool = True
+    grid_steps: dict[Literal["engine_speed_rpm", "soc", "throttle", "mg1_torque_nm"], float] = Field(
+        default_factory=dict, description="coarser grid steps than the vehicle file's (e.g. for CI)"
+    )
+
+
 class MainConfig(Strict):
     """The main job's config (``splitsearch run --config``)."""
 
     run: RunSection = RunSection()
     search: SearchSection = SearchSection()
+    ddp: DDPJob = DDPJob()
 
 
 _BOUNDS = (

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 
@@ -230,7 +231,7 @@ def simulate_run(
 
 
 def ddp_run(
-    vehicle: Path,
+    vehicle: Path | object,
     cycle: str,
     run_dir: Path,
     design: str | None = None,
@@ -244,13 +245,9 @@ def ddp_run(
 ) -> dict:
     """DDP fuel benchmark of one design (section 5.1); validates before writing ``ddp.*``."""
     from . import cycles
-    from .ddp import Grids, solve
-    from .vehicle import build_powertrain, load_vehicle_config
+    from .ddp import solve
 
-    config = load_vehicle_config(vehicle)
-    powertrain = build_powertrain(config, design, mode2)
-    section = config.ddp if engine_off is None else config.ddp.model_copy(update={"engine_off": engine_off})
-    grids = Grids.from_config(section)
+    powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off)
     trace = cycles.load(cycle)
     if end_s is not None:
         trace = trace.truncated(end_s)
@@ -270,3 +267,68 @@ def ddp_run(
 
         summary["plots"] = [str(p) for p in plot_ddp(bench, powertrain, run_dir)]
     return summary
+
+
+DDP_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "engine_off", "charge_sustaining", "feasible",
+               "fuel_g", "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "solve_s")
+
+
+def _ddp_setup(vehicle, design, mode2, engine_off, grid_overrides: dict | None = None):
+    from .ddp import Grids
+    from .vehicle import build_powertrain, load_vehicle_config
+
+    config = load_vehicle_config(vehicle) if not hasattr(vehicle, "ddp") else vehicle
+    powertrain = build_powertrain(config, design, mode2)
+    section = config.ddp if engine_off is None else config.ddp.model_copy(update={"engine_off": engine_off})
+    if grid_overrides:
+        section = section.model_copy(update={k: getattr(section, k).model_copy(update={"step": v}) for k, v in grid_overrides.items()})
+    return powertrain, config, section, Grids.from_config(section)
+
+
+def _ddp_one(item) -> dict:
+    """One survivor's DDP (module-level: sent to worker processes)."""
+    vehicle, cycle, design, mode2, charge, engine_off, soc_target, end_s, overrides = item
+    from . import cycles
+    from .ddp import solve
+
+    powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off, overrides)
+    trace = cycles.load(cycle)
+    if end_s is not None:
+        trace = trace.truncated(end_s)
+    target = soc_target if soc_target is not None else (section.soc_final or config.battery.soc_initial)
+    bench = solve(powertrain, trace, grids, charge, target, weight=section.soc_weight)
+    row = {k: bench.summary[k] for k in DDP_COLUMNS}
+    row["infeasibility"] = json.dumps(bench.summary["infeasibility"]) if bench.summary["infeasibility"] else ""
+    return {"row": row, "trajectory": bench.trajectory.frame}
+
+
+def ddp_screen_run(
+    vehicle: Path,
+    cycle: str,
+    screen_dir: Path,
+    run_dir: Path,
+    jobs: int = 1,
+    charge: str = "interpolate",
+    engine_off: bool | None = None,
+    soc_target: float | None = None,
+    end_s: float | None = None,
+    grid_overrides: dict | None = None,
+) -> pd.DataFrame:
+    """DDP of every survivor of a screening run (``mode-shift`` survivors with their second
+    modes), in parallel; writes ``run_dir/ddp.{parquet,csv}`` and one trajectory per design."""
+    runner = make_runner(jobs)
+    shift = report.read_table(screen_dir, "mode-shift", hint=f"run `splitsearch screen --stage all --run {screen_dir}` first")
+    survivors = shift[shift["passed"]]
+    _ddp_setup(vehicle, survivors["design"].iloc[0] if len(survivors) else "C0 0C S0 RS", None, engine_off, grid_overrides)  # validate first
+    run_dir = report.prepare_run_dir(run_dir)
+    items = [(str(vehicle), cycle, r["design"], r["mode2"] or None, charge, engine_off, soc_target, end_s, grid_overrides)
+             for _, r in survivors.iterrows()]
+    results = runner.map(_ddp_one, items)
+    table = pd.DataFrame([r["row"] for r in results], columns=[*DDP_COLUMNS, "infeasibility"])
+    for (_, survivor), result in zip(survivors.iterrows(), results):
+        if len(result["trajectory"]):
+            report.write_frame(result["trajectory"], run_dir, f"ddp_trajectory_{survivor['design_id']}")
+    report.write_table(table, run_dir, "ddp")
+    report.update_summary(run_dir, "ddp", {"in": int(len(survivors)), "feasible": int(table["feasible"].sum()) if len(table) else 0,
+                                           "cycle": cycle, "charge": charge})
+    return table
