@@ -85,3 +85,26 @@ def test_ddp_infeasible_cycle_names_the_step(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and "step 0" in err
     assert (run / "ddp.json").is_file()  # diagnostics kept
+
+
+def test_ddp_from_screen_benchmarks_every_survivor(tmp_path, capsys):
+    screen = tmp_path / "screen"
+    assert main(["enumerate", "--run", str(screen)]) == 0
+    assert main(["screen", "--stage", "rank", "--run", str(screen), "--jobs", "2"]) == 0
+    assert main(["screen", "--stage", "mechanical-point", "--from", "rank", "--run", str(screen)]) == 0
+    assert main(["screen", "--stage", "mode-shift", "--run", str(screen)]) == 0
+    capsys.readouterr()
+    text = Path("configs/hmmwv.toml").read_text()
+    vehicle = tmp_path / "h.toml"
+    vehicle.write_text(text[: text.index("[ddp]")] + text[text.index("[simulation]"):] + COARSE.replace("stop = 50, step = 5", "stop = 300, step = 30").replace("start = -50", "start = -300"))
+    cycle = short_cycle(tmp_path, [0, 1, 2.5, 4, 5, 5, 4, 2, 0])
+    run = tmp_path / "ddp"
+    code = main(["ddp", "--vehicle", str(vehicle), "--cycle", str(cycle), "--from-screen", str(screen), "--run", str(run),
+                 "--jobs", "2", "--charge", "penalty", "--soc-target", "0.6"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    table = pd.read_parquet(run / "ddp.parquet")
+    shift = pd.read_parquet(screen / "mode-shift.parquet")
+    assert sorted(table["design"]) == sorted(shift.loc[shift["passed"], "design"])
+    assert set(table["mode2"]) == set(shift.loc[shift["passed"], "mode2"])
+    assert "C0 0C S0 RS" in out
