@@ -377,12 +377,12 @@ def _battery_columns(batt, soc):
     return voc, r_dis, r_chg, p_lo, p_hi
 
 
-def interpolate_cost(problem: DPProblem, J_next: np.ndarray, tr: StepTransitions, soc_next: np.ndarray) -> np.ndarray:
-    """J_{k+1} at (next engine speed, next SOC), bilinear on the grids; the off state is its own row."""
+def speed_interpolated_rows(problem: DPProblem, J_next: np.ndarray, tr: StepTransitions) -> np.ndarray:
+    """J_{k+1} interpolated linearly at each transition's next engine speed (rows of SOC values);
+    an engine-off destination is its own row; rows are offset by the destination mode."""
     g = problem.grids
     w = g.engine_speed_radps
-    dw = w[1] - w[0]
-    a = np.clip((tr.dest_speed - w[0]) / dw, 0.0, len(w) - 1.0)
+    a = np.clip((tr.dest_speed - w[0]) / (w[1] - w[0]), 0.0, len(w) - 1.0)
     i0 = np.minimum(np.floor(a).astype(int), len(w) - 2)
     f = a - i0
     off = (tr.kind == 1) | (tr.kind == 3)
@@ -390,7 +390,13 @@ def interpolate_cost(problem: DPProblem, J_next: np.ndarray, tr: StepTransitions
     i1 = np.where(off, g.n_on, i0 + 1) + base
     i0 = np.where(off, g.n_on, i0) + base
     f = np.where(off, 0.0, f)
-    row = (1 - f)[:, None] * J_next[i0] + f[:, None] * J_next[i1]  # J_{k+1} at the next engine speed, (F, S)
+    return (1 - f)[:, None] * J_next[i0] + f[:, None] * J_next[i1]
+
+
+def interpolate_cost(problem: DPProblem, J_next: np.ndarray, tr: StepTransitions, soc_next: np.ndarray) -> np.ndarray:
+    """J_{k+1} at (next engine speed, next SOC), bilinear on the grids; the off state is its own row."""
+    g = problem.grids
+    row = speed_interpolated_rows(problem, J_next, tr)
     s = g.soc
     ds = s[1] - s[0]
     shift = (s[None, :] - soc_next) / ds  # grid steps the SOC moves down
@@ -574,16 +580,7 @@ def _costs_at(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, soc: 
     soc_arr = np.array([soc])
     soc_next, ok = soc_step(problem, tr, soc_arr)
     g = problem.grids
-    w = g.engine_speed_radps
-    a = np.clip((tr.dest_speed - w[0]) / (w[1] - w[0]), 0.0, len(w) - 1.0)
-    i0 = np.minimum(np.floor(a).astype(int), len(w) - 2)
-    f = a - i0
-    off = (tr.kind == 1) | (tr.kind == 3)
-    base = 0 if tr.dest_mode is None else tr.dest_mode * g.n_states
-    i1 = np.where(off, g.n_on, i0 + 1) + base
-    i0 = np.where(off, g.n_on, i0) + base
-    f = np.where(off, 0.0, f)
-    row = (1 - f)[:, None] * J_next[i0] + f[:, None] * J_next[i1]
+    row = speed_interpolated_rows(problem, J_next, tr)
     s = g.soc
     b = np.clip((soc_next[:, 0] - s[0]) / (s[1] - s[0]), 0.0, len(s) - 1.0)
     j0 = np.minimum(np.floor(b).astype(int), len(s) - 2)

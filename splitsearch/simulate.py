@@ -457,8 +457,6 @@ def simulate(
         energy["accessory_j"] += p_acc * dt
         soc = soc - i_batt * dt / batt.capacity_c  # Eq. (2.12)
         w_e, w_out = w_e_new, w_out_new
-        if w_out_new == 0.0 and w_out + dt * acc[1] < 0.0:
-            pass
         # ---- synchronous mode shift (dual-mode designs): only when the joining shaft is at rest
         if join_row is not None and wanted_mode != mode:
             w_join_old, w_join_new = w_mg[join_row - 2], w_mg_new[join_row - 2]
