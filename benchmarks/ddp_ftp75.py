@@ -16,8 +16,8 @@ from splitsearch.screen.criteria import Grid
 from splitsearch.vehicle import build_powertrain, load_vehicle_config
 
 
-def run(config, design, cycle, section, soc):
-    pt = build_powertrain(config, design)
+def run(config, design, cycle, section, soc, mode2=None):
+    pt = build_powertrain(config, design, mode2)
     grids = Grids.from_config(section)
     problem = DPProblem.build(pt, cycle, grids)
     t0 = time.perf_counter()
@@ -31,6 +31,7 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--vehicle", default="configs/hmmwv.toml")
     parser.add_argument("--design", default="C0 0C S0 RS")
+    parser.add_argument("--mode2", default=None, help="second mode of a dual-mode design")
     parser.add_argument("--cycle", default="FTP75")
     parser.add_argument("--end", type=float, default=None)
     parser.add_argument("--no-engine-off", action="store_true")
@@ -42,10 +43,10 @@ def main() -> None:
         cycle = cycle.truncated(args.end)
     section = config.ddp.model_copy(update={"engine_off": not args.no_engine_off})
     soc = config.battery.soc_initial
-    steps, back, fwd, result = run(config, args.design, cycle, section, soc)
+    steps, back, fwd, result = run(config, args.design, cycle, section, soc, args.mode2)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(
-        f"{config.vehicle.name} | {args.design} | {cycle.name} | engine off {section.engine_off}: {steps} steps, "
+        f"{config.vehicle.name} | {args.design}{' / ' + args.mode2 if args.mode2 else ''} | {cycle.name} | engine off {section.engine_off}: {steps} steps, "
         f"backward {back:.1f} s ({1000 * back / steps:.1f} ms/step), forward {fwd:.1f} s, peak RSS {peak_mb:.0f} MB, "
         f"feasible {result.feasible}, fuel {result.fuel_g:.1f} g"
     )
@@ -53,7 +54,7 @@ def main() -> None:
         for name in ("engine_speed_rpm", "soc", "throttle", "mg1_torque_nm"):
             grid = getattr(section, name)
             coarser = section.model_copy(update={name: Grid(start=grid.start, stop=grid.stop, step=grid.step * 2)})
-            s2, b2, _, _ = run(config, args.design, cycle, coarser, soc)
+            s2, b2, _, _ = run(config, args.design, cycle, coarser, soc, args.mode2)
             print(f"  {name} step x2 (about half the points): backward {b2:.1f} s ({b2 / back:.2f} of full)")
 
 

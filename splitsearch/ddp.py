@@ -324,6 +324,7 @@ def _with_brake(M, dw_out, t_e, t1, t_out, w_e0, w_out_mid, N, mg2):
 
 # ----------------------------------------------------------------------------------- the DP
 BIG = 1e9  # cost of an infeasible state (g); finite so that interpolation stays finite
+HARD_WALL_G = 1e5  # g per unit SOC outside the hard terminal band (0.003 SOC costs 300 g)
 FEASIBLE_BELOW = 1e6  # any interpolation weight on an infeasible neighbour above 1e-3 counts as infeasible
 
 
@@ -338,14 +339,17 @@ class Backward:
 
 
 def terminal_cost(grids: Grids, mode: str, soc_final: float, weight: float) -> np.ndarray:
-    """J_N over (state, SOC): Eq. (5.11)'s α (SOC_N − SOC_f)² (``penalty``), a hard band of one SOC
-    grid step around SOC_f (``hard``), or nothing (``free``, for the thesis's interpolation)."""
+    """J_N over (state, SOC): Eq. (5.11)'s α (SOC_N − SOC_f)² (``penalty``), a band of one SOC grid
+    step around SOC_f with a steep wall outside (``hard``), or nothing (``free``)."""
     soc = grids.soc
     if mode == "penalty":
         row = weight * (soc - soc_final) ** 2
     elif mode == "hard":
+        # zero within one grid step of SOC_f, then a steep but finite wall (HARD_WALL_G per unit
+        # SOC): an infinite wall cannot spread backwards through linear interpolation when the
+        # SOC moves less than a grid step per second, and would make every state infeasible
         step = soc[1] - soc[0]
-        row = np.where(np.abs(soc - soc_final) <= step * (1 + 1e-9), 0.0, BIG)
+        row = HARD_WALL_G * np.maximum(np.abs(soc - soc_final) - step * (1 + 1e-9), 0.0)
     elif mode == "free":
         row = np.zeros_like(soc)
     else:
@@ -391,6 +395,17 @@ def speed_interpolated_rows(problem: DPProblem, J_next: np.ndarray, tr: StepTran
     i0 = np.where(off, g.n_on, i0) + base
     f = np.where(off, 0.0, f)
     return (1 - f)[:, None] * J_next[i0] + f[:, None] * J_next[i1]
+
+
+def speed_interpolated_rows_at(problem: DPProblem, J_next: np.ndarray, tr: StepTransitions, soc_next: np.ndarray) -> np.ndarray:
+    """J_{k+1} at each transition's (next engine speed, its own next SOC)."""
+    row = speed_interpolated_rows(problem, J_next, tr)
+    s = problem.grids.soc
+    b = np.clip((soc_next - s[0]) / (s[1] - s[0]), 0.0, len(s) - 1.0)
+    j0 = np.minimum(np.floor(b).astype(int), len(s) - 2)
+    h = b - j0
+    idx = np.arange(len(row))
+    return (1 - h) * row[idx, j0] + h * row[idx, j0 + 1]
 
 
 def interpolate_cost(problem: DPProblem, J_next: np.ndarray, tr: StepTransitions, soc_next: np.ndarray) -> np.ndarray:
@@ -579,14 +594,7 @@ def _costs_at(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, soc: 
     """fuel + J_{k+1} for each transition from one actual SOC (general interpolation)."""
     soc_arr = np.array([soc])
     soc_next, ok = soc_step(problem, tr, soc_arr)
-    g = problem.grids
-    row = speed_interpolated_rows(problem, J_next, tr)
-    s = g.soc
-    b = np.clip((soc_next[:, 0] - s[0]) / (s[1] - s[0]), 0.0, len(s) - 1.0)
-    j0 = np.minimum(np.floor(b).astype(int), len(s) - 2)
-    h = b - j0
-    idx = np.arange(len(row))
-    value = (1 - h) * row[idx, j0] + h * row[idx, j0 + 1]
+    value = speed_interpolated_rows_at(problem, J_next, tr, soc_next[:, 0])
     cost = np.where(ok[:, 0], tr.fuel_g + value, BIG)
     return cost, soc_next[:, 0], ok[:, 0]
 
@@ -779,3 +787,61 @@ def diagnose_step(problem: DPProblem, k: int, soc: float) -> dict:
         binding = max(broken, key=broken.get)
     return {"step": k, "time_s": k * dt, "speed_mps": [float(v0), float(v1)], "binding_constraint": binding,
             "inputs_failing_only_this": only, "inputs": total}
+
+
+# ----------------------------------------------------------------------------------- rule-based in the DP model
+def rule_based_trajectory(problem: DPProblem, soc0: float, reachable: Backward | None = None) -> DPResult:
+    """The rule-based controller of Table 2.1 driven through the DP's own model and grids.
+
+    Each step, the controller (:class:`splitsearch.simulate.RuleBasedController`) decides engine
+    on/off and its power from the step's wheel-power demand; among the DP's feasible transitions
+    from the actual state, the one closest to that decision is taken (engine on: next engine
+    speed nearest the optimal-line speed for the power, then engine power nearest the command;
+    engine off: the least MG1 torque). Used as the optimality sanity check of the DP: on the same
+    model, grid and cycle the DP must not need more fuel. With ``reachable`` (a backward pass),
+    only transitions from which the cycle can still be finished are taken — its feasibility is
+    used, not its costs — so the rules do not steer into a dead end of the grid.
+    """
+    import pandas as pd
+
+    from .simulate import ControllerInput, RuleBasedController
+
+    g, pt = problem.grids, problem.powertrain
+    controller = RuleBasedController(pt)
+    ool = pt.engine.optimal_line()
+    mass = pt.mass_kg
+    on = False if g.engine_off else True
+    w_e = 0.0 if not on else float(g.engine_speed_radps[0])
+    soc, mode = float(soc0), 0
+    rows, fuel, infeasible = [], 0.0, None
+    for k in range(problem.n_steps):
+        v0, v1 = problem.speeds_mps[k], problem.speeds_mps[k + 1]
+        v_mid = 0.5 * (v0 + v1)
+        p_d = (mass * (v1 - v0) / problem.dt_s + float(pt.road_load_force_n(v_mid))) * v_mid
+        decision = controller.decide(ControllerInput(k * problem.dt_s, v0, p_d, soc, w_e, on, mode))
+        tr = with_shifts(problem, k, stage_transitions(problem, k, source_speeds=[w_e] if on else [], from_off=not on, mode=mode), mode)
+        soc_next, ok = soc_step(problem, tr, np.array([soc]))
+        ok = ok[:, 0] & (tr.dest_mode == mode)
+        if reachable is not None:
+            ok &= speed_interpolated_rows_at(problem, reachable.cost_to_go[k + 1], tr, soc_next[:, 0]) < FEASIBLE_BELOW
+        if not ok.any():
+            infeasible = k
+            break
+        dest_on = (tr.kind == 0) | (tr.kind == 2)
+        if decision.engine_on and (ok & dest_on).any():
+            target = float(np.clip(ool.speed_for_power(max(decision.engine_power_w, 1.0)), g.engine_speed_radps[0], g.engine_speed_radps[-1]))
+            power = tr.detail["t_e"] * tr.detail["w_e_mid"]
+            score = ((tr.dest_speed - target) / (g.engine_speed_radps[1] - g.engine_speed_radps[0])) ** 2 + ((power - decision.engine_power_w) / 1e3) ** 2
+            score = np.where(ok & dest_on, score, np.inf)
+        elif not decision.engine_on and (ok & ~dest_on).any():
+            score = np.where(ok & ~dest_on, np.abs(tr.detail["t1"]), np.inf)
+        else:
+            score = np.where(ok, tr.fuel_g, np.inf)  # the decision cannot be followed: least fuel
+        best = int(np.argmin(score))
+        fuel += float(tr.fuel_g[best])
+        rows.append({"step": k, "engine_on_decision": decision.engine_on, "kind": int(tr.kind[best]), "fuel_g": float(tr.fuel_g[best]),
+                     "soc": soc, "soc_next": float(soc_next[best, 0])})
+        soc = float(soc_next[best, 0])
+        on = int(tr.kind[best]) in (0, 2)
+        w_e = float(tr.dest_speed[best]) if on else 0.0
+    return DPResult(pd.DataFrame(rows), fuel, float(soc0), soc, infeasible is None, infeasible, {})

@@ -175,3 +175,29 @@ def test_engine_off_can_only_lower_the_fuel():
     b = forward_pass(with_off, backward_pass(with_off, "penalty", 0.6, 1e4), 0.6, engine_on0=True)
     assert a.feasible and b.feasible
     assert b.fuel_g <= a.fuel_g + 1e-9
+
+
+def test_dp_never_needs_more_fuel_than_the_rule_based_controller():
+    """Optimality sanity (Prius, first 200 s of UDDS): the rule-based controller of Table 2.1 run
+    through the DP's own model and grid, against the DP held to the same final SOC."""
+    from splitsearch import cycles
+    from splitsearch.ddp import rule_based_trajectory
+
+    config = load_vehicle_config("configs/prius_ths.toml")
+    pt = build_powertrain(config)
+    section = config.ddp.model_copy(update={
+        "engine_speed_rpm": Grid(start=1000, stop=4000, step=100),
+        "soc": Grid(start=0.4, stop=0.7, step=0.006),
+        "throttle": Grid(start=0.0, stop=1.0, step=0.05),
+        "mg1_torque_nm": Grid(start=-55, stop=55, step=5),
+    })
+    problem = DPProblem.build(pt, cycles.load("UDDS").truncated(200), Grids.from_config(section))
+    rule = rule_based_trajectory(problem, 0.6, backward_pass(problem, "free", 0.6, 0.0))
+    assert rule.feasible and rule.fuel_g > 0
+    dp = forward_pass(problem, backward_pass(problem, "hard", rule.soc_end, 0.0), 0.6)
+    assert dp.feasible
+    # a SOC difference inside the terminal band is worth at most this much fuel (35 % path efficiency)
+    batt = pt.battery
+    allowance = abs(dp.soc_end - rule.soc_end) * batt.capacity_c * float(batt.voc(0.55)) / (0.35 * pt.engine.fuel_lhv_j_per_g)
+    assert dp.fuel_g <= rule.fuel_g + allowance
+    assert dp.fuel_g < 0.95 * rule.fuel_g  # and by a clear margin: the rules are not optimal
