@@ -108,11 +108,11 @@ def bilinear(x_axis, y_axis, table, x, y, extrapolate_y_low: bool = False):
     """
     x = np.asarray(x, dtype=float)
     y = np.asarray(y, dtype=float)
-    xc = np.clip(x, x_axis[0], x_axis[-1])
-    ix = np.clip(np.searchsorted(x_axis, xc, side="right") - 1, 0, len(x_axis) - 2)
+    xc = np.minimum(np.maximum(x, x_axis[0]), x_axis[-1])
+    ix = np.minimum(np.maximum(np.searchsorted(x_axis, xc, side="right") - 1, 0), len(x_axis) - 2)
     fx = (xc - x_axis[ix]) / (x_axis[ix + 1] - x_axis[ix])
-    yc = np.clip(y, y_axis[0] if not extrapolate_y_low else -np.inf, y_axis[-1])
-    iy = np.clip(np.searchsorted(y_axis, yc, side="right") - 1, 0, len(y_axis) - 2)
+    yc = np.minimum(y, y_axis[-1]) if extrapolate_y_low else np.minimum(np.maximum(y, y_axis[0]), y_axis[-1])
+    iy = np.minimum(np.maximum(np.searchsorted(y_axis, yc, side="right") - 1, 0), len(y_axis) - 2)
     fy = (yc - y_axis[iy]) / (y_axis[iy + 1] - y_axis[iy])
     v00 = table[ix, iy]
     v01 = table[ix, iy + 1]

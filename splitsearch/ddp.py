@@ -178,10 +178,16 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
     mg1_order = np.argsort(np.abs(g.mg1_torque_nm), kind="stable")
     t1_all = g.mg1_torque_nm[mg1_order]
 
-    parts = []
+    pending = []
 
     def finish(src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on):
-        """Common checks and power terms for a batch of candidate transitions (1-D arrays)."""
+        """Queue a batch of candidate transitions (1-D arrays); all are checked together below."""
+        n = np.size(src)
+        pending.append((src, thr, mg1i, np.full(n, kind), w_e0, w_e1, t_e, t1, t2, t_brake, np.full(n, bool(fuel_on))))
+
+    def check_all():
+        """Common checks and power terms of every queued candidate, in one pass."""
+        src, thr, mg1i, kinds, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on = (np.concatenate(c) for c in zip(*pending))
         w_e_mid = 0.5 * (w_e0 + w_e1)
         w1_0 = N[0, 0] * w_e0 + N[0, 1] * w_out0
         w1_1 = N[0, 0] * w_e1 + N[0, 1] * w_out1
@@ -198,15 +204,17 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
             & ((t2 >= lo2 - 1e-9) | braking) & (t2 <= hi2 + 1e-9)
             & (t_brake <= 1e-9)
         )
-        fuel = np.where(fuel_on, engine.fuel_rate(w_e_mid, t_e), 0.0) * dt
-        p_batt = mg1.electrical_power(w1_mid, t1) + mg2.electrical_power(w2_mid, t2) + p_acc
         keep = np.flatnonzero(ok)
-        parts.append({
-            "src": src[keep], "thr": thr[keep], "mg1": mg1i[keep], "kind": np.full(keep.size, kind),
-            "dest": w_e1[keep], "fuel": fuel[keep], "p": p_batt[keep],
-            "t_e": t_e[keep], "t1": t1[keep], "t2": t2[keep], "t_brake": t_brake[keep],
-            "w_e_mid": w_e_mid[keep], "w1_mid": w1_mid[keep], "w2_mid": w2_mid[keep],
-        })
+        w_e_mid, w1_mid, w2_mid = w_e_mid[keep], w1_mid[keep], w2_mid[keep]
+        t_e, t1, t2 = t_e[keep], t1[keep], t2[keep]
+        fuel = np.where(fuel_on[keep], engine.fuel_rate(w_e_mid, t_e), 0.0) * dt
+        p_batt = mg1.electrical_power(w1_mid, t1) + mg2.electrical_power(w2_mid, t2) + p_acc
+        return {
+            "src": src[keep], "thr": thr[keep], "mg1": mg1i[keep], "kind": kinds[keep],
+            "dest": w_e1[keep], "fuel": fuel, "p": p_batt,
+            "t_e": t_e, "t1": t1, "t2": t2, "t_brake": t_brake[keep],
+            "w_e_mid": w_e_mid, "w1_mid": w1_mid, "w2_mid": w2_mid,
+        }
 
     def solve_mg2(M_, t_e, t1, t_out):
         """MG2 torque for the imposed output acceleration; friction brake when MG2 cannot regenerate enough."""
@@ -265,7 +273,7 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
         sel = np.flatnonzero(ok)
         finish(src[sel], np.full(sel.size, -1), mg1_i[sel], 3, w0[sel], np.zeros(sel.size), t_e[sel], t1[sel], t2[sel], np.zeros(sel.size), False)
 
-    cat = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    cat = check_all()
     return StepTransitions(
         src=cat["src"], throttle_idx=cat["thr"], mg1_idx=cat["mg1"], kind=cat["kind"], dest_speed=cat["dest"],
         fuel_g=cat["fuel"], battery_power_w=cat["p"],
