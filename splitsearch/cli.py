@@ -282,7 +282,7 @@ def ddp_cli(
     if not s["feasible"]:
         d = s["infeasibility"]
         typer.echo(
-            f"error: {s['design']} cannot follow {s['cycle']}: no feasible transition at step {d['step']} "
+            f"error: {s['design']} cannot follow {s['cycle']}: {d['cause']} at step {d['step']} "
             f"(t = {d['time_s']:g} s, {d['speed_mps'][0]:.2f} -> {d['speed_mps'][1]:.2f} m/s); binding: {d['binding_constraint']} "
             f"(diagnostics kept in {run / 'ddp.json'})",
             err=True,
@@ -298,7 +298,7 @@ def ddp_cli(
 
 def _infeasible_text(diagnosis_json: str) -> str:
     d = json.loads(diagnosis_json)
-    return (f"cannot follow the cycle: no feasible transition at step {d['step']} (t = {d['time_s']:g} s, "
+    return (f"cannot follow the cycle: {d['cause']} at step {d['step']} (t = {d['time_s']:g} s, "
             f"{d['speed_mps'][0]:.2f} -> {d['speed_mps'][1]:.2f} m/s), binding {d['binding_constraint']}")
 
 

@@ -344,6 +344,7 @@ class Backward:
     policy: np.ndarray  # (N, n_modes·n_states, n_soc, 4): kind, throttle, MG1, next mode; -2 where infeasible
     terminal: str
     blocked_step: int | None = None  # first step no input can drive, else the latest step no state can finish from
+    blocked_cause: str | None = None
 
 
 def terminal_cost(grids: Grids, mode: str, soc_final: float, weight: float) -> np.ndarray:
@@ -471,7 +472,8 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
     dead = [k for k in range(n) if not (J[k] < FEASIBLE_BELOW).any()]
     # the first step that no input can drive at all; else the latest step no state can finish from
     blocked = min(locally_dead) if locally_dead else (max(dead) if dead else None)
-    return Backward(J, policy, terminal, blocked)
+    cause = None if blocked is None else ("no feasible input" if locally_dead else "no reachable continuation")
+    return Backward(J, policy, terminal, blocked, cause)
 
 
 CHUNK_ROWS = 4096  # transitions per block: keeps the (rows × SOC) temporaries in cache
@@ -695,6 +697,11 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
     if not main.feasible:
         step = backward.blocked_step if backward.blocked_step is not None else main.infeasible_step
         diagnosis = diagnose_step(problem, step, soc_target)
+        diagnosis["cause"] = backward.blocked_cause or "no feasible input"
+        if diagnosis["cause"] == "no reachable continuation":
+            # inputs exist at this step, but none lands on a state the rest of the cycle can be
+            # driven from: the grids do not reach each other here
+            diagnosis["binding_constraint"] = "grid reachability"
     distance_m = float(np.trapezoid(problem.speeds_mps, dx=problem.dt_s))
     miles = distance_m / M_PER_MILE
     density = powertrain.engine.fuel_density_g_per_l
