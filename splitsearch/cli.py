@@ -118,7 +118,8 @@ def screen_cli(
     from .pipeline import screen_run
     from .plots import plot_funnel
 
-    table, info = screen_run(run, stage.value, jobs, config, from_step.value if from_step else None)
+    with _status(f"screening: {stage.value}"):
+        table, info = screen_run(run, stage.value, jobs, config, from_step.value if from_step else None)
     from .report import read_summary
 
     rows = read_summary(run).get("funnel", [])
@@ -300,6 +301,17 @@ def _infeasible_text(diagnosis_json: str) -> str:
     d = json.loads(diagnosis_json)
     return (f"cannot follow the cycle: {d['cause']} at step {d['step']} (t = {d['time_s']:g} s, "
             f"{d['speed_mps'][0]:.2f} -> {d['speed_mps'][1]:.2f} m/s), binding {d['binding_constraint']}")
+
+
+def _status(label: str):
+    """A spinner on a terminal (quiet when stderr is not a terminal, e.g. in CI)."""
+    import contextlib
+
+    if not sys.stderr.isatty():
+        return contextlib.nullcontext()
+    from rich.console import Console
+
+    return Console(stderr=True).status(label)
 
 
 def _with_progress(label: str, work):
