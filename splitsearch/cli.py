@@ -254,6 +254,7 @@ def ddp_cli(
     soc_target: Annotated[Optional[float], typer.Option("--soc-target", help="Target/initial SOC (default: the vehicle's initial SOC).")] = None,
     end: Annotated[Optional[float], typer.Option("--end", help="Stop the cycle at this time in s.")] = None,
     from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Benchmark every survivor of this screening run folder.")] = None,
+    mode_rule: Annotated[Optional[str], typer.Option("--mode-rule", help="Dual mode: optimal (a DP decision, synchronous shifts) or thesis (from speed and power).")] = None,
     jobs: JobsOption = 1,
     run: RunOption = DEFAULT_RUN,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
@@ -278,7 +279,7 @@ def ddp_cli(
         return
     s = _with_progress(
         "dynamic programming",
-        lambda progress: ddp_run(vehicle, cycle, run, design, mode2, charge, False if no_engine_off else None, soc_target, end, not no_plots, progress),
+        lambda progress: ddp_run(vehicle, cycle, run, design, mode2, charge, False if no_engine_off else None, soc_target, end, not no_plots, progress, mode_rule),
     )
     if not s["feasible"]:
         d = s["infeasibility"]
@@ -289,12 +290,17 @@ def ddp_cli(
             err=True,
         )
         raise typer.Exit(2)
-    typer.echo(f"{s['vehicle']} | {s['design']} | {s['cycle']} | {s['grid']} | {s['charge_sustaining']}")
+    modes = f" / {s['mode2']} ({a_shifts(s)} shifts)" if s["mode2"] else ""
+    typer.echo(f"{s['vehicle']} | {s['design']}{modes} | {s['cycle']} | {s['grid']} | {s['charge_sustaining']}")
     typer.echo(f"fuel {s['fuel_g']:.1f} g, {s['fuel_economy_mpg']:.2f} mpg, SOC {s['soc_start']:.3f} -> {s['soc_end']:.3f}; "
                f"SOC-corrected {s['soc_corrected_mpg']:.2f} mpg")
     a = s["audit"]
     typer.echo(f"energy audit: mechanical imbalance {a['mechanical_imbalance_relative']:.1e} (tolerance {a['tolerance_relative']:.0e})")
     typer.echo(f"wrote {run / 'ddp.parquet'}, ddp_trajectory.parquet, ddp.json ({s['solve_s']:.1f} s)")
+
+
+def a_shifts(summary: dict) -> int:
+    return int(summary.get("audit", {}).get("mode_shifts", 0))
 
 
 def _infeasible_text(diagnosis_json: str) -> str:

@@ -103,6 +103,7 @@ class DPProblem:
     modes: tuple
     join_mg: int | None = None  # dual mode: the MG (0, 1) whose shaft the clutch joins
     shift_tolerance_radps: float = 10.0
+    rule_modes: np.ndarray | None = None  # thesis rule: the prescribed mode (0/1) at each step boundary
 
     @classmethod
     def build(cls, powertrain, cycle, grids: Grids, dt_s: float = 1.0, shift_tolerance_radps: float | None = None) -> "DPProblem":
@@ -123,7 +124,12 @@ class DPProblem:
 
             join = _joining_row(powertrain) - 2
         tol = shift_tolerance_radps if shift_tolerance_radps is not None else powertrain.config.controller.shift_speed_tolerance_radps
-        return cls(powertrain, cycle.speed_at(times), dt_s, grids, tuple(modes), join, tol)
+        speeds = cycle.speed_at(times)
+        rule = None
+        section = powertrain.config.ddp
+        if join is not None and section.mode_rule == "thesis":
+            rule = thesis_mode_rule(powertrain, speeds, dt_s, section.mode_rule_speed_mps, section.mode_rule_power_kw * 1e3)
+        return cls(powertrain, speeds, dt_s, grids, tuple(modes), join, tol, rule)
 
     @property
     def n_steps(self) -> int:
@@ -145,6 +151,17 @@ class DPProblem:
     @property
     def N(self) -> np.ndarray:
         return self.modes[0].N
+
+
+def thesis_mode_rule(powertrain, speeds_mps, dt_s, speed_mps, power_w) -> np.ndarray:
+    """Section 5.1.2: the mode from vehicle speed and power demand — mode 2 (index 1) at or above
+    ``speed_mps`` unless the wheel power demand of the coming step exceeds ``power_w``. Under this
+    rule the models are switched as the thesis does (section 2.3.2), without a synchronism check."""
+    v = np.asarray(speeds_mps, dtype=float)
+    v_next = np.r_[v[1:], v[-1]]
+    v_mid = 0.5 * (v + v_next)
+    demand = (powertrain.mass_kg * (v_next - v) / dt_s + powertrain.road_load_force_n(v_mid)) * v_mid
+    return ((v >= speed_mps) & (demand <= power_w)).astype(int)
 
 
 def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: bool | None = None, mode: int = 0) -> StepTransitions:
@@ -288,6 +305,9 @@ def with_shifts(problem: DPProblem, k: int, tr: StepTransitions, mode: int, src_
     n = tr.src.size
     tr.src = tr.src + src_offset
     tr.dest_mode = np.full(n, mode)
+    if problem.rule_modes is not None:  # the thesis's rule prescribes the next mode
+        tr.dest_mode = np.full(n, int(problem.rule_modes[k + 1]))
+        return tr
     if problem.join_mg is None or n == 0:
         return tr
     pt = problem.powertrain
@@ -315,7 +335,8 @@ def _concat(parts: list[StepTransitions]) -> StepTransitions:
 def all_transitions(problem: DPProblem, k: int) -> StepTransitions:
     """Step k for every mode, source states numbered mode × n_states + state, with shifts."""
     n_states = problem.grids.n_states
-    return _concat([with_shifts(problem, k, stage_transitions(problem, k, mode=m), m, m * n_states) for m in range(problem.n_modes)])
+    modes = [int(problem.rule_modes[k])] if problem.rule_modes is not None else range(problem.n_modes)
+    return _concat([with_shifts(problem, k, stage_transitions(problem, k, mode=m), m, m * n_states) for m in modes])
 
 
 def _with_brake(M, dw_out, t_e, t1, t_out, w_e0, w_out_mid, N, mg2):
@@ -561,7 +582,7 @@ def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0
     on = engine_on0 or not g.engine_off
     w_e = float(g.engine_speed_radps[0]) if on else 0.0
     soc = float(soc0)
-    mode = 0
+    mode = int(problem.rule_modes[0]) if problem.rule_modes is not None else 0
     rows = []
     infeasible = None
     r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
@@ -653,9 +674,46 @@ def audit_trajectory(problem: DPProblem, frame) -> dict:
         "engine_work_mj": float((frame["engine_torque_nm"] * frame["engine_speed_mid_radps"]).sum() * dt / 1e6),
         "fuel_energy_mj": fuel_j / 1e6,
         "soc_change": float(frame["soc_next"].iloc[-1] - frame["soc"].iloc[0]),
+        "soc_coulomb_check": _coulomb_check(pt, frame, dt),
+        "cycle_following": "exact (the cycle's speeds are imposed at every step)",
         "mode_shifts": int(shifted.sum()),
         "shift_kinetic_mismatch_j": shift_j,
+        "constraint_margins": _margins(problem, frame),
     }
+
+
+def _coulomb_check(pt, frame, dt) -> float:
+    """Largest difference between each step's SOC change and −I·Δt/Q recomputed from its power (Eq. 2.12)."""
+    batt = pt.battery
+    current = batt.current(frame["soc"].to_numpy(), frame["battery_power_w"].to_numpy())
+    expected = frame["soc"].to_numpy() - current * dt / batt.capacity_c
+    return float(np.abs(expected - frame["soc_next"].to_numpy()).max())
+
+
+def _margins(problem: DPProblem, frame) -> dict:
+    """Smallest normalised margin to each limit of Eq. (5.12) along the trajectory (≥ 0: respected)."""
+    pt, g = problem.powertrain, problem.grids
+    w1, w2 = frame["mg1_speed_mid_radps"].to_numpy(), frame["mg2_speed_mid_radps"].to_numpy()
+    t1, t2 = frame["mg1_torque_nm"].to_numpy(), frame["mg2_torque_nm"].to_numpy()
+    lo1, hi1 = pt.mg1.torque_limits(w1)
+    lo2, hi2 = pt.mg2.torque_limits(w2)
+    braking = frame["brake_torque_nm"].to_numpy() < 0
+    p = frame["battery_power_w"].to_numpy()
+    p_lo, p_hi = pt.battery.power_limits(frame["soc"].to_numpy())
+    on = frame["kind"].isin([0, 2]).to_numpy()
+    w_next = frame["engine_speed_next_radps"].to_numpy()
+    span = g.engine_speed_radps[-1] - g.engine_speed_radps[0]
+    out = {
+        "mg1_speed": float(((pt.mg_max_speed_radps(1) - np.abs(w1)) / pt.mg_max_speed_radps(1)).min()),
+        "mg2_speed": float(((pt.mg_max_speed_radps(2) - np.abs(w2)) / pt.mg_max_speed_radps(2)).min()),
+        "mg1_torque": float((np.minimum(hi1 - t1, t1 - lo1) / np.maximum(hi1 - lo1, 1e-9)).min()),
+        "mg2_torque": float((np.where(braking, hi2 - t2, np.minimum(hi2 - t2, t2 - lo2)) / np.maximum(hi2 - lo2, 1e-9)).min()),
+        "battery_power": float((np.minimum(p_hi - p, p - p_lo) / np.maximum(p_hi - p_lo, 1e-9)).min()),
+        "soc": float(np.minimum(frame["soc_next"] - g.soc[0], g.soc[-1] - frame["soc_next"]).min() / (g.soc[-1] - g.soc[0])),
+    }
+    if on.any():
+        out["engine_speed"] = float((np.minimum(w_next[on] - g.engine_speed_radps[0], g.engine_speed_radps[-1] - w_next[on]) / span).min())
+    return out
 
 
 # ----------------------------------------------------------------------------------- the benchmark

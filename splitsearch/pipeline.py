@@ -242,12 +242,15 @@ def ddp_run(
     end_s: float | None = None,
     plots: bool = True,
     progress=None,
+    mode_rule: str | None = None,
 ) -> dict:
     """DDP fuel benchmark of one design (section 5.1); validates before writing ``ddp.*``."""
     from . import cycles
     from .ddp import solve
 
-    powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off)
+    if mode_rule not in (None, "optimal", "thesis"):
+        raise ConfigError(f"--mode-rule {mode_rule!r}: allowed: optimal, thesis")
+    powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off, None, mode_rule)
     trace = cycles.load(cycle)
     if end_s is not None:
         trace = trace.truncated(end_s)
@@ -273,11 +276,13 @@ DDP_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "engine_off", "cha
                "fuel_g", "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "solve_s")
 
 
-def _ddp_setup(vehicle, design, mode2, engine_off, grid_overrides: dict | None = None):
+def _ddp_setup(vehicle, design, mode2, engine_off, grid_overrides: dict | None = None, mode_rule: str | None = None):
     from .ddp import Grids
     from .vehicle import build_powertrain, load_vehicle_config
 
     config = load_vehicle_config(vehicle) if not hasattr(vehicle, "ddp") else vehicle
+    if mode_rule is not None:
+        config = config.model_copy(update={"ddp": config.ddp.model_copy(update={"mode_rule": mode_rule})})
     powertrain = build_powertrain(config, design, mode2)
     section = config.ddp if engine_off is None else config.ddp.model_copy(update={"engine_off": engine_off})
     if grid_overrides:

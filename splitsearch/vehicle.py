@@ -129,6 +129,11 @@ class DPGridSection(Strict):
     engine_accel_limit_rpm_per_s: float = Field(3000.0, gt=0, description="|dω_e/dt| bound of Eq. (5.12)")
     soc_final: Optional[float] = Field(None, ge=0, le=1, description="SOC_f of Eq. (5.11); default: the initial SOC")
     soc_weight: float = Field(1e6, ge=0, description="α of Eq. (5.11), g per unit SOC²")
+    mode_rule: Literal["optimal", "thesis"] = Field(
+        "optimal", description="dual mode: the mode as a DP decision (synchronous shifts), or the thesis's rule from speed and power"
+    )
+    mode_rule_speed_mps: float = Field(10.0, ge=0, description="thesis rule: mode 2 at or above this speed ...")
+    mode_rule_power_kw: float = Field(60.0, ge=0, description="... unless the wheel power demand exceeds this")
 
 
 class VehicleConfig(Strict):

@@ -201,3 +201,57 @@ def test_dp_never_needs_more_fuel_than_the_rule_based_controller():
     allowance = abs(dp.soc_end - rule.soc_end) * batt.capacity_c * float(batt.voc(0.55)) / (0.35 * pt.engine.fuel_lhv_j_per_g)
     assert dp.fuel_g <= rule.fuel_g + allowance
     assert dp.fuel_g < 0.95 * rule.fuel_g  # and by a clear margin: the rules are not optimal
+
+
+def test_trajectory_audit_reports_margins_and_the_coulomb_count():
+    problem, _ = tiny(True)
+    result = forward_pass(problem, backward_pass(problem, "penalty", 0.6, 1e4), 0.6)
+    audit = result.audit
+    assert audit["soc_coulomb_check"] < 1e-15
+    margins = audit["constraint_margins"]
+    assert set(margins) >= {"mg1_speed", "mg2_speed", "mg1_torque", "mg2_torque", "battery_power", "soc"}
+    assert all(value >= -1e-9 for value in margins.values()), margins
+
+
+@pytest.mark.parametrize("rule", ["optimal", "thesis"])
+def test_dual_mode_shifts_follow_their_rule(rule):
+    """GM two-mode on a gentle 0-12 m/s cycle: with the optimal rule every shift happens with the
+    joining MG shaft at rest; with the thesis's rule the mode is the prescribed one at every step."""
+    from splitsearch.ddp import thesis_mode_rule
+
+    config = load_vehicle_config("configs/hmmwv.toml")
+    config = config.model_copy(update={"ddp": config.ddp.model_copy(update={
+        "mode_rule": rule,
+        "engine_speed_rpm": Grid(start=1000, stop=3000, step=100),
+        "soc": Grid(start=0.45, stop=0.65, step=0.01),
+        "throttle": Grid(start=0.0, stop=1.0, step=0.1),
+        "mg1_torque_nm": Grid(start=-300, stop=300, step=15),
+    })})
+    pt = build_powertrain(config, "C0 0C S0 RS", "C0 0C SR RS")
+    speeds = np.r_[np.linspace(0, 12, 25), np.full(10, 12.0)]  # no hard braking: forced mode 2 can regenerate little
+    cycle = Cycle("gentle", np.arange(len(speeds), dtype=float), speeds)
+    problem = DPProblem.build(pt, cycle, Grids.from_config(config.ddp))
+    backward = backward_pass(problem, "penalty", 0.55, 1e5)
+    if rule == "thesis":
+        expected = thesis_mode_rule(pt, problem.speeds_mps, 1.0, config.ddp.mode_rule_speed_mps, config.ddp.mode_rule_power_kw * 1e3)
+        assert expected[0] == 0 and expected[-1] == 1  # the cycle crosses the rule's speed
+        n = problem.grids.n_states
+        for k in range(problem.n_steps):
+            feasible = backward.cost_to_go[k] < FEASIBLE_BELOW
+            other = 1 - expected[k]
+            assert not feasible[other * n:(other + 1) * n].any()  # only the prescribed mode has a cost
+            chosen = backward.policy[k][feasible]
+            assert (chosen[:, 3] == expected[k + 1]).all()  # and every decision leads to the next prescribed mode
+        assert (backward.cost_to_go[0][: n] < FEASIBLE_BELOW).any()
+        return
+    result = forward_pass(problem, backward, 0.55)
+    assert result.feasible, result.infeasible_step
+    frame = result.frame
+    assert result.audit["balanced"]
+    shifts = frame[frame["mode"] != frame["mode_next"]]
+    N = {m: problem.modes[m].N for m in (0, 1)}
+    r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
+    for _, row in shifts.iterrows():
+        n = N[int(row["mode"]) - 1]
+        w_join = n[problem.join_mg, 0] * row["engine_speed_next_radps"] + n[problem.join_mg, 1] * row["speed_next_mps"] * fd / r_w
+        assert abs(w_join) <= problem.shift_tolerance_radps + 1e-9
