@@ -210,7 +210,7 @@ def show_cli(
 def simulate_cli(
     vehicle: Annotated[Path, typer.Option("--vehicle", help="Vehicle config (TOML), e.g. configs/prius_ths.toml.")],
     cycle: Annotated[str, typer.Option("--cycle", help="Shipped cycle name (FTP75, UDDS, HWFET, US06, ...) or a CSV time_s,speed_mps.")],
-    design: Annotated[Optional[str], typer.Option("--design", help="Design code; default: the vehicle file's [design] code.")] = None,
+    design: Annotated[Optional[str], typer.Option("--design", help="Design code; default: the vehicle file's \\[design] code.")] = None,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design.")] = None,
     controller: Annotated[str, typer.Option("--controller", help="Supervisory controller: rule-based (Table 2.1).")] = "rule-based",
     step: Annotated[Optional[float], typer.Option("--step", help="Integration step in s (default: the vehicle file's).")] = None,
@@ -245,10 +245,10 @@ def simulate_cli(
 
 @app.command("ddp")
 def ddp_cli(
-    vehicle: Annotated[Path, typer.Option("--vehicle", help="Vehicle config (TOML); its [ddp] section holds the grids.")],
+    vehicle: Annotated[Path, typer.Option("--vehicle", help="Vehicle config (TOML); its \\[ddp] section holds the grids.")],
     cycle: Annotated[str, typer.Option("--cycle", help="Shipped cycle name or a CSV time_s,speed_mps.")],
     design: Annotated[Optional[str], typer.Option("--design", help="Design code; default: the vehicle file's.")] = None,
-    mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second mode (dual-mode DDP: not implemented yet).")] = None,
+    mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design (the mode becomes a decision).")] = None,
     charge: Annotated[str, typer.Option("--charge", help="Charge sustaining: interpolate (thesis Figs. 5.3-5.4), hard (SOC_N = SOC_0), penalty (Eq. 5.11).")] = "interpolate",
     no_engine_off: Annotated[bool, typer.Option("--no-engine-off", help="Drop the engine-off state (the thesis's grid exactly).")] = False,
     soc_target: Annotated[Optional[float], typer.Option("--soc-target", help="Target/initial SOC (default: the vehicle's initial SOC).")] = None,
