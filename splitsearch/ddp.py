@@ -574,15 +574,22 @@ class DPResult:
 
 
 def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0: bool = False) -> DPResult:
-    """Follow the optimum from (engine off or at the lowest grid speed, SOC0), re-optimising each
-    step against the interpolated cost-to-go from the actual (off-grid) state."""
+    """Follow the optimum from (engine off, or running at its best grid speed, SOC0), re-optimising
+    each step against the interpolated cost-to-go from the actual (off-grid) state."""
     import pandas as pd
 
     g, pt = problem.grids, problem.powertrain
     on = engine_on0 or not g.engine_off
-    w_e = float(g.engine_speed_radps[0]) if on else 0.0
     soc = float(soc0)
     mode = int(problem.rule_modes[0]) if problem.rule_modes is not None else 0
+    w_e = 0.0
+    if on:
+        # a running engine starts at the grid speed with the least cost-to-go (the initial engine
+        # speed is free; with the engine-off state the vehicle starts with the engine off)
+        J0 = backward.cost_to_go[0][mode * g.n_states: mode * g.n_states + g.n_on]
+        j = int(np.clip(np.searchsorted(g.soc, soc), 1, len(g.soc) - 1))
+        h = (soc - g.soc[j - 1]) / (g.soc[j] - g.soc[j - 1])
+        w_e = float(g.engine_speed_radps[int(np.argmin((1 - h) * J0[:, j - 1] + h * J0[:, j]))])
     rows = []
     infeasible = None
     r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
