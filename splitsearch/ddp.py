@@ -762,8 +762,11 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
     if not main.feasible:
         step = backward.blocked_step if backward.blocked_step is not None else main.infeasible_step
         diagnosis = diagnose_step(problem, step, soc_target)
-        diagnosis["cause"] = backward.blocked_cause or "no feasible input"
-        if diagnosis["cause"] == "no reachable continuation":
+        diagnosis["cause"] = backward.blocked_cause or "no path from this state"
+        if backward.blocked_step is None:
+            # other states can finish the cycle, the trace's own state (its SOC) cannot
+            diagnosis["binding_constraint"] = f"the state reached (SOC {main.soc_end:.3f}) has no feasible continuation"
+        elif diagnosis["cause"] == "no reachable continuation":
             # inputs exist at this step, but none lands on a state the rest of the cycle can be
             # driven from: the grids do not reach each other here
             diagnosis["binding_constraint"] = "grid reachability"
