@@ -233,11 +233,6 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
             "w_e_mid": w_e_mid, "w1_mid": w1_mid, "w2_mid": w2_mid,
         }
 
-    def solve_mg2(M_, t_e, t1, t_out):
-        """MG2 torque for the imposed output acceleration; friction brake when MG2 cannot regenerate enough."""
-        t2 = (dw_out - M_[1, 0] * t_e - M_[1, 1] * t_out - M_[1, 2] * t1) / M_[1, 3]
-        return t2
-
     # ---- on -> on: throttle x MG1 torque from every on state. A cheap first pass on the full
     # (state, throttle, MG1) grid without braking keeps the candidates whose next engine speed can
     # be in range; braking only raises MG2's torque, so it is re-solved on those alone.

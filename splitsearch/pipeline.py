@@ -179,6 +179,22 @@ def describe_design(code: str, ratios: list[float]) -> dict:
     return out
 
 
+def _load_cycle(cycle: str, end_s: float | None):
+    """A shipped or user cycle, cut at ``end_s`` when given."""
+    from . import cycles
+
+    trace = cycles.load(cycle)
+    return trace if end_s is None else trace.truncated(end_s)
+
+
+def _soc_target(soc_target, section, config, grids) -> float:
+    """The DP's target/initial SOC: the argument, else [ddp] soc_final, else the battery's initial SOC."""
+    target = soc_target if soc_target is not None else (section.soc_final or config.battery.soc_initial)
+    if not grids.soc[0] < target < grids.soc[-1]:
+        raise ConfigError(f"--soc-target {target}: must lie inside the SOC grid ({grids.soc[0]:g}, {grids.soc[-1]:g})")
+    return target
+
+
 def simulate_run(
     vehicle: Path,
     cycle: str,
@@ -194,22 +210,15 @@ def simulate_run(
     """Forward-looking simulation (chapter 2): validates every input before anything is written,
     then writes ``simulate.parquet`` (time series), ``simulate.json`` (summary, energy audit,
     powertrain) and the ``simulate_*.png`` plots into ``run_dir``."""
-    from . import cycles
     from .simulate import RuleBasedController, simulate
     from .vehicle import build_powertrain, load_vehicle_config
 
     if controller != "rule-based":
-        from .errors import ConfigError
-
         raise ConfigError(f"--controller {controller!r}: allowed: rule-based")
     config = load_vehicle_config(vehicle)
     powertrain = build_powertrain(config, design, mode2)
-    trace = cycles.load(cycle)
-    if end_s is not None:
-        trace = trace.truncated(end_s)
+    trace = _load_cycle(cycle, end_s)
     if step_s is not None and not 0 < step_s <= 1:
-        from .errors import ConfigError
-
         raise ConfigError(f"--step {step_s}: must be in (0, 1] s")
     run_dir = report.prepare_run_dir(run_dir)
     start = time.perf_counter()
@@ -230,6 +239,10 @@ def simulate_run(
     return info
 
 
+DDP_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "engine_off", "charge_sustaining", "feasible",
+               "fuel_g", "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "solve_s")
+
+
 def ddp_run(
     vehicle: Path | object,
     cycle: str,
@@ -245,23 +258,17 @@ def ddp_run(
     mode_rule: str | None = None,
 ) -> dict:
     """DDP fuel benchmark of one design (section 5.1); validates before writing ``ddp.*``."""
-    from . import cycles
     from .ddp import solve
 
     if mode_rule not in (None, "optimal", "thesis"):
         raise ConfigError(f"--mode-rule {mode_rule!r}: allowed: optimal, thesis")
     powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off, None, mode_rule)
-    trace = cycles.load(cycle)
-    if end_s is not None:
-        trace = trace.truncated(end_s)
-    target = soc_target if soc_target is not None else (section.soc_final or config.battery.soc_initial)
-    if not grids.soc[0] < target < grids.soc[-1]:
-        raise ConfigError(f"--soc-target {target}: must lie inside the SOC grid ({grids.soc[0]:g}, {grids.soc[-1]:g})")
+    trace = _load_cycle(cycle, end_s)
+    target = _soc_target(soc_target, section, config, grids)
     run_dir = report.prepare_run_dir(run_dir)
     bench = solve(powertrain, trace, grids, charge, target, weight=section.soc_weight, progress=progress)
     summary = bench.summary
-    row = {k: summary[k] for k in ("design", "mode2", "vehicle", "cycle", "grid", "engine_off", "charge_sustaining", "feasible",
-                                   "fuel_g", "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "solve_s")}
+    row = {k: summary[k] for k in DDP_COLUMNS}
     report.write_table(pd.DataFrame([row]), run_dir, "ddp")
     report.write_frame(bench.trajectory.frame, run_dir, "ddp_trajectory")
     report.write_json(summary, run_dir, "ddp")
@@ -270,10 +277,6 @@ def ddp_run(
 
         summary["plots"] = [str(p) for p in plot_ddp(bench, powertrain, run_dir)]
     return summary
-
-
-DDP_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "engine_off", "charge_sustaining", "feasible",
-               "fuel_g", "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "solve_s")
 
 
 def _ddp_setup(vehicle, design, mode2, engine_off, grid_overrides: dict | None = None, mode_rule: str | None = None):
@@ -293,14 +296,11 @@ def _ddp_setup(vehicle, design, mode2, engine_off, grid_overrides: dict | None =
 def _ddp_one(item) -> dict:
     """One survivor's DDP (module-level: sent to worker processes)."""
     vehicle, cycle, design, mode2, charge, engine_off, soc_target, end_s, overrides = item
-    from . import cycles
     from .ddp import solve
 
     powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off, overrides)
-    trace = cycles.load(cycle)
-    if end_s is not None:
-        trace = trace.truncated(end_s)
-    target = soc_target if soc_target is not None else (section.soc_final or config.battery.soc_initial)
+    trace = _load_cycle(cycle, end_s)
+    target = _soc_target(soc_target, section, config, grids)
     bench = solve(powertrain, trace, grids, charge, target, weight=section.soc_weight)
     row = {k: bench.summary[k] for k in DDP_COLUMNS}
     row["infeasibility"] = json.dumps(bench.summary["infeasibility"]) if bench.summary["infeasibility"] else ""
