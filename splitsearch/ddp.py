@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ConfigError
+from .ddp_kernel import battery_columns, best_transitions, cost_to_go_rows, soc_steps
 from .model import D_at, dynamics_matrix_numeric, mg_speed_matrix_numeric
 
 RADPS_PER_RPM = np.pi / 30.0
@@ -104,6 +105,16 @@ class DPProblem:
     join_mg: int | None = None  # dual mode: the MG (0, 1) whose shaft the clutch joins
     shift_tolerance_radps: float = 10.0
     rule_modes: np.ndarray | None = None  # thesis rule: the prescribed mode (0/1) at each step boundary
+    battery_cols: np.ndarray | None = None  # (5, n_soc) battery numbers at the SOC grid (ddp_kernel.battery_columns)
+
+    def __post_init__(self):
+        if self.battery_cols is None:
+            object.__setattr__(self, "battery_cols", battery_columns(self.powertrain.battery, self.grids.soc))
+
+    @property
+    def dt_per_capacity(self) -> float:
+        """Δt / Q_max: SOC change per ampere over a step (Eq. 2.12)."""
+        return self.dt_s / self.powertrain.battery.capacity_c
 
     @classmethod
     def build(cls, powertrain, cycle, grids: Grids, dt_s: float = 1.0, shift_tolerance_radps: float | None = None) -> "DPProblem":
@@ -385,81 +396,44 @@ def terminal_cost(grids: Grids, mode: str, soc_final: float, weight: float) -> n
 def soc_step(problem: DPProblem, tr: StepTransitions, soc: np.ndarray):
     """Next SOC (F × S) by Eqs. (2.12)-(2.13) — the physical root I = (V_oc − sqrt(V_oc² − 4PR)) / 2R —
     and the battery-feasibility mask (power limits at the current SOC, next SOC on the grid)."""
-    batt = problem.powertrain.battery
-    voc, r_dis, r_chg, p_lo, p_hi = _battery_columns(batt, soc)
-    P = tr.battery_power_w[:, None]
-    R = np.where(P >= 0, r_dis[None, :], r_chg[None, :])
-    disc = np.maximum(voc[None, :] ** 2 - 4.0 * P * R, 0.0)
-    current = (voc[None, :] - np.sqrt(disc)) / (2.0 * R)
-    nxt = soc[None, :] - current * problem.dt_s / batt.capacity_c
-    ok = (P >= p_lo[None, :] - 1e-9) & (P <= p_hi[None, :] + 1e-9)
+    soc = np.atleast_1d(np.asarray(soc, dtype=float))
     g = problem.grids.soc
-    ok &= (nxt >= g[0] - 1e-12) & (nxt <= g[-1] + 1e-12)
-    return nxt, ok
+    cols = problem.battery_cols if soc is problem.grids.soc else battery_columns(problem.powertrain.battery, soc)
+    return soc_steps(np.ascontiguousarray(tr.battery_power_w, dtype=float), soc, cols, problem.dt_per_capacity, g[0], g[-1])
 
 
-def _battery_columns(batt, soc):
-    voc = batt.voc(soc)
-    r_dis = np.interp(soc, batt.soc, batt.r_dis_ohm)
-    r_chg = np.interp(soc, batt.soc, batt.r_chg_ohm)
-    p_lo, p_hi = batt.power_limits(soc)
-    return voc, r_dis, r_chg, p_lo, p_hi
-
-
-def speed_interpolated_rows(problem: DPProblem, J_next: np.ndarray, tr: StepTransitions) -> np.ndarray:
-    """J_{k+1} interpolated linearly at each transition's next engine speed (rows of SOC values);
-    an engine-off destination is its own row; rows are offset by the destination mode."""
+def speed_weights(problem: DPProblem, tr: StepTransitions):
+    """Rows of J_{k+1} on either side of each transition's next engine speed and the linear weight
+    on the upper one; an engine-off destination is its own row; rows are offset by the destination mode."""
     g = problem.grids
     w = g.engine_speed_radps
     a = np.clip((tr.dest_speed - w[0]) / (w[1] - w[0]), 0.0, len(w) - 1.0)
-    i0 = np.minimum(np.floor(a).astype(int), len(w) - 2)
+    i0 = np.minimum(np.floor(a).astype(np.int64), len(w) - 2)
     f = a - i0
     off = (tr.kind == 1) | (tr.kind == 3)
-    base = 0 if tr.dest_mode is None else tr.dest_mode * g.n_states
+    base = 0 if tr.dest_mode is None else tr.dest_mode.astype(np.int64) * g.n_states
     i1 = np.where(off, g.n_on, i0 + 1) + base
     i0 = np.where(off, g.n_on, i0) + base
     f = np.where(off, 0.0, f)
-    return (1 - f)[:, None] * J_next[i0] + f[:, None] * J_next[i1]
+    return np.ascontiguousarray(i0, dtype=np.int64), np.ascontiguousarray(i1, dtype=np.int64), np.ascontiguousarray(f, dtype=float)
 
 
-def speed_interpolated_rows_at(problem: DPProblem, J_next: np.ndarray, tr: StepTransitions, soc_next: np.ndarray) -> np.ndarray:
-    """J_{k+1} at each transition's (next engine speed, its own next SOC)."""
-    row = speed_interpolated_rows(problem, J_next, tr)
-    s = problem.grids.soc
-    b = np.clip((soc_next - s[0]) / (s[1] - s[0]), 0.0, len(s) - 1.0)
-    j0 = np.minimum(np.floor(b).astype(int), len(s) - 2)
-    h = b - j0
-    idx = np.arange(len(row))
-    return (1 - h) * row[idx, j0] + h * row[idx, j0 + 1]
-
-
-def interpolate_cost(problem: DPProblem, J_next: np.ndarray, tr: StepTransitions, soc_next: np.ndarray) -> np.ndarray:
-    """J_{k+1} at (next engine speed, next SOC), bilinear on the grids; the off state is its own row."""
+def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, n_states: int, soc=None, src=None):
+    """Eq. (5.8) for one step: per (source state, current SOC) the least fuel + J_{k+1}, the first
+    transition that attains it (−1: none feasible) and its next SOC (compiled kernel)."""
     g = problem.grids
-    row = speed_interpolated_rows(problem, J_next, tr)
-    s = g.soc
-    ds = s[1] - s[0]
-    shift = (s[None, :] - soc_next) / ds  # grid steps the SOC moves down
-    if np.all(np.abs(shift) <= 1.0):
-        # the SOC moves less than one grid step: neighbours are shifted slices (no gather)
-        padded = np.pad(row, ((0, 0), (1, 1)), constant_values=BIG)
-        below, here, above = padded[:, :-2], padded[:, 1:-1], padded[:, 2:]
-        down = np.clip(shift, 0.0, 1.0)
-        up = np.clip(-shift, 0.0, 1.0)
-        return here * (1 - down - up) + below * down + above * up
-    b = np.clip((soc_next - s[0]) / ds, 0.0, len(s) - 1.0)
-    j0 = np.minimum(np.floor(b).astype(int), len(s) - 2)
-    h = b - j0
-    return (1 - h) * np.take_along_axis(row, j0, axis=1) + h * np.take_along_axis(row, j0 + 1, axis=1)
-
-
-def transition_costs(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray) -> np.ndarray:
-    """fuel + J_{k+1} for every transition (rows) and current SOC (columns); BIG where infeasible."""
-    soc = problem.grids.soc
-    soc_next, ok = soc_step(problem, tr, soc)
-    soc_next = np.where(ok, soc_next, soc[None, :])  # masked entries: any in-grid value will do
-    cost = tr.fuel_g[:, None] + interpolate_cost(problem, J_next, tr, soc_next)
-    return np.where(ok & (cost < FEASIBLE_BELOW), cost, BIG)
+    if soc is None:
+        soc, cols = g.soc, problem.battery_cols
+    else:
+        soc = np.atleast_1d(np.asarray(soc, dtype=float))
+        cols = battery_columns(problem.powertrain.battery, soc)
+    i0, i1, f = speed_weights(problem, tr)
+    src = tr.src if src is None else src
+    return best_transitions(
+        np.ascontiguousarray(src, dtype=np.int64), np.ascontiguousarray(tr.fuel_g, dtype=float),
+        np.ascontiguousarray(tr.battery_power_w, dtype=float), i0, i1, f, soc, cols, problem.dt_per_capacity,
+        g.soc, np.ascontiguousarray(J_next), n_states, FEASIBLE_BELOW, BIG,
+    )
 
 
 def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: float = 0.55, weight: float = 1e6, progress=None) -> Backward:
@@ -477,7 +451,7 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
         if tr.src.size == 0:
             locally_dead.append(k)
         if tr.src.size:
-            best_cost, best_row = chunked_best(problem, tr, J[k + 1], n_states)
+            best_cost, best_row, _ = best_of_step(problem, tr, J[k + 1], n_states)
             J[k] = best_cost
             has = best_row >= 0
             rows = np.where(has, best_row, 0)
@@ -492,63 +466,12 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
     return Backward(J, policy, terminal, blocked, cause)
 
 
-CHUNK_ROWS = 4096  # transitions per block: keeps the (rows × SOC) temporaries in cache
-
-
-def chunked_best(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, n_states: int):
-    """:func:`segment_argmin` of :func:`transition_costs`, in blocks of whole source states.
-
-    Transitions are grouped by source state, blocks never split a source, so each block's
-    per-source minimum is final; the result is the same as one pass over all rows.
-    """
-    order = np.argsort(tr.src, kind="stable")
-    src_sorted = tr.src[order]
-    bounds = np.flatnonzero(np.r_[True, src_sorted[1:] != src_sorted[:-1], True])
-    best_cost = np.full((n_states, len(problem.grids.soc)), BIG)
-    best_row = np.full(best_cost.shape, -1, dtype=np.int64)
-    start = 0
-    while start < len(bounds) - 1:
-        stop = start + 1
-        while stop < len(bounds) - 1 and bounds[stop + 1] - bounds[start] <= CHUNK_ROWS:
-            stop += 1
-        rows = order[bounds[start]:bounds[stop]]
-        sub = _subset(tr, rows)
-        cost = transition_costs(problem, sub, J_next)
-        c, r = segment_argmin(sub.src, cost, n_states)
-        hit = r >= 0
-        best_cost[hit] = c[hit]
-        best_row[hit] = rows[r[hit]]
-        start = stop
-    return best_cost, best_row
-
-
 def _subset(tr: StepTransitions, rows: np.ndarray) -> StepTransitions:
     return StepTransitions(
         tr.src[rows], tr.throttle_idx[rows], tr.mg1_idx[rows], tr.kind[rows], tr.dest_speed[rows],
         tr.fuel_g[rows], tr.battery_power_w[rows], {k: v[rows] for k, v in tr.detail.items()},
         None if tr.dest_mode is None else tr.dest_mode[rows],
     )
-
-
-def segment_argmin(src: np.ndarray, cost: np.ndarray, n_states: int):
-    """Per source state and SOC: the least cost and the first row that attains it (−1: none feasible)."""
-    order = np.argsort(src, kind="stable")
-    s_sorted = src[order]
-    c_sorted = cost[order]
-    starts = np.flatnonzero(np.r_[True, s_sorted[1:] != s_sorted[:-1]])
-    states = s_sorted[starts]
-    mins = np.minimum.reduceat(c_sorted, starts, axis=0)  # (segments, S)
-    seg = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(s_sorted)]))
-    is_min = c_sorted == mins[seg]
-    big_index = np.iinfo(np.int64).max
-    idx = np.where(is_min, order[:, None], big_index)
-    first = np.minimum.reduceat(idx, starts, axis=0)
-    best_cost = np.full((n_states, cost.shape[1]), BIG)
-    best_row = np.full((n_states, cost.shape[1]), -1, dtype=np.int64)
-    feasible = mins < FEASIBLE_BELOW
-    best_cost[states] = np.where(feasible, mins, BIG)
-    best_row[states] = np.where(feasible, first, -1)
-    return best_cost, best_row
 
 
 # ----------------------------------------------------------------------------------- forward pass
@@ -593,9 +516,9 @@ def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0
         if tr.src.size == 0:
             infeasible = k
             break
-        cost, soc_next, ok = _costs_at(problem, tr, backward.cost_to_go[k + 1], soc)
-        best = int(np.argmin(cost))
-        if not cost[best] < FEASIBLE_BELOW:
+        _, best_row, best_next = best_of_step(problem, tr, backward.cost_to_go[k + 1], 1, soc=[soc], src=np.zeros(tr.src.size))
+        best = int(best_row[0, 0])
+        if best < 0:
             infeasible = k
             break
         d = {key: float(v[best]) for key, v in tr.detail.items()}
@@ -610,9 +533,9 @@ def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0
             "engine_speed_mid_radps": d["w_e_mid"], "mg1_speed_mid_radps": d["w1_mid"], "mg2_speed_mid_radps": d["w2_mid"],
             "output_speed_mid_radps": 0.5 * (v0 + v1) * fd / r_w,
             "fuel_g": float(tr.fuel_g[best]), "battery_power_w": float(tr.battery_power_w[best]),
-            "soc": soc, "soc_next": float(soc_next[best]),
+            "soc": soc, "soc_next": float(best_next[0, 0]),
         })
-        soc = float(soc_next[best])
+        soc = float(best_next[0, 0])
         mode = int(tr.dest_mode[best])
         kind = int(tr.kind[best])
         on = kind in (0, 2)
@@ -621,15 +544,6 @@ def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0
     fuel = float(frame["fuel_g"].sum()) if len(frame) else 0.0
     audit = audit_trajectory(problem, frame) if len(frame) else {}
     return DPResult(frame, fuel, float(soc0), soc, infeasible is None, infeasible, audit)
-
-
-def _costs_at(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, soc: float):
-    """fuel + J_{k+1} for each transition from one actual SOC (general interpolation)."""
-    soc_arr = np.array([soc])
-    soc_next, ok = soc_step(problem, tr, soc_arr)
-    value = speed_interpolated_rows_at(problem, J_next, tr, soc_next[:, 0])
-    cost = np.where(ok[:, 0], tr.fuel_g + value, BIG)
-    return cost, soc_next[:, 0], ok[:, 0]
 
 
 def audit_trajectory(problem: DPProblem, frame) -> dict:
@@ -901,7 +815,8 @@ def rule_based_trajectory(problem: DPProblem, soc0: float, reachable: Backward |
         soc_next, ok = soc_step(problem, tr, np.array([soc]))
         ok = ok[:, 0] & (tr.dest_mode == mode)
         if reachable is not None:
-            ok &= speed_interpolated_rows_at(problem, reachable.cost_to_go[k + 1], tr, soc_next[:, 0]) < FEASIBLE_BELOW
+            i0, i1, f = speed_weights(problem, tr)
+            ok &= cost_to_go_rows(np.ascontiguousarray(reachable.cost_to_go[k + 1]), i0, i1, f, np.ascontiguousarray(soc_next[:, 0]), g.soc) < FEASIBLE_BELOW
         if not ok.any():
             infeasible = k
             break

@@ -255,3 +255,69 @@ def test_dual_mode_shifts_follow_their_rule(rule):
         n = N[int(row["mode"]) - 1]
         w_join = n[problem.join_mg, 0] * row["engine_speed_next_radps"] + n[problem.join_mg, 1] * row["speed_next_mps"] * fd / r_w
         assert abs(w_join) <= problem.shift_tolerance_radps + 1e-9
+
+
+def test_kernel_battery_step_equals_the_battery_model():
+    """The compiled SOC step against Battery.current / power_limits (Eqs. 2.12-2.13), including
+    powers outside the limits and next SOCs outside the grid."""
+    from splitsearch.ddp_kernel import battery_columns, soc_steps
+
+    pt = build_powertrain(load_vehicle_config("configs/prius_ths.toml"))
+    batt = pt.battery
+    soc = np.linspace(0.4, 0.7, 11)
+    rng = np.random.default_rng(3)
+    p_lo, p_hi = batt.power_limits(soc)
+    power = np.r_[rng.uniform(1.2 * p_lo.min(), 1.2 * p_hi.max(), 200), 0.0, p_lo.min(), p_hi.max()]
+    dt_per_q = 10.0 / batt.capacity_c  # a long step so that some next SOCs leave the grid
+    nxt, ok = soc_steps(power, soc, battery_columns(batt, soc), dt_per_q, soc[0], soc[-1])
+    expected = soc[None, :] - batt.current(soc[None, :], power[:, None]) * dt_per_q
+    within = (power[:, None] >= p_lo[None, :] - 1e-9) & (power[:, None] <= p_hi[None, :] + 1e-9)
+    on_grid = (expected >= soc[0] - 1e-12) & (expected <= soc[-1] + 1e-12)
+    assert (ok == (within & on_grid)).all()
+    assert ok.any() and (~ok).any()
+    np.testing.assert_allclose(nxt[ok], expected[ok], rtol=0, atol=1e-15)
+
+
+def test_kernel_best_transition_equals_brute_force_and_keeps_the_first_of_ties():
+    from splitsearch.ddp_kernel import battery_columns, best_transitions
+
+    pt = build_powertrain(load_vehicle_config("configs/prius_ths.toml"))
+    batt = pt.battery
+    grid = np.linspace(0.5, 0.6, 6)
+    rng = np.random.default_rng(7)
+    n_states, n_rows = 4, 60
+    J_next = rng.uniform(0, 50, (n_states, len(grid)))
+    J_next[2, 4] = BIG  # an infeasible neighbour
+    src = rng.integers(0, n_states - 1, n_rows)  # the last state has no transitions
+    fuel = np.round(rng.uniform(0, 2, n_rows), 1)
+    power = rng.uniform(-20e3, 20e3, n_rows)
+    i0 = rng.integers(0, n_states - 1, n_rows)
+    i1 = i0 + 1
+    f = rng.uniform(0, 1, n_rows)
+    # exact duplicates of earlier rows: ties that must go to the earlier row
+    for dup, orig in ((50, 3), (51, 10), (52, 3)):
+        src[dup], fuel[dup], power[dup], i0[dup], i1[dup], f[dup] = src[orig], fuel[orig], power[orig], i0[orig], i1[orig], f[orig]
+    dt_per_q = 1.0 / batt.capacity_c
+    cost, row, nxt = best_transitions(src, fuel, power, i0, i1, f, grid, battery_columns(batt, grid), dt_per_q, grid, J_next,
+                                      n_states, FEASIBLE_BELOW, BIG)
+    for s in range(n_states):
+        for j, soc in enumerate(grid):
+            best, best_r = BIG, -1
+            for r in range(n_rows):
+                if src[r] != s:
+                    continue
+                p_lo, p_hi = batt.power_limits(soc)
+                if not (p_lo - 1e-9 <= power[r] <= p_hi + 1e-9):
+                    continue
+                sn = soc - float(batt.current(soc, power[r])) * dt_per_q
+                if not (grid[0] - 1e-12 <= sn <= grid[-1] + 1e-12):
+                    continue
+                row_values = (1 - f[r]) * J_next[i0[r]] + f[r] * J_next[i1[r]]
+                c = fuel[r] + float(np.interp(sn, grid, row_values))
+                if c < FEASIBLE_BELOW and c < best - 1e-12:
+                    best, best_r = c, r
+            assert row[s, j] == best_r, (s, j)
+            if best_r >= 0:
+                assert abs(cost[s, j] - best) <= 1e-12
+    assert (row[n_states - 1] == -1).all() and (cost[n_states - 1] == BIG).all()
+    assert (row >= 0).any() and not np.isin(row, [50, 51, 52]).any()
