@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ConfigError
-from .ddp_kernel import battery_columns, best_transitions, cost_to_go_rows, soc_steps
+from .ddp_kernel import FEASIBLE_TOL, battery_columns, best_transitions, soc_steps, violation_rows
 from .model import D_at, dynamics_matrix_numeric, mg_speed_matrix_numeric
 
 RADPS_PER_RPM = np.pi / 30.0
@@ -358,48 +358,60 @@ def _with_brake(M, dw_out, t_e, t1, t_out, w_e0, w_out_mid, N, mg2):
 
 
 # ----------------------------------------------------------------------------------- the DP
-BIG = 1e9  # cost of an infeasible state (g); finite so that interpolation stays finite
-HARD_WALL_G = 1e5  # g per unit SOC outside the hard terminal band (0.003 SOC costs 300 g)
-FEASIBLE_BELOW = 1e6  # any interpolation weight on an infeasible neighbour above 1e-3 counts as infeasible
+BIG = 1e9  # cost-to-go of a state with no transition at all (g); finite so that interpolation stays finite
+DEAD_VIOLATION = 1e3  # V of a state with no transition (SOC units): any weight on it above 1e-3 is infeasible
 
 
 @dataclass
 class Backward:
-    """Cost-to-go J[k] over (engine-speed state, SOC) and the policy (kind, throttle, MG1 indices)."""
+    """Cost-to-go J[k] and the level-set violation V[k] over (state, SOC), and the policy.
+
+    Feasibility is carried by V (Elbert, Ebbesen & Guzzella's level-set DP): V_N is the terminal
+    constraint's violation, V_k = min over inputs of max(SOC-bound violation, V_{k+1} at the next
+    state), in SOC units; a state is feasible where V_k ≤ 0. Because V is continuous and is
+    interpolated linearly like J, the feasibility boundary moves by the real SOC change of a step,
+    not by whole grid cells: with a large cost marking infeasible states (the usual way) the
+    feasible set shrinks by up to a grid cell per step wherever the SOC moves less than a cell.
+    """
 
     cost_to_go: np.ndarray  # (N + 1, n_states, n_soc)
+    violation: np.ndarray  # (N + 1, n_states, n_soc): ≤ FEASIBLE_TOL where the cycle can be finished
     policy: np.ndarray  # (N, n_modes·n_states, n_soc, 4): kind, throttle, MG1, next mode; -2 where infeasible
     terminal: str
     blocked_step: int | None = None  # first step no input can drive, else the latest step no state can finish from
     blocked_cause: str | None = None
 
+    def feasible(self, k: int) -> np.ndarray:
+        """States (mode·state, SOC) at step k from which the rest of the cycle can be driven."""
+        return self.violation[k] <= FEASIBLE_TOL
 
-def terminal_cost(grids: Grids, mode: str, soc_final: float, weight: float) -> np.ndarray:
-    """J_N over (state, SOC): Eq. (5.11)'s α (SOC_N − SOC_f)² (``penalty``), a band of one SOC grid
-    step around SOC_f with a steep wall outside (``hard``), or nothing (``free``)."""
+
+def terminal_cost(grids: Grids, mode: str, soc_final: float, weight: float) -> tuple[np.ndarray, np.ndarray]:
+    """(J_N, V_N) over (state, SOC): Eq. (5.11)'s α (SOC_N − SOC_f)² with no terminal constraint
+    (``penalty``), SOC_N within one SOC grid step of SOC_f as a constraint (``hard``, V_N =
+    |SOC_N − SOC_f| − step), or neither (``free``)."""
     soc = grids.soc
+    zeros = np.zeros_like(soc)
     if mode == "penalty":
-        row = weight * (soc - soc_final) ** 2
+        J, V = weight * (soc - soc_final) ** 2, zeros
     elif mode == "hard":
-        # zero within one grid step of SOC_f, then a steep but finite wall (HARD_WALL_G per unit
-        # SOC): an infinite wall cannot spread backwards through linear interpolation when the
-        # SOC moves less than a grid step per second, and would make every state infeasible
         step = soc[1] - soc[0]
-        row = HARD_WALL_G * np.maximum(np.abs(soc - soc_final) - step * (1 + 1e-9), 0.0)
+        J, V = zeros, np.abs(soc - soc_final) - step * (1 + 1e-9)
     elif mode == "free":
-        row = np.zeros_like(soc)
+        J, V = zeros, zeros
     else:
         raise ConfigError(f"terminal {mode!r}: allowed: penalty, hard, free")
-    return np.tile(row, (grids.n_states, 1))
+    return np.tile(J, (grids.n_states, 1)), np.tile(V, (grids.n_states, 1))
 
 
 def soc_step(problem: DPProblem, tr: StepTransitions, soc: np.ndarray):
     """Next SOC (F × S) by Eqs. (2.12)-(2.13) — the physical root I = (V_oc − sqrt(V_oc² − 4PR)) / 2R —
-    and the battery-feasibility mask (power limits at the current SOC, next SOC on the grid)."""
+    and the battery-feasibility mask (power limits at the current SOC, next SOC within the grid's range)."""
     soc = np.atleast_1d(np.asarray(soc, dtype=float))
     g = problem.grids.soc
     cols = problem.battery_cols if soc is problem.grids.soc else battery_columns(problem.powertrain.battery, soc)
-    return soc_steps(np.ascontiguousarray(tr.battery_power_w, dtype=float), soc, cols, problem.dt_per_capacity, g[0], g[-1])
+    nxt, ok = soc_steps(np.ascontiguousarray(tr.battery_power_w, dtype=float), soc, cols, problem.dt_per_capacity)
+    return nxt, ok & (nxt >= g[0] - FEASIBLE_TOL) & (nxt <= g[-1] + FEASIBLE_TOL)
 
 
 def speed_weights(problem: DPProblem, tr: StepTransitions):
@@ -418,9 +430,10 @@ def speed_weights(problem: DPProblem, tr: StepTransitions):
     return np.ascontiguousarray(i0, dtype=np.int64), np.ascontiguousarray(i1, dtype=np.int64), np.ascontiguousarray(f, dtype=float)
 
 
-def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, n_states: int, soc=None, src=None):
-    """Eq. (5.8) for one step: per (source state, current SOC) the least fuel + J_{k+1}, the first
-    transition that attains it (−1: none feasible) and its next SOC (compiled kernel)."""
+def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_next: np.ndarray, n_states: int, soc=None, src=None):
+    """Eq. (5.8) for one step (compiled kernel :func:`splitsearch.ddp_kernel.best_transitions`): per
+    (source state, current SOC) the cost, the first feasible transition that attains it (−1: none),
+    its next SOC and the violation V."""
     g = problem.grids
     if soc is None:
         soc, cols = g.soc, problem.battery_cols
@@ -432,38 +445,40 @@ def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, n_
     return best_transitions(
         np.ascontiguousarray(src, dtype=np.int64), np.ascontiguousarray(tr.fuel_g, dtype=float),
         np.ascontiguousarray(tr.battery_power_w, dtype=float), i0, i1, f, soc, cols, problem.dt_per_capacity,
-        g.soc, np.ascontiguousarray(J_next), n_states, FEASIBLE_BELOW, BIG,
+        g.soc, np.ascontiguousarray(J_next), np.ascontiguousarray(V_next), n_states, BIG, DEAD_VIOLATION,
     )
 
 
 def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: float = 0.55, weight: float = 1e6, progress=None) -> Backward:
-    """Eqs. (5.7)-(5.8) backwards from J_N; ties go to the first transition in a fixed order."""
+    """Eqs. (5.7)-(5.8) backwards from J_N, with the level-set violation V carrying feasibility
+    (see :class:`Backward`); ties go to the first transition in a fixed order."""
     g = problem.grids
     n, n_soc = problem.n_steps, len(g.soc)
     n_states = g.n_states * problem.n_modes  # (mode, engine-speed state) pairs
     J = np.empty((n + 1, n_states, n_soc))
-    J[n] = np.tile(terminal_cost(g, terminal, soc_final, weight), (problem.n_modes, 1))
+    V = np.empty((n + 1, n_states, n_soc))
+    J_N, V_N = terminal_cost(g, terminal, soc_final, weight)
+    J[n], V[n] = np.tile(J_N, (problem.n_modes, 1)), np.tile(V_N, (problem.n_modes, 1))
     policy = np.full((n, n_states, n_soc, 4), -2, dtype=np.int16)
     locally_dead = []
     for k in range(n - 1, -1, -1):
         tr = all_transitions(problem, k)
-        J[k] = BIG
+        J[k], V[k] = BIG, DEAD_VIOLATION
         if tr.src.size == 0:
             locally_dead.append(k)
         if tr.src.size:
-            best_cost, best_row, _ = best_of_step(problem, tr, J[k + 1], n_states)
-            J[k] = best_cost
+            J[k], best_row, _, V[k] = best_of_step(problem, tr, J[k + 1], V[k + 1], n_states)
             has = best_row >= 0
             rows = np.where(has, best_row, 0)
             chosen = np.stack([tr.kind[rows], tr.throttle_idx[rows], tr.mg1_idx[rows], tr.dest_mode[rows]], axis=-1).astype(np.int16)
             policy[k] = np.where(has[..., None], chosen, -2)
         if progress and k % 50 == 0:
             progress((n - k) / n)
-    dead = [k for k in range(n) if not (J[k] < FEASIBLE_BELOW).any()]
+    dead = [k for k in range(n) if not (V[k] <= FEASIBLE_TOL).any()]
     # the first step that no input can drive at all; else the latest step no state can finish from
     blocked = min(locally_dead) if locally_dead else (max(dead) if dead else None)
     cause = None if blocked is None else ("no feasible input" if locally_dead else "no reachable continuation")
-    return Backward(J, policy, terminal, blocked, cause)
+    return Backward(J, V, policy, terminal, blocked, cause)
 
 
 def _subset(tr: StepTransitions, rows: np.ndarray) -> StepTransitions:
@@ -504,10 +519,14 @@ def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0
     if on:
         # a running engine starts at the grid speed with the least cost-to-go (the initial engine
         # speed is free; with the engine-off state the vehicle starts with the engine off)
-        J0 = backward.cost_to_go[0][mode * g.n_states: mode * g.n_states + g.n_on]
+        rows_on = slice(mode * g.n_states, mode * g.n_states + g.n_on)
+        J0, V0 = backward.cost_to_go[0][rows_on], backward.violation[0][rows_on]
         j = int(np.clip(np.searchsorted(g.soc, soc), 1, len(g.soc) - 1))
         h = (soc - g.soc[j - 1]) / (g.soc[j] - g.soc[j - 1])
-        w_e = float(g.engine_speed_radps[int(np.argmin((1 - h) * J0[:, j - 1] + h * J0[:, j]))])
+        cost = (1 - h) * J0[:, j - 1] + h * J0[:, j]
+        violation = (1 - h) * V0[:, j - 1] + h * V0[:, j]
+        pick = np.argmin(np.where(violation <= FEASIBLE_TOL, cost, np.inf)) if (violation <= FEASIBLE_TOL).any() else np.argmin(violation)
+        w_e = float(g.engine_speed_radps[int(pick)])
     rows = []
     infeasible = None
     r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
@@ -516,7 +535,7 @@ def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0
         if tr.src.size == 0:
             infeasible = k
             break
-        _, best_row, best_next = best_of_step(problem, tr, backward.cost_to_go[k + 1], 1, soc=[soc], src=np.zeros(tr.src.size))
+        _, best_row, best_next, _ = best_of_step(problem, tr, backward.cost_to_go[k + 1], backward.violation[k + 1], 1, soc=[soc], src=np.zeros(tr.src.size))
         best = int(best_row[0, 0])
         if best < 0:
             infeasible = k
@@ -816,7 +835,7 @@ def rule_based_trajectory(problem: DPProblem, soc0: float, reachable: Backward |
         ok = ok[:, 0] & (tr.dest_mode == mode)
         if reachable is not None:
             i0, i1, f = speed_weights(problem, tr)
-            ok &= cost_to_go_rows(np.ascontiguousarray(reachable.cost_to_go[k + 1]), i0, i1, f, np.ascontiguousarray(soc_next[:, 0]), g.soc) < FEASIBLE_BELOW
+            ok &= violation_rows(np.ascontiguousarray(reachable.violation[k + 1]), i0, i1, f, np.ascontiguousarray(soc_next[:, 0]), g.soc) <= FEASIBLE_TOL
         if not ok.any():
             infeasible = k
             break

@@ -2,19 +2,20 @@
 
 For one step, every mechanically feasible transition (rows, from :func:`splitsearch.ddp.stage_transitions`)
 is combined with every current SOC (columns): the battery gives the next SOC (Eqs. 2.12-2.13, the
-physical root of the quadratic), the battery power limits and the SOC grid bounds make the pair
-infeasible, and the cost-to-go J_{k+1} is interpolated bilinearly at (next engine speed, next SOC).
-The least ``fuel + J_{k+1}`` per (source state, SOC) is kept, ties to the first row (Eq. 5.8).
+physical root of the quadratic) and its power limits make the pair infeasible; the cost-to-go
+J_{k+1} and the level-set violation V_{k+1} (see :class:`splitsearch.ddp.Backward`) are interpolated
+bilinearly at (next engine speed, next SOC). The least ``fuel + J_{k+1}`` over the feasible pairs is
+kept per (source state, SOC), ties to the first row (Eq. 5.8), with the least violation.
 
 Why compiled: with numpy this is ~45 whole-array passes over (rows × SOC) temporaries per step, and
 it was two thirds of the solve time (13.6 ms per step on the HMMWV two-mode at the Table 5.2 grid,
 25.5 s for FTP75 against the 20 s goal). Fused, each (row, SOC) pair is visited once, and pairs whose
-battery power is out of limits stop early. ``benchmarks/ddp_ftp75.py`` gives the figures; the
-nested-loop twin in ``tests/unit/test_ddp.py`` is the reference it must match.
+battery power is out of limits stop early: 10.0 s for the same solve. ``benchmarks/ddp_ftp75.py``
+gives the figures; the nested-loop twins in ``tests/unit/test_ddp.py`` are the reference.
 
-Arithmetic is written once, in the scalar helpers :func:`next_soc` and :func:`cost_to_go_at`, and
-used by every array function here, so the backward pass, the forward pass and the rule-based
-trajectory evaluate exactly the same expressions.
+Arithmetic is written once, in the scalar helpers :func:`next_soc`, :func:`soc_violation` and
+:func:`grid_interp`, and used by every array function here, so the backward pass, the forward pass
+and the rule-based trajectory evaluate exactly the same expressions.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from numba import njit
 # battery columns (rows of the (5, S) array from :func:`battery_columns`)
 VOC, R_DIS, R_CHG, P_LO, P_HI = range(5)
 POWER_TOL_W = 1e-9
-SOC_TOL = 1e-12
+FEASIBLE_TOL = 1e-12  # a violation (SOC units) up to this counts as feasible
 
 
 def battery_columns(battery, soc) -> np.ndarray:
@@ -41,10 +42,10 @@ def battery_columns(battery, soc) -> np.ndarray:
 
 
 @njit(cache=True, inline="always")
-def next_soc(power_w, soc, cols, j, dt_per_capacity, soc_lo, soc_hi):
-    """(next SOC, feasible) for battery power ``power_w`` (W, > 0 discharging) from SOC ``soc``
+def next_soc(power_w, soc, cols, j, dt_per_capacity):
+    """(next SOC, power feasible) for battery power ``power_w`` (W, > 0 discharging) from SOC ``soc``
     (column ``j`` of ``cols``): I = (V_oc − sqrt(V_oc² − 4PR)) / 2R (Eq. 2.13), SOC' = SOC − I·Δt/Q
-    (Eq. 2.12); infeasible outside the power limits or outside [soc_lo, soc_hi]."""
+    (Eq. 2.12); infeasible outside the battery's power limits at this SOC."""
     if power_w < cols[P_LO, j] - POWER_TOL_W or power_w > cols[P_HI, j] + POWER_TOL_W:
         return soc, False
     voc = cols[VOC, j]
@@ -52,16 +53,20 @@ def next_soc(power_w, soc, cols, j, dt_per_capacity, soc_lo, soc_hi):
     disc = voc * voc - 4.0 * power_w * r
     if disc < 0.0:
         disc = 0.0
-    nxt = soc - (voc - math.sqrt(disc)) / (2.0 * r) * dt_per_capacity
-    if nxt < soc_lo - SOC_TOL or nxt > soc_hi + SOC_TOL:
-        return nxt, False
-    return nxt, True
+    return soc - (voc - math.sqrt(disc)) / (2.0 * r) * dt_per_capacity, True
 
 
 @njit(cache=True, inline="always")
-def cost_to_go_at(J_next, i0, i1, f, soc_next, soc0, dsoc, n_soc):
-    """J_{k+1} linearly interpolated between rows ``i0`` and ``i1`` (weight ``f`` on ``i1``) and
-    between the two SOC grid points around ``soc_next`` (clamped to the grid)."""
+def soc_violation(soc_next, soc_lo, soc_hi):
+    """How far a next SOC lies outside [soc_lo, soc_hi] (≤ 0 inside): the state constraint of Eq. (5.12)."""
+    return max(soc_next - soc_hi, soc_lo - soc_next)
+
+
+@njit(cache=True, inline="always")
+def grid_interp(table, i0, i1, f, soc_next, soc0, dsoc, n_soc):
+    """``table`` (J_{k+1} or the violation V_{k+1}) linearly interpolated between rows ``i0`` and
+    ``i1`` (weight ``f`` on ``i1``) and between the two SOC grid points around ``soc_next``
+    (clamped to the grid)."""
     b = (soc_next - soc0) / dsoc
     if b < 0.0:
         b = 0.0
@@ -71,57 +76,80 @@ def cost_to_go_at(J_next, i0, i1, f, soc_next, soc0, dsoc, n_soc):
     if j0 > n_soc - 2:
         j0 = n_soc - 2
     h = b - j0
-    lo = (1.0 - f) * J_next[i0, j0] + f * J_next[i1, j0]
-    hi = (1.0 - f) * J_next[i0, j0 + 1] + f * J_next[i1, j0 + 1]
+    lo = (1.0 - f) * table[i0, j0] + f * table[i1, j0]
+    hi = (1.0 - f) * table[i0, j0 + 1] + f * table[i1, j0 + 1]
     return (1.0 - h) * lo + h * hi
 
 
 @njit(cache=True)
-def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, J_next, n_states,
-                     feasible_below, big):
-    """Per (source state, current SOC): the least fuel + J_{k+1} over the rows, the first row that
-    attains it (−1 where none is feasible, cost ``big``) and its next SOC.
+def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, J_next, V_next, n_states,
+                     dead_cost, dead_violation):
+    """One step of the DP (Eq. 5.8) with a level-set feasibility test, for every (source state, SOC).
+
+    A transition is feasible where its next SOC is within the grid's range and the interpolated
+    violation V_{k+1} at its next state is ≤ 0 (``FEASIBLE_TOL``). Returns, per (state, SOC):
+
+    * the least fuel + J_{k+1} over the feasible transitions, else the cost of the least-violating
+      one (a finite extension of J, so that J can be interpolated across the feasibility boundary);
+      ``dead_cost`` where no transition exists;
+    * the row that attains it among the feasible (−1: none; ties to the first row);
+    * its next SOC;
+    * V_k = the least violation max(SOC violation, V_{k+1}) over the transitions (``dead_violation``
+      where none exists); the state is feasible where V_k ≤ ``FEASIBLE_TOL``.
 
     ``soc`` are the current SOC values (the grid in the backward pass, the actual SOC in the
-    forward pass); ``cols`` their battery columns; ``soc_grid`` the grid J_{k+1} lives on.
+    forward pass); ``cols`` their battery columns; ``soc_grid`` the grid J and V live on.
     """
     n_rows, n_soc = src.shape[0], soc.shape[0]
-    best_cost = np.full((n_states, n_soc), big)
+    best_cost = np.full((n_states, n_soc), np.inf)
     best_row = np.full((n_states, n_soc), -1, dtype=np.int64)
     best_next = np.zeros((n_states, n_soc))
+    least_v = np.full((n_states, n_soc), np.inf)
+    least_v_cost = np.full((n_states, n_soc), dead_cost)
     soc_lo, soc_hi = soc_grid[0], soc_grid[-1]
     soc0, dsoc, n_grid = soc_grid[0], soc_grid[1] - soc_grid[0], soc_grid.shape[0]
     for r in range(n_rows):
         s = src[r]
         for j in range(n_soc):
-            nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity, soc_lo, soc_hi)
+            nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
             if not ok:
                 continue
-            c = fuel_g[r] + cost_to_go_at(J_next, i0[r], i1[r], f[r], nxt, soc0, dsoc, n_grid)
-            if c < feasible_below and c < best_cost[s, j]:
+            v = max(soc_violation(nxt, soc_lo, soc_hi), grid_interp(V_next, i0[r], i1[r], f[r], nxt, soc0, dsoc, n_grid))
+            c = fuel_g[r] + grid_interp(J_next, i0[r], i1[r], f[r], nxt, soc0, dsoc, n_grid)
+            if v < least_v[s, j]:
+                least_v[s, j] = v
+                least_v_cost[s, j] = c
+            if v <= FEASIBLE_TOL and c < best_cost[s, j]:
                 best_cost[s, j] = c
                 best_row[s, j] = r
                 best_next[s, j] = nxt
-    return best_cost, best_row, best_next
+    for s in range(n_states):
+        for j in range(n_soc):
+            if best_row[s, j] < 0:
+                best_cost[s, j] = least_v_cost[s, j]
+            if least_v[s, j] == np.inf:
+                least_v[s, j] = dead_violation
+    return best_cost, best_row, best_next, least_v
 
 
 @njit(cache=True)
-def soc_steps(power_w, soc, cols, dt_per_capacity, soc_lo, soc_hi):
-    """Next SOC and feasibility (rows × SOC) of :func:`next_soc` for every power and SOC."""
+def soc_steps(power_w, soc, cols, dt_per_capacity):
+    """Next SOC and battery-power feasibility (rows × SOC) of :func:`next_soc` for every power and SOC."""
     n_rows, n_soc = power_w.shape[0], soc.shape[0]
     out = np.empty((n_rows, n_soc))
     ok = np.empty((n_rows, n_soc), dtype=np.bool_)
     for r in range(n_rows):
         for j in range(n_soc):
-            out[r, j], ok[r, j] = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity, soc_lo, soc_hi)
+            out[r, j], ok[r, j] = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
     return out, ok
 
 
 @njit(cache=True)
-def cost_to_go_rows(J_next, i0, i1, f, soc_next, soc_grid):
-    """:func:`cost_to_go_at` for each row at its own next SOC."""
+def violation_rows(V_next, i0, i1, f, soc_next, soc_grid):
+    """max(SOC violation, interpolated V_{k+1}) for each row at its own next SOC (≤ ``FEASIBLE_TOL``: feasible)."""
     n = i0.shape[0]
     out = np.empty(n)
     for r in range(n):
-        out[r] = cost_to_go_at(J_next, i0[r], i1[r], f[r], soc_next[r], soc_grid[0], soc_grid[1] - soc_grid[0], soc_grid.shape[0])
+        out[r] = max(soc_violation(soc_next[r], soc_grid[0], soc_grid[-1]),
+                     grid_interp(V_next, i0[r], i1[r], f[r], soc_next[r], soc_grid[0], soc_grid[1] - soc_grid[0], soc_grid.shape[0]))
     return out

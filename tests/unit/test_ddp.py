@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from splitsearch.cycles import Cycle
-from splitsearch.ddp import BIG, FEASIBLE_BELOW, DPProblem, Grids, backward_pass, forward_pass
+from splitsearch.ddp import BIG, DEAD_VIOLATION, DPProblem, Grids, backward_pass, forward_pass
 from splitsearch.model import model_for
 from splitsearch.screen.criteria import Grid
 from splitsearch.vehicle import build_powertrain, load_vehicle_config
@@ -35,28 +35,36 @@ def slow_accelerations(D, J, T):
 
 
 def slow_backward(problem, pt, soc_final, weight):
+    """Eqs. (5.7)-(5.8) by nested loops over (step, mode, state, input, SOC). For a dual-mode
+    design a transition may also end in the other mode where the joining MG's shaft is within
+    the shift tolerance of rest at the end of the step (a synchronous shift)."""
     g = problem.grids
-    model = model_for(pt.design.code)
-    D = model.D_numeric(pt.gear_ratios)
-    D_locked = np.column_stack([D, [1.0, 0.0, 0.0, 0.0]])
+    designs = [pt.design] + ([pt.mode2] if pt.mode2 is not None else [])
+    per_mode = []
+    for design in designs:
+        model = model_for(design.code)
+        D = model.D_numeric(pt.gear_ratios)
+        Nm = np.column_stack([model.mg_speeds(1.0, 0.0, pt.gear_ratios), model.mg_speeds(0.0, 1.0, pt.gear_ratios)])
+        per_mode.append((D, np.column_stack([D, [1.0, 0.0, 0.0, 0.0]]), Nm))
+    n_modes = len(designs)
     J = pt.inertias
-    Nm = np.column_stack([model.mg_speeds(1.0, 0.0, pt.gear_ratios), model.mg_speeds(0.0, 1.0, pt.gear_ratios)])
     r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
     dt = problem.dt_s
-    n_on = g.n_on
+    n_on, n_st = g.n_on, g.n_states
     states = list(range(n_on)) + ([n_on] if g.engine_off else [])
     t1_order = sorted(range(len(g.mg1_torque_nm)), key=lambda i: abs(g.mg1_torque_nm[i]))
     w_lo, w_hi = g.engine_speed_radps[0], g.engine_speed_radps[-1]
-    cost_to_go = np.zeros((problem.n_steps + 1, g.n_states, len(g.soc)))
-    for s in states:
+    cost_to_go = np.zeros((problem.n_steps + 1, n_modes * n_st, len(g.soc)))
+    violation = np.zeros_like(cost_to_go)  # V_N = 0: no terminal constraint with the penalty
+    for s in range(n_modes * n_st):
         for j, soc in enumerate(g.soc):
             cost_to_go[-1, s, j] = weight * (soc - soc_final) ** 2
     policy = {}
 
     def interp(Jn, dest_state, dest_w, soc_next):
         s_axis = g.soc
-        if dest_state == n_on:
-            row = Jn[n_on]
+        if dest_state is not None:
+            row = Jn[dest_state]
         else:
             w = g.engine_speed_radps
             a = min(max((dest_w - w[0]) / (w[1] - w[0]), 0.0), len(w) - 1.0)
@@ -71,93 +79,136 @@ def slow_backward(problem, pt, soc_final, weight):
         dw_out = (w_out1 - w_out0) / dt
         w_out_mid = 0.5 * (w_out0 + w_out1)
         t_road = float(pt.road_load_force_n(0.5 * (v0 + v1))) * r_w / fd
-        Jn = cost_to_go[k + 1]
-        for s in states:
-            candidates = []  # (kind, throttle index, mg1 index, torques...)
-            if s < n_on:
-                w0 = g.engine_speed_radps[s]
-                for h, thr in enumerate(g.throttle):
-                    for i in t1_order:
-                        candidates.append((0, h, i, w0, float(pt.engine.torque_from_throttle(thr, w0)), g.mg1_torque_nm[i]))
-                if g.engine_off:
-                    for i in t1_order:
-                        candidates.append((3, -1, i, w0, None, g.mg1_torque_nm[i]))
-            else:
-                for i in t1_order:
-                    candidates.append((1, -1, i, 0.0, 0.0, g.mg1_torque_nm[i]))
-                for i in t1_order:
-                    candidates.append((2, -1, i, 0.0, 0.0, g.mg1_torque_nm[i]))
-            results = []
-            for kind, h, i, w0, t_e, t1 in candidates:
-                Dk = D_locked if kind == 1 else D
-                if kind == 3:  # stop: unknowns T_e and T_MG2 with both accelerations imposed
-                    base = slow_accelerations(Dk, J, np.array([0.0, -t_road, t1, 0.0]))
-                    de = slow_accelerations(Dk, J, np.array([1.0, 0.0, 0.0, 0.0]))
-                    d2 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 0.0, 1.0]))
-                    A = np.array([[de[0], d2[0]], [de[1], d2[1]]])
-                    t_e, t2 = np.linalg.solve(A, np.array([-w0 / dt - base[0], dw_out - base[1]]))
-                    t_brake = 0.0
-                    if t_e > 1e-9:
-                        continue
+        Jn, Vn = cost_to_go[k + 1], violation[k + 1]
+        for m, (D, D_locked, Nm) in enumerate(per_mode):
+            for s in states:
+                candidates = []  # (kind, throttle index, mg1 index, torques...)
+                if s < n_on:
+                    w0 = g.engine_speed_radps[s]
+                    for h, thr in enumerate(g.throttle):
+                        for i in t1_order:
+                            candidates.append((0, h, i, w0, float(pt.engine.torque_from_throttle(thr, w0)), g.mg1_torque_nm[i]))
+                    if g.engine_off:
+                        for i in t1_order:
+                            candidates.append((3, -1, i, w0, None, g.mg1_torque_nm[i]))
                 else:
-                    base = slow_accelerations(Dk, J, np.array([t_e, -t_road, t1, 0.0]))
-                    d2 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 0.0, 1.0]))
-                    t2 = (dw_out - base[1]) / d2[1]
-                    lo2_start, _ = pt.mg2.torque_limits(Nm[1, 0] * w0 + Nm[1, 1] * w_out_mid)
-                    t_brake = 0.0
-                    if t2 < lo2_start and dw_out < 0:
-                        t2 = float(lo2_start)
-                        rest = slow_accelerations(Dk, J, np.array([t_e, -t_road, t1, t2]))
-                        t_brake = (dw_out - rest[1]) / slow_accelerations(Dk, J, np.array([0.0, 1.0, 0.0, 0.0]))[1]
-                acc = slow_accelerations(Dk, J, np.array([t_e, -t_road + t_brake, t1, t2]))
-                w1 = 0.0 if kind in (1, 3) else w0 + dt * acc[0]
-                dw_e = -w0 / dt if kind == 3 else (0.0 if kind == 1 else acc[0])
-                if kind in (0, 2) and not (w_lo - 1e-9 <= w1 <= w_hi + 1e-9):
-                    continue
-                if abs(dw_e) > g.engine_accel_limit_radps2:
-                    continue
-                wm1_0, wm2_0 = Nm @ np.array([w0, w_out0])
-                wm1_1, wm2_1 = Nm @ np.array([w1, w_out1])
-                wm1, wm2 = 0.5 * (wm1_0 + wm1_1), 0.5 * (wm2_0 + wm2_1)
-                lo1, hi1 = pt.mg1.torque_limits(wm1)
-                lo2, hi2 = pt.mg2.torque_limits(wm2)
-                if max(abs(wm1_0), abs(wm1_1)) > pt.mg_max_speed_radps(1) or max(abs(wm2_0), abs(wm2_1)) > pt.mg_max_speed_radps(2):
-                    continue
-                if not (lo1 - 1e-9 <= t1 <= hi1 + 1e-9) or t2 > hi2 + 1e-9 or (t2 < lo2 - 1e-9 and not t_brake < 0) or t_brake > 1e-9:
-                    continue
-                fuel = float(pt.engine.fuel_rate(0.5 * (w0 + w1), t_e)) * dt if kind == 0 else 0.0
-                p = float(pt.mg1.electrical_power(wm1, t1) + pt.mg2.electrical_power(wm2, t2)) + pt.vehicle.accessory_power_w
-                dest = n_on if kind in (1, 3) else None
-                results.append((kind, h, i, fuel, p, dest, w1))
-            for j, soc in enumerate(g.soc):
-                best, choice = BIG, (-2, -2, -2)
-                for kind, h, i, fuel, p, dest, w1 in results:
-                    p_lo, p_hi = pt.battery.power_limits(soc)
-                    if not (p_lo - 1e-9 <= p <= p_hi + 1e-9):
+                    for i in t1_order:
+                        candidates.append((1, -1, i, 0.0, 0.0, g.mg1_torque_nm[i]))
+                    for i in t1_order:
+                        candidates.append((2, -1, i, 0.0, 0.0, g.mg1_torque_nm[i]))
+                results = []
+                for kind, h, i, w0, t_e, t1 in candidates:
+                    Dk = D_locked if kind == 1 else D
+                    if kind == 3:  # stop: unknowns T_e and T_MG2 with both accelerations imposed
+                        base = slow_accelerations(Dk, J, np.array([0.0, -t_road, t1, 0.0]))
+                        de = slow_accelerations(Dk, J, np.array([1.0, 0.0, 0.0, 0.0]))
+                        d2 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 0.0, 1.0]))
+                        A = np.array([[de[0], d2[0]], [de[1], d2[1]]])
+                        t_e, t2 = np.linalg.solve(A, np.array([-w0 / dt - base[0], dw_out - base[1]]))
+                        t_brake = 0.0
+                        if t_e > 1e-9:
+                            continue
+                    else:
+                        base = slow_accelerations(Dk, J, np.array([t_e, -t_road, t1, 0.0]))
+                        d2 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 0.0, 1.0]))
+                        t2 = (dw_out - base[1]) / d2[1]
+                        lo2_start, _ = pt.mg2.torque_limits(Nm[1, 0] * w0 + Nm[1, 1] * w_out_mid)
+                        t_brake = 0.0
+                        if t2 < lo2_start and dw_out < 0:
+                            t2 = float(lo2_start)
+                            rest = slow_accelerations(Dk, J, np.array([t_e, -t_road, t1, t2]))
+                            t_brake = (dw_out - rest[1]) / slow_accelerations(Dk, J, np.array([0.0, 1.0, 0.0, 0.0]))[1]
+                    acc = slow_accelerations(Dk, J, np.array([t_e, -t_road + t_brake, t1, t2]))
+                    w1 = 0.0 if kind in (1, 3) else w0 + dt * acc[0]
+                    dw_e = -w0 / dt if kind == 3 else (0.0 if kind == 1 else acc[0])
+                    if kind in (0, 2) and not (w_lo - 1e-9 <= w1 <= w_hi + 1e-9):
                         continue
-                    soc_next = soc - float(pt.battery.current(soc, p)) * dt / pt.battery.capacity_c
-                    if not (g.soc[0] - 1e-12 <= soc_next <= g.soc[-1] + 1e-12):
+                    if abs(dw_e) > g.engine_accel_limit_radps2:
                         continue
-                    c = fuel + interp(Jn, dest, w1, soc_next)
-                    if c < FEASIBLE_BELOW and c < best:
-                        best, choice = c, (kind, h, i)
-                cost_to_go[k, s, j] = best
-                policy[(k, s, j)] = choice
-    return cost_to_go, policy
+                    wm1_0, wm2_0 = Nm @ np.array([w0, w_out0])
+                    wm1_1, wm2_1 = Nm @ np.array([w1, w_out1])
+                    wm1, wm2 = 0.5 * (wm1_0 + wm1_1), 0.5 * (wm2_0 + wm2_1)
+                    lo1, hi1 = pt.mg1.torque_limits(wm1)
+                    lo2, hi2 = pt.mg2.torque_limits(wm2)
+                    if max(abs(wm1_0), abs(wm1_1)) > pt.mg_max_speed_radps(1) or max(abs(wm2_0), abs(wm2_1)) > pt.mg_max_speed_radps(2):
+                        continue
+                    if not (lo1 - 1e-9 <= t1 <= hi1 + 1e-9) or t2 > hi2 + 1e-9 or (t2 < lo2 - 1e-9 and not t_brake < 0) or t_brake > 1e-9:
+                        continue
+                    fuel = float(pt.engine.fuel_rate(0.5 * (w0 + w1), t_e)) * dt if kind == 0 else 0.0
+                    p = float(pt.mg1.electrical_power(wm1, t1) + pt.mg2.electrical_power(wm2, t2)) + pt.vehicle.accessory_power_w
+                    joined = (Nm @ np.array([w1, w_out1]))[problem.join_mg] if n_modes == 2 else None
+                    results.append((kind, h, i, fuel, p, kind in (1, 3), w1, m, joined))
+                if n_modes == 2:  # the same transitions ending in the other mode, where the shift is synchronous
+                    results += [r[:7] + (1 - m, r[8]) for r in results if abs(r[8]) <= problem.shift_tolerance_radps]
+                for j, soc in enumerate(g.soc):
+                    # level-set feasibility: the least violation max(SOC bound, V_{k+1}) over the
+                    # inputs; the cost among the feasible, else that of the least-violating input
+                    best, choice = math.inf, (-2, -2, -2, -2)
+                    least_v, least_v_cost = math.inf, BIG
+                    for kind, h, i, fuel, p, off, w1, dest_mode, _ in results:
+                        p_lo, p_hi = pt.battery.power_limits(soc)
+                        if not (p_lo - 1e-9 <= p <= p_hi + 1e-9):
+                            continue
+                        soc_next = soc - float(pt.battery.current(soc, p)) * dt / pt.battery.capacity_c
+                        rows = slice(dest_mode * n_st, (dest_mode + 1) * n_st)
+                        dest = n_on if off else None
+                        v = max(soc_next - g.soc[-1], g.soc[0] - soc_next, interp(Vn[rows], dest, w1, soc_next))
+                        c = fuel + interp(Jn[rows], dest, w1, soc_next)
+                        if v < least_v:
+                            least_v, least_v_cost = v, c
+                        if v <= 1e-12 and c < best:
+                            best, choice = c, (kind, h, i, dest_mode)
+                    cost_to_go[k, m * n_st + s, j] = best if choice[0] != -2 else least_v_cost
+                    violation[k, m * n_st + s, j] = least_v if least_v < math.inf else DEAD_VIOLATION
+                    policy[(k, m * n_st + s, j)] = choice
+    return cost_to_go, violation, policy
 
 
 @pytest.mark.parametrize("engine_off", [True, False])
 def test_vectorised_dp_equals_nested_loops(engine_off):
     problem, pt = tiny(engine_off)
     fast = backward_pass(problem, "penalty", 0.6, 1e4)
-    slow_J, slow_policy = slow_backward(problem, pt, 0.6, 1e4)
-    feasible = slow_J < FEASIBLE_BELOW
-    assert feasible[0].any(), "the tiny case must have feasible states"
-    assert ((fast.cost_to_go < FEASIBLE_BELOW) == feasible).all()
+    slow_J, slow_V, slow_policy = slow_backward(problem, pt, 0.6, 1e4)
+    feasible = slow_V <= 1e-12
+    assert feasible[0].any() and not feasible[0].all(), "the tiny case must have feasible and infeasible states"
+    assert (fast.violation <= 1e-12).tolist() == feasible.tolist()
     # the twin takes another route to the dynamics (the block system 3.2), so agreement is to rounding
     np.testing.assert_allclose(fast.cost_to_go[feasible], slow_J[feasible], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fast.violation, slow_V, rtol=1e-12, atol=1e-12)
     for (k, s, j), choice in slow_policy.items():
-        assert tuple(int(x) for x in fast.policy[k, s, j, :3]) == choice, (k, s, j)
+        assert tuple(int(x) for x in fast.policy[k, s, j]) == choice, (k, s, j)
+
+
+def tiny_dual_mode():
+    """GM two-mode (HMMWV) on a coarse grid and a 6 s cycle near the synchronous point (a wide
+    shift tolerance, 40 rad/s, because the coarse grid lands on few engine speeds)."""
+    config = load_vehicle_config("configs/hmmwv.toml")
+    section = config.ddp.model_copy(update={
+        "engine_speed_rpm": Grid(start=1000, stop=3000, step=200),
+        "soc": Grid(start=0.5, stop=0.6, step=0.025),
+        "throttle": Grid(start=0.0, stop=1.0, step=0.25),
+        "mg1_torque_nm": Grid(start=-300, stop=300, step=15),
+    })
+    pt = build_powertrain(config.model_copy(update={"ddp": section}), "C0 0C S0 RS", "C0 0C SR RS")
+    cycle = Cycle("tiny-shift", np.arange(7.0), np.array([6.0, 6.5, 7.0, 7.5, 7.5, 7.0, 6.5]))
+    return DPProblem.build(pt, cycle, Grids.from_config(section), shift_tolerance_radps=40.0), pt
+
+
+def test_vectorised_dual_mode_dp_equals_nested_loops():
+    """Parity for a dual-mode design: the mode as a decision, shifts only where synchronous."""
+    problem, pt = tiny_dual_mode()
+    fast = backward_pass(problem, "penalty", 0.55, 1e4)
+    slow_J, slow_V, slow_policy = slow_backward(problem, pt, 0.55, 1e4)
+    feasible = slow_V <= 1e-12
+    n = problem.grids.n_states
+    assert feasible[0, :n].any() and feasible[0, n:].any(), "both modes must have feasible states"
+    chosen_shift = sum(1 for (k, s, j), c in slow_policy.items() if c[3] >= 0 and c[3] != s // n)
+    assert chosen_shift > 0, "the case must exercise optimal synchronous shifts"
+    assert (fast.violation <= 1e-12).tolist() == feasible.tolist()
+    np.testing.assert_allclose(fast.cost_to_go[feasible], slow_J[feasible], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fast.violation, slow_V, rtol=1e-12, atol=1e-12)
+    for (k, s, j), choice in slow_policy.items():
+        assert tuple(int(x) for x in fast.policy[k, s, j]) == choice, (k, s, j)
 
 
 def test_trajectory_energy_closes_exactly():
@@ -237,12 +288,12 @@ def test_dual_mode_shifts_follow_their_rule(rule):
         assert expected[0] == 0 and expected[-1] == 1  # the cycle crosses the rule's speed
         n = problem.grids.n_states
         for k in range(problem.n_steps):
-            feasible = backward.cost_to_go[k] < FEASIBLE_BELOW
+            feasible = backward.feasible(k)
             other = 1 - expected[k]
             assert not feasible[other * n:(other + 1) * n].any()  # only the prescribed mode has a cost
             chosen = backward.policy[k][feasible]
             assert (chosen[:, 3] == expected[k + 1]).all()  # and every decision leads to the next prescribed mode
-        assert (backward.cost_to_go[0][: n] < FEASIBLE_BELOW).any()
+        assert backward.feasible(0)[:n].any()
         return
     result = forward_pass(problem, backward, 0.55)
     assert result.feasible, result.infeasible_step
@@ -269,16 +320,17 @@ def test_kernel_battery_step_equals_the_battery_model():
     p_lo, p_hi = batt.power_limits(soc)
     power = np.r_[rng.uniform(1.2 * p_lo.min(), 1.2 * p_hi.max(), 200), 0.0, p_lo.min(), p_hi.max()]
     dt_per_q = 10.0 / batt.capacity_c  # a long step so that some next SOCs leave the grid
-    nxt, ok = soc_steps(power, soc, battery_columns(batt, soc), dt_per_q, soc[0], soc[-1])
+    nxt, ok = soc_steps(power, soc, battery_columns(batt, soc), dt_per_q)
     expected = soc[None, :] - batt.current(soc[None, :], power[:, None]) * dt_per_q
     within = (power[:, None] >= p_lo[None, :] - 1e-9) & (power[:, None] <= p_hi[None, :] + 1e-9)
-    on_grid = (expected >= soc[0] - 1e-12) & (expected <= soc[-1] + 1e-12)
-    assert (ok == (within & on_grid)).all()
-    assert ok.any() and (~ok).any()
+    assert (ok == within).all()
+    assert ok.any() and (~ok).any() and ((expected[ok] > soc[-1]) | (expected[ok] < soc[0])).any()
     np.testing.assert_allclose(nxt[ok], expected[ok], rtol=0, atol=1e-15)
 
 
 def test_kernel_best_transition_equals_brute_force_and_keeps_the_first_of_ties():
+    """The compiled step against plain loops: least violation, the cost among the feasible (else
+    the least violating), the first row of exact ties, and a state with no rows."""
     from splitsearch.ddp_kernel import battery_columns, best_transitions
 
     pt = build_powertrain(load_vehicle_config("configs/prius_ths.toml"))
@@ -287,22 +339,23 @@ def test_kernel_best_transition_equals_brute_force_and_keeps_the_first_of_ties()
     rng = np.random.default_rng(7)
     n_states, n_rows = 4, 60
     J_next = rng.uniform(0, 50, (n_states, len(grid)))
-    J_next[2, 4] = BIG  # an infeasible neighbour
+    V_next = rng.uniform(-0.02, 0.05, (n_states, len(grid)))  # feasible and infeasible neighbours
     src = rng.integers(0, n_states - 1, n_rows)  # the last state has no transitions
     fuel = np.round(rng.uniform(0, 2, n_rows), 1)
-    power = rng.uniform(-20e3, 20e3, n_rows)
+    power = rng.uniform(-40e3, 40e3, n_rows)
     i0 = rng.integers(0, n_states - 1, n_rows)
     i1 = i0 + 1
     f = rng.uniform(0, 1, n_rows)
     # exact duplicates of earlier rows: ties that must go to the earlier row
     for dup, orig in ((50, 3), (51, 10), (52, 3)):
         src[dup], fuel[dup], power[dup], i0[dup], i1[dup], f[dup] = src[orig], fuel[orig], power[orig], i0[orig], i1[orig], f[orig]
-    dt_per_q = 1.0 / batt.capacity_c
-    cost, row, nxt = best_transitions(src, fuel, power, i0, i1, f, grid, battery_columns(batt, grid), dt_per_q, grid, J_next,
-                                      n_states, FEASIBLE_BELOW, BIG)
+    dt_per_q = 5.0 / batt.capacity_c  # large SOC moves: some leave the grid's range
+    cost, row, nxt, viol = best_transitions(src, fuel, power, i0, i1, f, grid, battery_columns(batt, grid), dt_per_q, grid,
+                                            J_next, V_next, n_states, BIG, DEAD_VIOLATION)
+    seen = {"feasible": 0, "infeasible": 0}
     for s in range(n_states):
         for j, soc in enumerate(grid):
-            best, best_r = BIG, -1
+            best, best_r, least_v, least_cost = np.inf, -1, np.inf, BIG
             for r in range(n_rows):
                 if src[r] != s:
                     continue
@@ -310,14 +363,19 @@ def test_kernel_best_transition_equals_brute_force_and_keeps_the_first_of_ties()
                 if not (p_lo - 1e-9 <= power[r] <= p_hi + 1e-9):
                     continue
                 sn = soc - float(batt.current(soc, power[r])) * dt_per_q
-                if not (grid[0] - 1e-12 <= sn <= grid[-1] + 1e-12):
-                    continue
-                row_values = (1 - f[r]) * J_next[i0[r]] + f[r] * J_next[i1[r]]
-                c = fuel[r] + float(np.interp(sn, grid, row_values))
-                if c < FEASIBLE_BELOW and c < best - 1e-12:
+                interp = lambda table: float(np.interp(sn, grid, (1 - f[r]) * table[i0[r]] + f[r] * table[i1[r]]))  # noqa: E731
+                v = max(sn - grid[-1], grid[0] - sn, interp(V_next))
+                c = fuel[r] + interp(J_next)
+                if v < least_v - 1e-12:
+                    least_v, least_cost = v, c
+                if v <= 1e-12 and c < best - 1e-12:
                     best, best_r = c, r
             assert row[s, j] == best_r, (s, j)
-            if best_r >= 0:
-                assert abs(cost[s, j] - best) <= 1e-12
-    assert (row[n_states - 1] == -1).all() and (cost[n_states - 1] == BIG).all()
-    assert (row >= 0).any() and not np.isin(row, [50, 51, 52]).any()
+            if s == n_states - 1:
+                continue
+            assert abs(viol[s, j] - least_v) <= 1e-12
+            assert abs(cost[s, j] - (best if best_r >= 0 else least_cost)) <= 1e-12
+            seen["feasible" if best_r >= 0 else "infeasible"] += 1
+    assert seen["feasible"] and seen["infeasible"], seen
+    assert (row[n_states - 1] == -1).all() and (cost[n_states - 1] == BIG).all() and (viol[n_states - 1] == DEAD_VIOLATION).all()
+    assert not np.isin(row, [50, 51, 52]).any()
