@@ -255,6 +255,9 @@ def ddp_cli(
     end: Annotated[Optional[float], typer.Option("--end", help="Stop the cycle at this time in s.")] = None,
     from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Benchmark every survivor of this screening run folder.")] = None,
     mode_rule: Annotated[Optional[str], typer.Option("--mode-rule", help="Dual mode: optimal (a DP decision, synchronous shifts) or thesis (from speed and power).")] = None,
+    mg1_control: Annotated[Optional[str], typer.Option("--mg1-control", help=(
+        "Engine-on control: torque_grid (MG1 torque from the \\[ddp] grid, Table 5.2) or next_speed (the MG1 torque "
+        "that lands the engine exactly on each grid speed: no engine-speed interpolation, slower)."))] = None,
     jobs: JobsOption = 1,
     run: RunOption = DEFAULT_RUN,
     no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
@@ -269,7 +272,8 @@ def ddp_cli(
     if from_screen is not None:
         if design or mode2:
             raise typer.BadParameter("give either --from-screen or --design/--mode2", param_hint="--from-screen")
-        table = ddp_screen_run(vehicle, cycle, from_screen, run, jobs, charge, False if no_engine_off else None, soc_target, end)
+        table = ddp_screen_run(vehicle, cycle, from_screen, run, jobs, charge, False if no_engine_off else None, soc_target, end,
+                               mode_rule=mode_rule, mg1_control=mg1_control)
         if not len(table):
             typer.echo(f"no survivors in {from_screen / 'mode-shift.parquet'}: nothing to benchmark")
         for _, r in table.iterrows():
@@ -279,7 +283,7 @@ def ddp_cli(
         return
     s = _with_progress(
         "dynamic programming",
-        lambda progress: ddp_run(vehicle, cycle, run, design, mode2, charge, False if no_engine_off else None, soc_target, end, not no_plots, progress, mode_rule),
+        lambda progress: ddp_run(vehicle, cycle, run, design, mode2, charge, False if no_engine_off else None, soc_target, end, not no_plots, progress, mode_rule, mg1_control),
     )
     if not s["feasible"]:
         d = s["infeasibility"]

@@ -43,6 +43,7 @@ class Grids:
     mg1_torque_nm: np.ndarray
     engine_off: bool
     engine_accel_limit_radps2: float
+    mg1_control: str = "torque_grid"  # or "next_speed": MG1 torque solved to land on each grid engine speed
 
     @classmethod
     def from_config(cls, section) -> "Grids":
@@ -53,6 +54,7 @@ class Grids:
             mg1_torque_nm=section.mg1_torque_nm.values(),
             engine_off=section.engine_off,
             engine_accel_limit_radps2=section.engine_accel_limit_rpm_per_s * RADPS_PER_RPM,
+            mg1_control=section.mg1_control,
         )
         for name in ("engine_speed_radps", "soc", "throttle", "mg1_torque_nm"):
             if len(getattr(grids, name)) < 2:
@@ -75,7 +77,7 @@ class StepTransitions:
 
     src: np.ndarray  # source engine-speed state (0..n_on-1 on, n_on = off)
     throttle_idx: np.ndarray  # -1 where the throttle is not used (engine off / cranking / stopping)
-    mg1_idx: np.ndarray
+    mg1_idx: np.ndarray  # MG1 grid index; with mg1_control next_speed, on->on and cranking: the next engine-speed index
     kind: np.ndarray  # 0 on->on, 1 off->off, 2 off->on (crank), 3 on->off (stop)
     dest_speed: np.ndarray  # next engine speed (rad/s), 0 for off
     fuel_g: np.ndarray
@@ -244,40 +246,43 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
             "w_e_mid": w_e_mid, "w1_mid": w1_mid, "w2_mid": w2_mid,
         }
 
-    # ---- on -> on: throttle x MG1 torque from every on state. A cheap first pass on the full
-    # (state, throttle, MG1) grid without braking keeps the candidates whose next engine speed can
-    # be in range; braking only raises MG2's torque, so it is re-solved on those alone.
-    t_e_grid = engine.torque_from_throttle(g.throttle[None, :], on_speeds[:, None])  # (E, H)
-    t2_free = (dw_out - M[1, 0] * t_e_grid[:, :, None] - M[1, 1] * (-t_road) - M[1, 2] * t1_all[None, None, :]) / M[1, 3]
-    dw_e_free = M[0, 0] * t_e_grid[:, :, None] + M[0, 1] * (-t_road) + M[0, 2] * t1_all[None, None, :] + M[0, 3] * t2_free
-    w1_free = on_speeds[:, None, None] + dt * dw_e_free
-    margin = (w_hi - w_lo) + acc_lim * dt  # braking changes ω̇_e by a bounded amount; keep a wide band
-    band = margin if dw_out < 0 else 1e-9  # no braking while the vehicle does not decelerate
-    cand = np.flatnonzero(((w1_free >= w_lo - band) & (w1_free <= w_hi + band)).ravel())
-    src, thr_i, mg1_pos = np.unravel_index(cand, (E, H, G))
-    w0 = on_speeds[src]
-    t_e = t_e_grid[src, thr_i]
-    t1 = t1_all[mg1_pos]
-    mg1_i = mg1_order[mg1_pos]
-    t2, t_brake = _with_brake(M, dw_out, t_e, t1, -t_road, w0, w_out_mid, N, mg2)
-    dw_e = M[0, 0] * t_e + M[0, 1] * (-t_road + t_brake) + M[0, 2] * t1 + M[0, 3] * t2
-    w1 = w0 + dt * dw_e
-    in_range = (w1 >= w_lo - 1e-9) & (w1 <= w_hi + 1e-9) & (np.abs(dw_e) <= acc_lim)
-    sel = np.flatnonzero(in_range)
-    finish(src[sel], thr_i[sel], mg1_i[sel], 0, w0[sel], w1[sel], t_e[sel], t1[sel], t2[sel], t_brake[sel], True)
+    if g.mg1_control == "next_speed":
+        # ---- on -> on: throttle x next grid engine speed from every on state; MG1 and MG2 torques
+        # from rows 0 and 1 of Ω̇ = M T (engine and output accelerations imposed), so the engine
+        # lands exactly on the grid; MG1's torque is checked against its limits like any other
+        n_next = g.n_on
+        src, thr_i, nxt = (a.ravel() for a in np.meshgrid(np.arange(E), np.arange(H), np.arange(n_next), indexing="ij"))
+        w0, w1 = on_speeds[src], g.engine_speed_radps[nxt]
+        dw_e = (w1 - w0) / dt
+        sel = np.flatnonzero(np.abs(dw_e) <= acc_lim)
+        src, thr_i, nxt, w0, w1, dw_e = src[sel], thr_i[sel], nxt[sel], w0[sel], w1[sel], dw_e[sel]
+        t_e = engine.torque_from_throttle(g.throttle[thr_i], w0)
+        t1, t2, t_brake = _speed_landing(M, dw_e, dw_out, t_e, -t_road, w0, w_out_mid, N, mg2)
+        finish(src, thr_i, nxt, 0, w0, w1, t_e, t1, t2, t_brake, True)
+    else:
+        _on_to_on_torque_grid(problem, M, N, on_speeds, t1_all, mg1_order, dw_out, t_road, w_out_mid, finish)
 
     if from_off:
         zeros = np.zeros(G)
         # ---- off -> off: engine held at rest (one DOF), MG1 torque is the control
         t2, t_brake = _with_brake(ML, dw_out, zeros, t1_all, -t_road, zeros, w_out_mid, N, mg2)
         finish(np.full(G, OFF), np.full(G, -1), mg1_order, 1, zeros, zeros, zeros, t1_all, t2, t_brake, False)
-        # ---- off -> on: crank the unfuelled engine with MG1, land on the speed grid
-        t2, t_brake = _with_brake(M, dw_out, zeros, t1_all, -t_road, zeros, w_out_mid, N, mg2)
-        dw_e = M[0, 1] * (-t_road + t_brake) + M[0, 2] * t1_all + M[0, 3] * t2
-        w1 = dt * dw_e
-        ok = (w1 >= w_lo - 1e-9) & (w1 <= w_hi + 1e-9) & (np.abs(dw_e) <= acc_lim)
-        sel = np.flatnonzero(ok)
-        finish(np.full(sel.size, OFF), np.full(sel.size, -1), mg1_order[sel], 2, zeros[sel], w1[sel], zeros[sel], t1_all[sel], t2[sel], t_brake[sel], False)
+        if g.mg1_control == "next_speed":
+            # ---- off -> on: crank the unfuelled engine onto each grid speed (MG1 torque solved)
+            w1 = g.engine_speed_radps
+            dw_e = w1 / dt
+            ok = np.flatnonzero(np.abs(dw_e) <= acc_lim)
+            z = np.zeros(ok.size)
+            t1, t2, t_brake = _speed_landing(M, dw_e[ok], dw_out, z, -t_road, z, w_out_mid, N, mg2)
+            finish(np.full(ok.size, OFF), np.full(ok.size, -1), ok, 2, z, w1[ok], z, t1, t2, t_brake, False)
+        else:
+            # ---- off -> on: crank the unfuelled engine with MG1, land on the speed grid
+            t2, t_brake = _with_brake(M, dw_out, zeros, t1_all, -t_road, zeros, w_out_mid, N, mg2)
+            dw_e = M[0, 1] * (-t_road + t_brake) + M[0, 2] * t1_all + M[0, 3] * t2
+            w1 = dt * dw_e
+            ok = (w1 >= w_lo - 1e-9) & (w1 <= w_hi + 1e-9) & (np.abs(dw_e) <= acc_lim)
+            sel = np.flatnonzero(ok)
+            finish(np.full(sel.size, OFF), np.full(sel.size, -1), mg1_order[sel], 2, zeros[sel], w1[sel], zeros[sel], t1_all[sel], t2[sel], t_brake[sel], False)
     if g.engine_off and E:
         # ---- on -> off: stop the engine within the step; engine torque (≤ 0) and MG2 from the dynamics
         w0 = np.repeat(on_speeds, G)
@@ -302,6 +307,61 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
         fuel_g=cat["fuel"], battery_power_w=cat["p"],
         detail={k: cat[k] for k in ("t_e", "t1", "t2", "t_brake", "w_e_mid", "w1_mid", "w2_mid")},
     )
+
+
+def _on_to_on_torque_grid(problem, M, N, on_speeds, t1_all, mg1_order, dw_out, t_road, w_out_mid, finish):
+    """On -> on transitions with the MG1 torque from its grid (Table 5.2)."""
+    pt, g, dt = problem.powertrain, problem.grids, problem.dt_s
+    engine, mg2 = pt.engine, pt.mg2
+    w_lo, w_hi = g.engine_speed_radps[0], g.engine_speed_radps[-1]
+    acc_lim = g.engine_accel_limit_radps2
+    E, H, G = len(on_speeds), len(g.throttle), len(t1_all)
+    # ---- on -> on: throttle x MG1 torque from every on state. A cheap first pass on the full
+    # (state, throttle, MG1) grid without braking keeps the candidates whose next engine speed can
+    # be in range; braking only raises MG2's torque, so it is re-solved on those alone.
+    t_e_grid = engine.torque_from_throttle(g.throttle[None, :], on_speeds[:, None])  # (E, H)
+    t2_free = (dw_out - M[1, 0] * t_e_grid[:, :, None] - M[1, 1] * (-t_road) - M[1, 2] * t1_all[None, None, :]) / M[1, 3]
+    dw_e_free = M[0, 0] * t_e_grid[:, :, None] + M[0, 1] * (-t_road) + M[0, 2] * t1_all[None, None, :] + M[0, 3] * t2_free
+    w1_free = on_speeds[:, None, None] + dt * dw_e_free
+    margin = (w_hi - w_lo) + acc_lim * dt  # braking changes ω̇_e by a bounded amount; keep a wide band
+    band = margin if dw_out < 0 else 1e-9  # no braking while the vehicle does not decelerate
+    cand = np.flatnonzero(((w1_free >= w_lo - band) & (w1_free <= w_hi + band)).ravel())
+    src, thr_i, mg1_pos = np.unravel_index(cand, (E, H, G))
+    w0 = on_speeds[src]
+    t_e = t_e_grid[src, thr_i]
+    t1 = t1_all[mg1_pos]
+    mg1_i = mg1_order[mg1_pos]
+    t2, t_brake = _with_brake(M, dw_out, t_e, t1, -t_road, w0, w_out_mid, N, mg2)
+    dw_e = M[0, 0] * t_e + M[0, 1] * (-t_road + t_brake) + M[0, 2] * t1 + M[0, 3] * t2
+    w1 = w0 + dt * dw_e
+    in_range = (w1 >= w_lo - 1e-9) & (w1 <= w_hi + 1e-9) & (np.abs(dw_e) <= acc_lim)
+    sel = np.flatnonzero(in_range)
+    finish(src[sel], thr_i[sel], mg1_i[sel], 0, w0[sel], w1[sel], t_e[sel], t1[sel], t2[sel], t_brake[sel], True)
+
+
+def _speed_landing(M, dw_e, dw_out, t_e, t_out, w_e0, w_out_mid, N, mg2):
+    """MG1 and MG2 torques for imposed engine and output accelerations (rows 0 and 1 of Ω̇ = M T);
+    where MG2 would regenerate beyond its limit while decelerating, MG2 stays at the limit and
+    MG1 and the friction brake (≤ 0) are solved instead. Returns (T_MG1, T_MG2, T_brake)."""
+    det = M[0, 2] * M[1, 3] - M[0, 3] * M[1, 2]
+    if abs(det) < 1e-12 * max(abs(M[0, 2] * M[1, 3]), abs(M[0, 3] * M[1, 2]), 1e-300):
+        raise ConfigError("[ddp.mg1_control] next_speed: MG1 cannot set the engine speed independently of MG2 in this design; use torque_grid")
+    r0 = dw_e - M[0, 0] * t_e - M[0, 1] * t_out
+    r1 = dw_out - M[1, 0] * t_e - M[1, 1] * t_out
+    t1 = (r0 * M[1, 3] - M[0, 3] * r1) / det
+    t2 = (M[0, 2] * r1 - M[1, 2] * r0) / det
+    w2 = N[1, 0] * w_e0 + N[1, 1] * w_out_mid  # approximate speed for the regen limit (as _with_brake)
+    lo2, _ = mg2.torque_limits(w2)
+    need = (t2 < lo2) & (dw_out < 0)
+    t_brake = np.zeros_like(t1)
+    if np.any(need):
+        t2 = np.where(need, lo2, t2)
+        det_b = M[0, 2] * M[1, 1] - M[0, 1] * M[1, 2]
+        q0 = r0 - M[0, 3] * t2
+        q1 = r1 - M[1, 3] * t2
+        t1 = np.where(need, (q0 * M[1, 1] - M[0, 1] * q1) / det_b, t1)
+        t_brake = np.where(need, (M[0, 2] * q1 - M[1, 2] * q0) / det_b, 0.0)
+    return t1, t2, t_brake
 
 
 def with_shifts(problem: DPProblem, k: int, tr: StepTransitions, mode: int, src_offset: int = 0) -> StepTransitions:

@@ -256,13 +256,12 @@ def ddp_run(
     plots: bool = True,
     progress=None,
     mode_rule: str | None = None,
+    mg1_control: str | None = None,
 ) -> dict:
     """DDP fuel benchmark of one design (section 5.1); validates before writing ``ddp.*``."""
     from .ddp import solve
 
-    if mode_rule not in (None, "optimal", "thesis"):
-        raise ConfigError(f"--mode-rule {mode_rule!r}: allowed: optimal, thesis")
-    powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off, None, mode_rule)
+    powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off, None, mode_rule, mg1_control)
     trace = _load_cycle(cycle, end_s)
     target = _soc_target(soc_target, section, config, grids)
     run_dir = report.prepare_run_dir(run_dir)
@@ -279,13 +278,22 @@ def ddp_run(
     return summary
 
 
-def _ddp_setup(vehicle, design, mode2, engine_off, grid_overrides: dict | None = None, mode_rule: str | None = None):
+DDP_CHOICES = {"mode_rule": ("--mode-rule", ("optimal", "thesis")), "mg1_control": ("--mg1-control", ("torque_grid", "next_speed"))}
+
+
+def _ddp_setup(vehicle, design, mode2, engine_off, grid_overrides: dict | None = None, mode_rule: str | None = None,
+               mg1_control: str | None = None):
     from .ddp import Grids
     from .vehicle import build_powertrain, load_vehicle_config
 
     config = load_vehicle_config(vehicle) if not hasattr(vehicle, "ddp") else vehicle
-    if mode_rule is not None:
-        config = config.model_copy(update={"ddp": config.ddp.model_copy(update={"mode_rule": mode_rule})})
+    updates = {k: v for k, v in (("mode_rule", mode_rule), ("mg1_control", mg1_control)) if v is not None}
+    for key, value in updates.items():
+        option, allowed = DDP_CHOICES[key]
+        if value not in allowed:
+            raise ConfigError(f"{option} {value!r}: allowed: {', '.join(allowed)}")
+    if updates:
+        config = config.model_copy(update={"ddp": config.ddp.model_copy(update=updates)})
     powertrain = build_powertrain(config, design, mode2)
     section = config.ddp if engine_off is None else config.ddp.model_copy(update={"engine_off": engine_off})
     if grid_overrides:
@@ -295,10 +303,10 @@ def _ddp_setup(vehicle, design, mode2, engine_off, grid_overrides: dict | None =
 
 def _ddp_one(item) -> dict:
     """One survivor's DDP (module-level: sent to worker processes)."""
-    vehicle, cycle, design, mode2, charge, engine_off, soc_target, end_s, overrides = item
+    vehicle, cycle, design, mode2, charge, engine_off, soc_target, end_s, overrides, mode_rule, mg1_control = item
     from .ddp import solve
 
-    powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off, overrides)
+    powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off, overrides, mode_rule, mg1_control)
     trace = _load_cycle(cycle, end_s)
     target = _soc_target(soc_target, section, config, grids)
     bench = solve(powertrain, trace, grids, charge, target, weight=section.soc_weight)
@@ -318,15 +326,18 @@ def ddp_screen_run(
     soc_target: float | None = None,
     end_s: float | None = None,
     grid_overrides: dict | None = None,
+    mode_rule: str | None = None,
+    mg1_control: str | None = None,
 ) -> pd.DataFrame:
     """DDP of every survivor of a screening run (``mode-shift`` survivors with their second
     modes), in parallel; writes ``run_dir/ddp.{parquet,csv}`` and one trajectory per design."""
     runner = make_runner(jobs)
     shift = report.read_table(screen_dir, "mode-shift", hint=f"run `splitsearch screen --stage all --run {screen_dir}` first")
     survivors = shift[shift["passed"]]
-    _ddp_setup(vehicle, survivors["design"].iloc[0] if len(survivors) else "C0 0C S0 RS", None, engine_off, grid_overrides)  # validate first
+    _ddp_setup(vehicle, survivors["design"].iloc[0] if len(survivors) else "C0 0C S0 RS", None, engine_off, grid_overrides,
+               mode_rule, mg1_control)  # validate first
     run_dir = report.prepare_run_dir(run_dir)
-    items = [(str(vehicle), cycle, r["design"], r["mode2"] or None, charge, engine_off, soc_target, end_s, grid_overrides)
+    items = [(str(vehicle), cycle, r["design"], r["mode2"] or None, charge, engine_off, soc_target, end_s, grid_overrides, mode_rule, mg1_control)
              for _, r in survivors.iterrows()]
     results = runner.map(_ddp_one, items)
     table = pd.DataFrame([r["row"] for r in results], columns=[*DDP_COLUMNS, "infeasibility"])

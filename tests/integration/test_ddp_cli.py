@@ -59,6 +59,8 @@ def test_ddp_command_outputs(tmp_path, capsys):
         (COARSE.replace("step = 0.25", "step = 5"), [], "needs at least 2 grid points"),
         (COARSE, ["--charge", "magic"], "allowed: interpolate, hard, penalty"),
         (COARSE, ["--soc-target", "0.9"], "must lie inside the SOC grid"),
+        (COARSE, ["--mg1-control", "speedy"], "--mg1-control 'speedy': allowed: torque_grid, next_speed"),
+        (COARSE, ["--mode-rule", "fastest"], "--mode-rule 'fastest': allowed: optimal, thesis"),
     ],
 )
 def test_ddp_bad_input(tmp_path, capsys, extra, argv, fragment):

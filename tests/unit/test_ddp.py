@@ -13,7 +13,7 @@ from splitsearch.screen.criteria import Grid
 from splitsearch.vehicle import build_powertrain, load_vehicle_config
 
 
-def tiny(engine_off=True):
+def tiny(engine_off=True, control="torque_grid"):
     config = load_vehicle_config("configs/prius_ths.toml")
     pt = build_powertrain(config)
     section = config.ddp.model_copy(update={
@@ -22,6 +22,7 @@ def tiny(engine_off=True):
         "throttle": Grid(start=0.0, stop=1.0, step=0.25),
         "mg1_torque_nm": Grid(start=-40, stop=40, step=5),
         "engine_off": engine_off,
+        "mg1_control": control,
     })
     cycle = Cycle("tiny", np.arange(7.0), np.array([0.0, 1.5, 3.0, 4.0, 3.5, 2.0, 0.0]))
     return DPProblem.build(pt, cycle, Grids.from_config(section)), pt
@@ -83,23 +84,41 @@ def slow_backward(problem, pt, soc_final, weight):
         for m, (D, D_locked, Nm) in enumerate(per_mode):
             for s in states:
                 candidates = []  # (kind, throttle index, mg1 index, torques...)
+                landing = g.mg1_control == "next_speed"  # on->on and crank: the next grid speed is the control
                 if s < n_on:
                     w0 = g.engine_speed_radps[s]
                     for h, thr in enumerate(g.throttle):
-                        for i in t1_order:
-                            candidates.append((0, h, i, w0, float(pt.engine.torque_from_throttle(thr, w0)), g.mg1_torque_nm[i]))
+                        for i in (range(n_on) if landing else t1_order):
+                            candidates.append((0, h, i, w0, float(pt.engine.torque_from_throttle(thr, w0)), None if landing else g.mg1_torque_nm[i]))
                     if g.engine_off:
                         for i in t1_order:
                             candidates.append((3, -1, i, w0, None, g.mg1_torque_nm[i]))
                 else:
                     for i in t1_order:
                         candidates.append((1, -1, i, 0.0, 0.0, g.mg1_torque_nm[i]))
-                    for i in t1_order:
-                        candidates.append((2, -1, i, 0.0, 0.0, g.mg1_torque_nm[i]))
+                    for i in (range(n_on) if landing else t1_order):
+                        candidates.append((2, -1, i, 0.0, 0.0, None if landing else g.mg1_torque_nm[i]))
                 results = []
                 for kind, h, i, w0, t_e, t1 in candidates:
                     Dk = D_locked if kind == 1 else D
-                    if kind == 3:  # stop: unknowns T_e and T_MG2 with both accelerations imposed
+                    if t1 is None:  # land on grid speed i: solve MG1 and MG2 (or MG1 and the brake)
+                        w_target = g.engine_speed_radps[i]
+                        if abs(w_target - w0) / dt > g.engine_accel_limit_radps2:
+                            continue
+                        base = slow_accelerations(Dk, J, np.array([t_e, -t_road, 0.0, 0.0]))
+                        d1 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 1.0, 0.0]))
+                        d2 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 0.0, 1.0]))
+                        goal = np.array([(w_target - w0) / dt - base[0], dw_out - base[1]])
+                        t1, t2 = np.linalg.solve(np.array([[d1[0], d2[0]], [d1[1], d2[1]]]), goal)
+                        t_brake = 0.0
+                        lo2_start, _ = pt.mg2.torque_limits(Nm[1, 0] * w0 + Nm[1, 1] * w_out_mid)
+                        if t2 < lo2_start and dw_out < 0:
+                            t2 = float(lo2_start)
+                            rest = slow_accelerations(Dk, J, np.array([t_e, -t_road, 0.0, t2]))
+                            d_out = slow_accelerations(Dk, J, np.array([0.0, 1.0, 0.0, 0.0]))
+                            goal = np.array([(w_target - w0) / dt - rest[0], dw_out - rest[1]])
+                            t1, t_brake = np.linalg.solve(np.array([[d1[0], d_out[0]], [d1[1], d_out[1]]]), goal)
+                    elif kind == 3:  # stop: unknowns T_e and T_MG2 with both accelerations imposed
                         base = slow_accelerations(Dk, J, np.array([0.0, -t_road, t1, 0.0]))
                         de = slow_accelerations(Dk, J, np.array([1.0, 0.0, 0.0, 0.0]))
                         d2 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 0.0, 1.0]))
@@ -120,6 +139,9 @@ def slow_backward(problem, pt, soc_final, weight):
                             t_brake = (dw_out - rest[1]) / slow_accelerations(Dk, J, np.array([0.0, 1.0, 0.0, 0.0]))[1]
                     acc = slow_accelerations(Dk, J, np.array([t_e, -t_road + t_brake, t1, t2]))
                     w1 = 0.0 if kind in (1, 3) else w0 + dt * acc[0]
+                    if landing and kind in (0, 2):
+                        assert abs(w1 - g.engine_speed_radps[i]) < 1e-9
+                        w1 = g.engine_speed_radps[i]
                     dw_e = -w0 / dt if kind == 3 else (0.0 if kind == 1 else acc[0])
                     if kind in (0, 2) and not (w_lo - 1e-9 <= w1 <= w_hi + 1e-9):
                         continue
@@ -164,9 +186,9 @@ def slow_backward(problem, pt, soc_final, weight):
     return cost_to_go, violation, policy
 
 
-@pytest.mark.parametrize("engine_off", [True, False])
-def test_vectorised_dp_equals_nested_loops(engine_off):
-    problem, pt = tiny(engine_off)
+@pytest.mark.parametrize("engine_off,control", [(True, "torque_grid"), (False, "torque_grid"), (True, "next_speed")])
+def test_vectorised_dp_equals_nested_loops(engine_off, control):
+    problem, pt = tiny(engine_off, control)
     fast = backward_pass(problem, "penalty", 0.6, 1e4)
     slow_J, slow_V, slow_policy = slow_backward(problem, pt, 0.6, 1e4)
     feasible = slow_V <= 1e-12
