@@ -1,7 +1,7 @@
 """Wall time and peak memory of one DDP solve (issue goal: FTP75, Table 5.2 grid, < 20 s, < 2 GB).
 
 Run: ``.venv/bin/python benchmarks/ddp_ftp75.py [--vehicle configs/hmmwv.toml] [--design CODE]
-[--cycle FTP75] [--end S] [--no-engine-off]``. Prints the backward-pass time per step, so the time
+[--cycle FTP75] [--end S] [--no-engine-off] [--mode2 CODE] [--mg1-control next_speed] [--scaling]``. Prints the backward-pass time per step, so the time
 for the whole cycle can be read off a shorter run, and how it grows with each grid dimension
 (``--scaling``).
 """
@@ -36,17 +36,19 @@ def main() -> None:
     parser.add_argument("--end", type=float, default=None)
     parser.add_argument("--no-engine-off", action="store_true")
     parser.add_argument("--scaling", action="store_true", help="also halve each grid dimension in turn")
+    parser.add_argument("--mg1-control", default=None, choices=["torque_grid", "next_speed"])
     args = parser.parse_args()
     config = load_vehicle_config(args.vehicle)
     cycle = cycles.load(args.cycle)
     if args.end:
         cycle = cycle.truncated(args.end)
-    section = config.ddp.model_copy(update={"engine_off": not args.no_engine_off})
+    section = config.ddp.model_copy(update={"engine_off": not args.no_engine_off, **({"mg1_control": args.mg1_control} if args.mg1_control else {})})
     soc = config.battery.soc_initial
     steps, back, fwd, result = run(config, args.design, cycle, section, soc, args.mode2)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(
-        f"{config.vehicle.name} | {args.design}{' / ' + args.mode2 if args.mode2 else ''} | {cycle.name} | engine off {section.engine_off}: {steps} steps, "
+        f"{config.vehicle.name} | {args.design}{' / ' + args.mode2 if args.mode2 else ''} | {cycle.name} | engine off {section.engine_off} | "
+        f"{section.mg1_control}: {steps} steps, "
         f"backward {back:.1f} s ({1000 * back / steps:.1f} ms/step), forward {fwd:.1f} s, peak RSS {peak_mb:.0f} MB, "
         f"feasible {result.feasible}, fuel {result.fuel_g:.1f} g"
     )
