@@ -13,8 +13,8 @@ it was two thirds of the solve time (13.6 ms per step on the HMMWV two-mode at t
 battery power is out of limits stop early: 10.0 s for the same solve. ``benchmarks/ddp_ftp75.py``
 gives the figures; the nested-loop twins in ``tests/unit/test_ddp.py`` are the reference.
 
-Arithmetic is written once, in the scalar helpers :func:`next_soc`, :func:`soc_violation` and
-:func:`grid_interp`, and used by every array function here, so the backward pass, the forward pass
+Arithmetic is written once, in the scalar helpers :func:`next_soc`, :func:`soc_violation`,
+:func:`soc_cell` and :func:`cell_interp`, and used by every array function here, so the backward pass, the forward pass
 and the rule-based trajectory evaluate exactly the same expressions.
 """
 
@@ -63,19 +63,25 @@ def soc_violation(soc_next, soc_lo, soc_hi):
 
 
 @njit(cache=True, inline="always")
-def grid_interp(table, i0, i1, f, soc_next, soc0, dsoc, n_soc):
-    """``table`` (J_{k+1} or the violation V_{k+1}) linearly interpolated between rows ``i0`` and
-    ``i1`` (weight ``f`` on ``i1``) and between the two SOC grid points around ``soc_next``
-    (clamped to the grid)."""
-    b = (soc_next - soc0) / dsoc
+def soc_cell(soc_next, soc0, inv_dsoc, n_soc):
+    """The SOC grid cell (lower index j0, weight h on j0 + 1) holding ``soc_next``, clamped to the grid."""
+    b = (soc_next - soc0) * inv_dsoc
     if b < 0.0:
         b = 0.0
     elif b > n_soc - 1.0:
         b = n_soc - 1.0
-    j0 = int(math.floor(b))
+    j0 = int(b)  # b ≥ 0: truncation is the floor
     if j0 > n_soc - 2:
         j0 = n_soc - 2
-    h = b - j0
+    return j0, b - j0
+
+
+@njit(cache=True, inline="always")
+def cell_interp(table, i0, i1, f, j0, h):
+    """``table`` (J_{k+1} or the violation V_{k+1}) linearly interpolated between rows ``i0`` and
+    ``i1`` (weight ``f`` on ``i1``) and between SOC grid points ``j0`` and ``j0 + 1`` (weight ``h``)."""
+    if f == 0.0:  # on a grid speed (the engine-off row, or mg1_control next_speed): the same value, fewer loads
+        return (1.0 - h) * table[i0, j0] + h * table[i0, j0 + 1]
     lo = (1.0 - f) * table[i0, j0] + f * table[i1, j0]
     hi = (1.0 - f) * table[i0, j0 + 1] + f * table[i1, j0 + 1]
     return (1.0 - h) * lo + h * hi
@@ -107,15 +113,18 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
     least_v = np.full((n_states, n_soc), np.inf)
     least_v_cost = np.full((n_states, n_soc), dead_cost)
     soc_lo, soc_hi = soc_grid[0], soc_grid[-1]
-    soc0, dsoc, n_grid = soc_grid[0], soc_grid[1] - soc_grid[0], soc_grid.shape[0]
+    soc0, inv_dsoc, n_grid = soc_grid[0], 1.0 / (soc_grid[1] - soc_grid[0]), soc_grid.shape[0]
     for r in range(n_rows):
-        s = src[r]
+        s, a0, a1, w = src[r], i0[r], i1[r], f[r]
         for j in range(n_soc):
             nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
             if not ok:
                 continue
-            v = max(soc_violation(nxt, soc_lo, soc_hi), grid_interp(V_next, i0[r], i1[r], f[r], nxt, soc0, dsoc, n_grid))
-            c = fuel_g[r] + grid_interp(J_next, i0[r], i1[r], f[r], nxt, soc0, dsoc, n_grid)
+            j0, h = soc_cell(nxt, soc0, inv_dsoc, n_grid)
+            v = max(soc_violation(nxt, soc_lo, soc_hi), cell_interp(V_next, a0, a1, w, j0, h))
+            if v > FEASIBLE_TOL and v >= least_v[s, j]:
+                continue  # neither feasible nor less violating: its cost is not needed
+            c = fuel_g[r] + cell_interp(J_next, a0, a1, w, j0, h)
             if v < least_v[s, j]:
                 least_v[s, j] = v
                 least_v_cost[s, j] = c
@@ -149,7 +158,8 @@ def violation_rows(V_next, i0, i1, f, soc_next, soc_grid):
     """max(SOC violation, interpolated V_{k+1}) for each row at its own next SOC (≤ ``FEASIBLE_TOL``: feasible)."""
     n = i0.shape[0]
     out = np.empty(n)
+    inv_dsoc = 1.0 / (soc_grid[1] - soc_grid[0])
     for r in range(n):
-        out[r] = max(soc_violation(soc_next[r], soc_grid[0], soc_grid[-1]),
-                     grid_interp(V_next, i0[r], i1[r], f[r], soc_next[r], soc_grid[0], soc_grid[1] - soc_grid[0], soc_grid.shape[0]))
+        j0, h = soc_cell(soc_next[r], soc_grid[0], inv_dsoc, soc_grid.shape[0])
+        out[r] = max(soc_violation(soc_next[r], soc_grid[0], soc_grid[-1]), cell_interp(V_next, i0[r], i1[r], f[r], j0, h))
     return out
