@@ -822,10 +822,19 @@ def diagnose_step(problem: DPProblem, k: int, soc: float) -> dict:
         M, N = numbers.M, numbers.N
         w0 = g.engine_speed_radps[:, None, None]
         t_e = pt.engine.torque_from_throttle(g.throttle[None, :, None], w0)
-        t1 = g.mg1_torque_nm[None, None, :]
-        t2 = (dw_out - M[1, 0] * t_e + M[1, 1] * t_road - M[1, 2] * t1) / M[1, 3]
-        dw_e = M[0, 0] * t_e - M[0, 1] * t_road + M[0, 2] * t1 + M[0, 3] * t2
-        w1 = w0 + dt * dw_e
+        if g.mg1_control == "next_speed":  # inputs: throttle x next grid speed, MG1 and MG2 solved (no braking)
+            w1 = np.broadcast_to(g.engine_speed_radps[None, None, :], (g.n_on, len(g.throttle), g.n_on))
+            dw_e = (w1 - w0) / dt
+            det = M[0, 2] * M[1, 3] - M[0, 3] * M[1, 2]
+            r0 = dw_e - M[0, 0] * t_e + M[0, 1] * t_road
+            r1 = dw_out - M[1, 0] * t_e + M[1, 1] * t_road
+            t1 = (r0 * M[1, 3] - M[0, 3] * r1) / det
+            t2 = (M[0, 2] * r1 - M[1, 2] * r0) / det
+        else:
+            t1 = g.mg1_torque_nm[None, None, :]
+            t2 = (dw_out - M[1, 0] * t_e + M[1, 1] * t_road - M[1, 2] * t1) / M[1, 3]
+            dw_e = M[0, 0] * t_e - M[0, 1] * t_road + M[0, 2] * t1 + M[0, 3] * t2
+            w1 = w0 + dt * dw_e
         wm1_0, wm2_0 = N[0, 0] * w0 + N[0, 1] * w_out0, N[1, 0] * w0 + N[1, 1] * w_out0
         wm1_1, wm2_1 = N[0, 0] * w1 + N[0, 1] * w_out1, N[1, 0] * w1 + N[1, 1] * w_out1
         wm1, wm2 = 0.5 * (wm1_0 + wm1_1), 0.5 * (wm2_0 + wm2_1)

@@ -75,17 +75,19 @@ def test_ddp_bad_input(tmp_path, capsys, extra, argv, fragment):
     assert not (run / "ddp.parquet").exists()
 
 
-def test_ddp_infeasible_cycle_names_the_step(tmp_path, capsys):
-    # the HMMWV's input-split mode alone overspeeds MG2 above ~22 m/s: a 30 m/s cruise cannot be driven
+@pytest.mark.parametrize("control", ["torque_grid", "next_speed"])
+def test_ddp_infeasible_cycle_names_the_step(tmp_path, capsys, control):
+    # the HMMWV's input-split mode alone overspeeds an MG at 30 m/s for every engine speed: the cruise cannot be driven
     cycle = short_cycle(tmp_path, [30.0] * 6)
     text = Path("configs/hmmwv.toml").read_text()
     text = text[: text.index("[ddp]")] + text[text.index("[simulation]"):] + COARSE.replace("stop = 0.7", "stop = 0.6")
     vehicle = tmp_path / "h.toml"
     vehicle.write_text(text)
     run = tmp_path / "run"
-    code = main(["ddp", "--vehicle", str(vehicle), "--design", "C0 0C S0 RS", "--cycle", str(cycle), "--run", str(run), "--no-plots"])
+    code = main(["ddp", "--vehicle", str(vehicle), "--design", "C0 0C S0 RS", "--cycle", str(cycle), "--run", str(run), "--no-plots",
+                 "--mg1-control", control])
     err = capsys.readouterr().err
-    assert code == 2 and "step 0" in err
+    assert code == 2 and "step 0" in err and "binding: mg1_speed" in err, err  # the same limit whichever control parametrisation
     assert (run / "ddp.json").is_file()  # diagnostics kept
 
 
