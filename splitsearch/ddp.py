@@ -751,13 +751,16 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
         step = backward.blocked_step if backward.blocked_step is not None else main.infeasible_step
         diagnosis = diagnose_step(problem, step, soc_target)
         diagnosis["cause"] = backward.blocked_cause or "no path from this state"
+        hint = " (an engine-speed grid effect is likely: try --mg1-control next_speed)" if grids.mg1_control == "torque_grid" else ""
         if backward.blocked_step is None:
-            # other states can finish the cycle, the trace's own state (its SOC) cannot
-            diagnosis["binding_constraint"] = f"the state reached (SOC {main.soc_end:.3f}) has no feasible continuation"
+            # other states can finish the cycle, the trace's own state cannot (with the MG1 torque
+            # grid, typically an off-grid engine speed whose reachable next speeds miss the grid's)
+            diagnosis["binding_constraint"] = f"the state reached (SOC {main.soc_end:.3f}) has no feasible continuation{hint}"
         elif diagnosis["cause"] == "no reachable continuation":
-            # inputs exist at this step, but none lands on a state the rest of the cycle can be
-            # driven from: the grids do not reach each other here
-            diagnosis["binding_constraint"] = "grid reachability"
+            # inputs exist at this step, but none lands on a state from which the rest of the
+            # cycle can be driven (the limits bind over more than one step, or the grids do not
+            # reach each other)
+            diagnosis["binding_constraint"] = f"reachability: every input lands where the rest of the cycle cannot be driven{hint}"
     distance_m = float(np.trapezoid(problem.speeds_mps, dx=problem.dt_s))
     miles = distance_m / M_PER_MILE
     density = powertrain.engine.fuel_density_g_per_l
