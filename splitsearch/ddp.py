@@ -319,13 +319,19 @@ def _on_to_on_torque_grid(problem, M, N, on_speeds, t1_all, mg1_order, dw_out, t
     # ---- on -> on: throttle x MG1 torque from every on state. A cheap first pass on the full
     # (state, throttle, MG1) grid without braking keeps the candidates whose next engine speed can
     # be in range; braking only raises MG2's torque, so it is re-solved on those alone.
+    # Without braking, ω̇_e = A(state, throttle) + B·T_MG1 (MG2's torque eliminated with the output
+    # row), so "next speed in range" is a bound on B·T_MG1 per (state, throttle): one comparison
+    # per (state, throttle, MG1) candidate instead of solving each.
     t_e_grid = engine.torque_from_throttle(g.throttle[None, :], on_speeds[:, None])  # (E, H)
-    t2_free = (dw_out - M[1, 0] * t_e_grid[:, :, None] - M[1, 1] * (-t_road) - M[1, 2] * t1_all[None, None, :]) / M[1, 3]
-    dw_e_free = M[0, 0] * t_e_grid[:, :, None] + M[0, 1] * (-t_road) + M[0, 2] * t1_all[None, None, :] + M[0, 3] * t2_free
-    w1_free = on_speeds[:, None, None] + dt * dw_e_free
+    r = M[0, 3] / M[1, 3]
+    A = (M[0, 0] - r * M[1, 0]) * t_e_grid + (M[0, 1] - r * M[1, 1]) * (-t_road) + r * dw_out
+    B = M[0, 2] - r * M[1, 2]
     margin = (w_hi - w_lo) + acc_lim * dt  # braking changes ω̇_e by a bounded amount; keep a wide band
-    band = margin if dw_out < 0 else 1e-9  # no braking while the vehicle does not decelerate
-    cand = np.flatnonzero(((w1_free >= w_lo - band) & (w1_free <= w_hi + band)).ravel())
+    band = margin if dw_out < 0 else 1e-6  # no braking while the vehicle does not decelerate (1e-6: rounding slack)
+    lo = ((w_lo - band - on_speeds[:, None]) / dt - A)[:, :, None]
+    hi = ((w_hi + band - on_speeds[:, None]) / dt - A)[:, :, None]
+    x = (B * t1_all)[None, None, :]
+    cand = np.flatnonzero(((x >= lo) & (x <= hi)).ravel())
     src, thr_i, mg1_pos = np.unravel_index(cand, (E, H, G))
     w0 = on_speeds[src]
     t_e = t_e_grid[src, thr_i]
