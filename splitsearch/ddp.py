@@ -426,6 +426,7 @@ def _with_brake(M, dw_out, t_e, t1, t_out, w_e0, w_out_mid, N, mg2):
 # ----------------------------------------------------------------------------------- the DP
 BIG = 1e9  # cost-to-go of a state with no transition at all (g); finite so that interpolation stays finite
 DEAD_VIOLATION = 1e3  # V of a state with no transition (SOC units): any weight on it above 1e-3 is infeasible
+VIOLATION_COST_G = 1e5  # J beyond the feasible set rises by this per unit violation (0.003 SOC: 300 g)
 
 
 @dataclass
@@ -462,7 +463,8 @@ def terminal_cost(grids: Grids, mode: str, soc_final: float, weight: float) -> t
         J, V = weight * (soc - soc_final) ** 2, zeros
     elif mode == "hard":
         step = soc[1] - soc[0]
-        J, V = zeros, np.abs(soc - soc_final) - step * (1 + 1e-9)
+        V = np.abs(soc - soc_final) - step * (1 + 1e-9)
+        J = VIOLATION_COST_G * np.maximum(V, 0.0)  # the extension of J beyond the band, as at every step
     elif mode == "free":
         J, V = zeros, zeros
     else:
@@ -511,7 +513,7 @@ def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_
     return best_transitions(
         np.ascontiguousarray(src, dtype=np.int64), np.ascontiguousarray(tr.fuel_g, dtype=float),
         np.ascontiguousarray(tr.battery_power_w, dtype=float), i0, i1, f, soc, cols, problem.dt_per_capacity,
-        g.soc, np.ascontiguousarray(J_next), np.ascontiguousarray(V_next), n_states, BIG, DEAD_VIOLATION,
+        g.soc, np.ascontiguousarray(J_next), np.ascontiguousarray(V_next), n_states, BIG, DEAD_VIOLATION, VIOLATION_COST_G,
     )
 
 

@@ -89,15 +89,16 @@ def cell_interp(table, i0, i1, f, j0, h):
 
 @njit(cache=True)
 def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, J_next, V_next, n_states,
-                     dead_cost, dead_violation):
+                     dead_cost, dead_violation, violation_cost):
     """One step of the DP (Eq. 5.8) with a level-set feasibility test, for every (source state, SOC).
 
     A transition is feasible where its next SOC is within the grid's range and the interpolated
     violation V_{k+1} at its next state is ≤ 0 (``FEASIBLE_TOL``). Returns, per (state, SOC):
 
     * the least fuel + J_{k+1} over the feasible transitions, else the cost of the least-violating
-      one (a finite extension of J, so that J can be interpolated across the feasibility boundary);
-      ``dead_cost`` where no transition exists;
+      one plus ``violation_cost`` per unit of its violation (a finite extension of J that rises
+      away from the feasible set, so that interpolating J across the boundary never makes the
+      boundary look cheap); ``dead_cost`` where no transition exists;
     * the row that attains it among the feasible (−1: none; ties to the first row);
     * its next SOC;
     * V_k = the least violation max(SOC violation, V_{k+1}) over the transitions (``dead_violation``
@@ -136,6 +137,8 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
         for j in range(n_soc):
             if best_row[s, j] < 0:
                 best_cost[s, j] = least_v_cost[s, j]
+                if least_v[s, j] < np.inf:
+                    best_cost[s, j] += violation_cost * least_v[s, j]
             if least_v[s, j] == np.inf:
                 least_v[s, j] = dead_violation
     return best_cost, best_row, best_next, least_v

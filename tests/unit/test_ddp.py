@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from splitsearch.cycles import Cycle
-from splitsearch.ddp import BIG, DEAD_VIOLATION, DPProblem, Grids, backward_pass, forward_pass
+from splitsearch.ddp import BIG, DEAD_VIOLATION, VIOLATION_COST_G, DPProblem, Grids, backward_pass, forward_pass
 from splitsearch.model import model_for
 from splitsearch.screen.criteria import Grid
 from splitsearch.vehicle import build_powertrain, load_vehicle_config
@@ -180,7 +180,10 @@ def slow_backward(problem, pt, soc_final, weight):
                             least_v, least_v_cost = v, c
                         if v <= 1e-12 and c < best:
                             best, choice = c, (kind, h, i, dest_mode)
-                    cost_to_go[k, m * n_st + s, j] = best if choice[0] != -2 else least_v_cost
+                    if choice[0] != -2:
+                        cost_to_go[k, m * n_st + s, j] = best
+                    else:  # beyond the feasible set: the least violating input's cost, rising with its violation
+                        cost_to_go[k, m * n_st + s, j] = least_v_cost + (VIOLATION_COST_G * least_v if least_v < math.inf else 0.0)
                     violation[k, m * n_st + s, j] = least_v if least_v < math.inf else DEAD_VIOLATION
                     policy[(k, m * n_st + s, j)] = choice
     return cost_to_go, violation, policy
@@ -196,6 +199,7 @@ def test_vectorised_dp_equals_nested_loops(engine_off, control):
     assert (fast.violation <= 1e-12).tolist() == feasible.tolist()
     # the twin takes another route to the dynamics (the block system 3.2), so agreement is to rounding
     np.testing.assert_allclose(fast.cost_to_go[feasible], slow_J[feasible], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fast.cost_to_go, slow_J, rtol=1e-9, atol=1e-9)  # the extension beyond the feasible set too
     np.testing.assert_allclose(fast.violation, slow_V, rtol=1e-12, atol=1e-12)
     for (k, s, j), choice in slow_policy.items():
         assert tuple(int(x) for x in fast.policy[k, s, j]) == choice, (k, s, j)
@@ -228,6 +232,7 @@ def test_vectorised_dual_mode_dp_equals_nested_loops():
     assert chosen_shift > 0, "the case must exercise optimal synchronous shifts"
     assert (fast.violation <= 1e-12).tolist() == feasible.tolist()
     np.testing.assert_allclose(fast.cost_to_go[feasible], slow_J[feasible], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fast.cost_to_go, slow_J, rtol=1e-9, atol=1e-9)  # the extension beyond the feasible set too
     np.testing.assert_allclose(fast.violation, slow_V, rtol=1e-12, atol=1e-12)
     for (k, s, j), choice in slow_policy.items():
         assert tuple(int(x) for x in fast.policy[k, s, j]) == choice, (k, s, j)
@@ -373,7 +378,7 @@ def test_kernel_best_transition_equals_brute_force_and_keeps_the_first_of_ties()
         src[dup], fuel[dup], power[dup], i0[dup], i1[dup], f[dup] = src[orig], fuel[orig], power[orig], i0[orig], i1[orig], f[orig]
     dt_per_q = 5.0 / batt.capacity_c  # large SOC moves: some leave the grid's range
     cost, row, nxt, viol = best_transitions(src, fuel, power, i0, i1, f, grid, battery_columns(batt, grid), dt_per_q, grid,
-                                            J_next, V_next, n_states, BIG, DEAD_VIOLATION)
+                                            J_next, V_next, n_states, BIG, DEAD_VIOLATION, VIOLATION_COST_G)
     seen = {"feasible": 0, "infeasible": 0}
     for s in range(n_states):
         for j, soc in enumerate(grid):
@@ -396,7 +401,7 @@ def test_kernel_best_transition_equals_brute_force_and_keeps_the_first_of_ties()
             if s == n_states - 1:
                 continue
             assert abs(viol[s, j] - least_v) <= 1e-12
-            assert abs(cost[s, j] - (best if best_r >= 0 else least_cost)) <= 1e-12
+            assert abs(cost[s, j] - (best if best_r >= 0 else least_cost + VIOLATION_COST_G * least_v)) <= 1e-9
             seen["feasible" if best_r >= 0 else "infeasible"] += 1
     assert seen["feasible"] and seen["infeasible"], seen
     assert (row[n_states - 1] == -1).all() and (cost[n_states - 1] == BIG).all() and (viol[n_states - 1] == DEAD_VIOLATION).all()
