@@ -406,3 +406,27 @@ def test_kernel_best_transition_equals_brute_force_and_keeps_the_first_of_ties()
     assert seen["feasible"] and seen["infeasible"], seen
     assert (row[n_states - 1] == -1).all() and (cost[n_states - 1] == BIG).all() and (viol[n_states - 1] == DEAD_VIOLATION).all()
     assert not np.isin(row, [50, 51, 52]).any()
+
+
+def test_feasible_soc_range_does_not_depend_on_the_soc_grid():
+    """Level-set feasibility (Backward): over FTP75's first bag without the engine-off state, the
+    initial SOCs that can finish are the same for SOC steps 0.006 and 0.003. With feasibility as
+    a large interpolated cost (or any on/off flag) they were 0.484-0.58 and 0.40-0.64 on this grid:
+    the feasible set shrank by up to a cell wherever the SOC moved less than a cell in a step."""
+    from splitsearch import cycles
+
+    config = load_vehicle_config("configs/prius_ths.toml")
+    pt = build_powertrain(config)
+    cycle = cycles.load("FTP75").truncated(505)
+    ranges = []
+    for step in (0.006, 0.003):
+        section = config.ddp.model_copy(update={
+            "engine_off": False, "soc": Grid(start=0.4, stop=0.7, step=step),
+            "engine_speed_rpm": Grid(start=1000, stop=4000, step=100), "throttle": Grid(start=0, stop=1, step=0.05),
+            "mg1_torque_nm": Grid(start=-55, stop=55, step=5),
+        })
+        problem = DPProblem.build(pt, cycle, Grids.from_config(section))
+        ok = backward_pass(problem, "free", 0.55, 0.0).feasible(0).any(axis=0)
+        ranges.append((problem.grids.soc[ok].min(), problem.grids.soc[ok].max()))
+    np.testing.assert_allclose(ranges[0], ranges[1], atol=1e-9)
+    assert ranges[0][1] - ranges[0][0] > 0.25  # and nearly the whole 0.4-0.7 window
