@@ -18,7 +18,14 @@ clutch) found from the dynamics with ω̇_e = −ω_e/Δt.
 
 The mechanical part of a transition does not depend on SOC: it is computed once per engine
 speed and control (:func:`stage_transitions`), then the battery (Eqs. 2.12-2.13) is broadcast
-over the SOC grid. The next state's cost-to-go is interpolated linearly in ω_e and SOC.
+over the SOC grid by one compiled kernel (:mod:`splitsearch.ddp_kernel`). The next state's
+cost-to-go is interpolated linearly in ω_e and SOC.
+
+Feasibility is a level-set function V beside J (see :class:`Backward`), so the feasible set does
+not shrink by a grid cell per step where the SOC moves less than a cell. With ``mg1_control =
+"next_speed"`` the engine-on control is the next grid engine speed (MG1's torque solved from the
+dynamics and checked against its limits) instead of Table 5.2's MG1 torque grid, so the engine
+speed never leaves its grid and traces cannot fall between grid speeds that reach each other.
 """
 
 from __future__ import annotations
