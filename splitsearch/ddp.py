@@ -802,8 +802,10 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
         "grid": (
             f"w_e {len(grids.engine_speed_radps)} x SOC {len(grids.soc)} x throttle {len(grids.throttle)} x "
             f"T_MG1 {len(grids.mg1_torque_nm)}" + (" + engine off" if grids.engine_off else "")
+            + (" | engine on: next grid speed (MG1 torque solved)" if grids.mg1_control == "next_speed" else "")
         ),
         "engine_off": grids.engine_off,
+        "mg1_control": grids.mg1_control,
         "charge_sustaining": charge,
         "feasible": main.feasible,
         "infeasible_step": None if diagnosis is None else diagnosis["step"],
