@@ -775,7 +775,8 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
             # inputs exist at this step, but none lands on a state from which the rest of the
             # cycle can be driven (the limits bind over more than one step, or the grids do not
             # reach each other)
-            diagnosis["binding_constraint"] = f"reachability: every input lands where the rest of the cycle cannot be driven{hint}"
+            diagnosis["binding_constraint"] = (f"reachability: every input lands where the rest of the cycle cannot be driven "
+                                               f"(the latest step with no way through; earlier steps can fail too){hint}")
     distance_m = float(np.trapezoid(problem.speeds_mps, dx=problem.dt_s))
     miles = distance_m / M_PER_MILE
     density = powertrain.engine.fuel_density_g_per_l
