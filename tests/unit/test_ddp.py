@@ -189,6 +189,18 @@ def slow_backward(problem, pt, soc_final, weight):
     return cost_to_go, violation, policy
 
 
+def assert_matches_twin(fast, slow_J, slow_V, slow_policy):
+    """Same feasible set, cost-to-go (also beyond the feasible set), violation and policy."""
+    feasible = slow_V <= 1e-12
+    assert (fast.violation <= 1e-12).tolist() == feasible.tolist()
+    # the twin takes another route to the dynamics (the block system 3.2), so agreement is to rounding
+    np.testing.assert_allclose(fast.cost_to_go[feasible], slow_J[feasible], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fast.cost_to_go, slow_J, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(fast.violation, slow_V, rtol=1e-12, atol=1e-12)
+    for (k, s, j), choice in slow_policy.items():
+        assert tuple(int(x) for x in fast.policy[k, s, j]) == choice, (k, s, j)
+
+
 @pytest.mark.parametrize("engine_off,control", [(True, "torque_grid"), (False, "torque_grid"), (True, "next_speed")])
 def test_vectorised_dp_equals_nested_loops(engine_off, control):
     problem, pt = tiny(engine_off, control)
@@ -196,13 +208,7 @@ def test_vectorised_dp_equals_nested_loops(engine_off, control):
     slow_J, slow_V, slow_policy = slow_backward(problem, pt, 0.6, 1e4)
     feasible = slow_V <= 1e-12
     assert feasible[0].any() and not feasible[0].all(), "the tiny case must have feasible and infeasible states"
-    assert (fast.violation <= 1e-12).tolist() == feasible.tolist()
-    # the twin takes another route to the dynamics (the block system 3.2), so agreement is to rounding
-    np.testing.assert_allclose(fast.cost_to_go[feasible], slow_J[feasible], rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(fast.cost_to_go, slow_J, rtol=1e-9, atol=1e-9)  # the extension beyond the feasible set too
-    np.testing.assert_allclose(fast.violation, slow_V, rtol=1e-12, atol=1e-12)
-    for (k, s, j), choice in slow_policy.items():
-        assert tuple(int(x) for x in fast.policy[k, s, j]) == choice, (k, s, j)
+    assert_matches_twin(fast, slow_J, slow_V, slow_policy)
 
 
 def tiny_dual_mode():
@@ -230,12 +236,7 @@ def test_vectorised_dual_mode_dp_equals_nested_loops():
     assert feasible[0, :n].any() and feasible[0, n:].any(), "both modes must have feasible states"
     chosen_shift = sum(1 for (k, s, j), c in slow_policy.items() if c[3] >= 0 and c[3] != s // n)
     assert chosen_shift > 0, "the case must exercise optimal synchronous shifts"
-    assert (fast.violation <= 1e-12).tolist() == feasible.tolist()
-    np.testing.assert_allclose(fast.cost_to_go[feasible], slow_J[feasible], rtol=1e-12, atol=1e-12)
-    np.testing.assert_allclose(fast.cost_to_go, slow_J, rtol=1e-9, atol=1e-9)  # the extension beyond the feasible set too
-    np.testing.assert_allclose(fast.violation, slow_V, rtol=1e-12, atol=1e-12)
-    for (k, s, j), choice in slow_policy.items():
-        assert tuple(int(x) for x in fast.policy[k, s, j]) == choice, (k, s, j)
+    assert_matches_twin(fast, slow_J, slow_V, slow_policy)
 
 
 def test_trajectory_energy_closes_exactly():
