@@ -52,6 +52,11 @@ RunOption = Annotated[
     Path,
     typer.Option("--run", help="Run folder: tables, summary.json and plots go here.", show_default=True),
 ]
+VehicleOption = Annotated[Path, typer.Option("--vehicle", help="Vehicle config (TOML), e.g. configs/prius_ths.toml; its \\[ddp] section holds the DP grids.")]
+CycleOption = Annotated[str, typer.Option("--cycle", help="Shipped cycle name (FTP75, UDDS, HWFET, US06, ...) or a CSV time_s,speed_mps.")]
+DesignOption = Annotated[Optional[str], typer.Option("--design", help="Design code; default: the vehicle file's \\[design] code.")]
+EndOption = Annotated[Optional[float], typer.Option("--end", help="Stop the cycle at this time in s (e.g. the first 125 s).")]
+NoPlotsOption = Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")]
 JobsOption = Annotated[
     int,
     typer.Option("--jobs", "-j", min=-1, help="Parallel workers (1: sequential, -1: all cores). Results do not depend on it."),
@@ -208,15 +213,15 @@ def show_cli(
 
 @app.command("simulate")
 def simulate_cli(
-    vehicle: Annotated[Path, typer.Option("--vehicle", help="Vehicle config (TOML), e.g. configs/prius_ths.toml.")],
-    cycle: Annotated[str, typer.Option("--cycle", help="Shipped cycle name (FTP75, UDDS, HWFET, US06, ...) or a CSV time_s,speed_mps.")],
-    design: Annotated[Optional[str], typer.Option("--design", help="Design code; default: the vehicle file's \\[design] code.")] = None,
+    vehicle: VehicleOption,
+    cycle: CycleOption,
+    design: DesignOption = None,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design.")] = None,
     controller: Annotated[str, typer.Option("--controller", help="Supervisory controller: rule-based (Table 2.1).")] = "rule-based",
     step: Annotated[Optional[float], typer.Option("--step", help="Integration step in s (default: the vehicle file's).")] = None,
-    end: Annotated[Optional[float], typer.Option("--end", help="Stop the cycle at this time in s (e.g. the first 125 s).")] = None,
+    end: EndOption = None,
     run: RunOption = DEFAULT_RUN,
-    no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
+    no_plots: NoPlotsOption = False,
 ):
     """Forward-looking simulation of a vehicle with any design over a drive cycle (thesis ch. 2).
 
@@ -245,14 +250,14 @@ def simulate_cli(
 
 @app.command("ddp")
 def ddp_cli(
-    vehicle: Annotated[Path, typer.Option("--vehicle", help="Vehicle config (TOML); its \\[ddp] section holds the grids.")],
-    cycle: Annotated[str, typer.Option("--cycle", help="Shipped cycle name or a CSV time_s,speed_mps.")],
-    design: Annotated[Optional[str], typer.Option("--design", help="Design code; default: the vehicle file's.")] = None,
+    vehicle: VehicleOption,
+    cycle: CycleOption,
+    design: DesignOption = None,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design (the mode becomes a decision).")] = None,
     charge: Annotated[str, typer.Option("--charge", help="Charge sustaining: interpolate (thesis Figs. 5.3-5.4), hard (SOC_N = SOC_0), penalty (Eq. 5.11).")] = "interpolate",
     no_engine_off: Annotated[bool, typer.Option("--no-engine-off", help="Drop the engine-off state (the thesis's grid exactly).")] = False,
     soc_target: Annotated[Optional[float], typer.Option("--soc-target", help="Target/initial SOC (default: the vehicle's initial SOC).")] = None,
-    end: Annotated[Optional[float], typer.Option("--end", help="Stop the cycle at this time in s.")] = None,
+    end: EndOption = None,
     from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Benchmark every survivor of this screening run folder.")] = None,
     mode_rule: Annotated[Optional[str], typer.Option("--mode-rule", help="Dual mode: optimal (a DP decision, synchronous shifts) or thesis (from speed and power).")] = None,
     mg1_control: Annotated[Optional[str], typer.Option("--mg1-control", help=(
@@ -260,7 +265,7 @@ def ddp_cli(
         "that lands the engine exactly on each grid speed: no engine-speed interpolation, slower)."))] = None,
     jobs: JobsOption = 1,
     run: RunOption = DEFAULT_RUN,
-    no_plots: Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")] = False,
+    no_plots: NoPlotsOption = False,
 ):
     """Deterministic dynamic programming fuel benchmark of one design over a cycle (thesis section 5.1).
 

@@ -31,6 +31,7 @@ speed never leaves its grid and traces cannot fall between grid speeds that reac
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -114,11 +115,23 @@ class DPProblem:
     join_mg: int | None = None  # dual mode: the MG (0, 1) whose shaft the clutch joins
     shift_tolerance_radps: float = 10.0
     rule_modes: np.ndarray | None = None  # thesis rule: the prescribed mode (0/1) at each step boundary
-    battery_cols: np.ndarray | None = None  # (5, n_soc) battery numbers at the SOC grid (ddp_kernel.battery_columns)
 
-    def __post_init__(self):
-        if self.battery_cols is None:
-            object.__setattr__(self, "battery_cols", battery_columns(self.powertrain.battery, self.grids.soc))
+    @cached_property
+    def battery_cols(self) -> np.ndarray:
+        """(5, n_soc) battery numbers at the SOC grid (:func:`splitsearch.ddp_kernel.battery_columns`)."""
+        return battery_columns(self.powertrain.battery, self.grids.soc)
+
+    @cached_property
+    def mg1_order(self) -> np.ndarray:
+        """MG1 grid indices, smallest torque magnitude first, so that ties (e.g. at standstill, where
+        every torque costs nothing) go to the smallest torque."""
+        return np.argsort(np.abs(self.grids.mg1_torque_nm), kind="stable")
+
+    @cached_property
+    def grid_engine_torque_nm(self) -> np.ndarray:
+        """(engine-speed state, throttle): engine torque at every on-grid speed and throttle."""
+        g = self.grids
+        return self.powertrain.engine.torque_from_throttle(g.throttle[None, :], g.engine_speed_radps[:, None])
 
     @property
     def dt_per_capacity(self) -> float:
@@ -138,6 +151,8 @@ class DPProblem:
             D = D_at(design, powertrain.gear_ratios)
             D_locked = np.column_stack([D, np.array([1.0, 0.0, 0.0, 0.0])])
             modes.append(ModeNumbers(dynamics_matrix_numeric(D, J), dynamics_matrix_numeric(D_locked, J), mg_speed_matrix_numeric(D)))
+            if grids.mg1_control == "next_speed" and not _solvable(modes[-1].M, 2, 3):
+                raise ConfigError(f"[ddp.mg1_control] next_speed: in {design.code!r} MG1 cannot set the engine speed independently of MG2; use torque_grid")
         join = None
         if len(designs) == 2:
             from .simulate import _joining_row
@@ -158,19 +173,6 @@ class DPProblem:
     @property
     def n_modes(self) -> int:
         return len(self.modes)
-
-    # single-mode shorthands
-    @property
-    def M(self) -> np.ndarray:
-        return self.modes[0].M
-
-    @property
-    def M_locked(self) -> np.ndarray:
-        return self.modes[0].M_locked
-
-    @property
-    def N(self) -> np.ndarray:
-        return self.modes[0].N
 
 
 def thesis_mode_rule(powertrain, speeds_mps, dt_s, speed_mps, power_w) -> np.ndarray:
@@ -210,10 +212,10 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
     from_off = g.engine_off if from_off is None else (from_off and g.engine_off)
     E, H, G = len(on_speeds), len(g.throttle), len(g.mg1_torque_nm)
     OFF = g.n_on  # index of the off state
-    # MG1 torques are tried smallest magnitude first, so that ties (e.g. at standstill, where every
-    # torque costs nothing) go to the smallest torque; indices still refer to the grid
-    mg1_order = np.argsort(np.abs(g.mg1_torque_nm), kind="stable")
+    mg1_order = problem.mg1_order  # smallest magnitude first; indices still refer to the grid
     t1_all = g.mg1_torque_nm[mg1_order]
+    # engine torque at each (source speed, throttle): the grid's is computed once per problem
+    t_e_grid = problem.grid_engine_torque_nm if source_speeds is None else engine.torque_from_throttle(g.throttle[None, :], on_speeds[:, None])
 
     pending = []
 
@@ -263,11 +265,11 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
         dw_e = (w1 - w0) / dt
         sel = np.flatnonzero(np.abs(dw_e) <= acc_lim)
         src, thr_i, nxt, w0, w1, dw_e = src[sel], thr_i[sel], nxt[sel], w0[sel], w1[sel], dw_e[sel]
-        t_e = engine.torque_from_throttle(g.throttle[thr_i], w0)
+        t_e = t_e_grid[src, thr_i]
         t1, t2, t_brake = _speed_landing(M, dw_e, dw_out, t_e, -t_road, w0, w_out_mid, N, mg2)
         finish(src, thr_i, nxt, 0, w0, w1, t_e, t1, t2, t_brake, True)
     else:
-        _on_to_on_torque_grid(problem, M, N, on_speeds, t1_all, mg1_order, dw_out, t_road, w_out_mid, finish)
+        _on_to_on_torque_grid(problem, M, N, on_speeds, t_e_grid, t1_all, mg1_order, dw_out, t_road, w_out_mid, finish)
 
     if from_off:
         zeros = np.zeros(G)
@@ -299,11 +301,7 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
         mg1_i = mg1_order[mg1_pos]
         dw_e = -w0 / dt
         # rows 0 and 1 of Ω̇ = M T with unknowns T_e (engine node) and T_MG2
-        det = M[0, 0] * M[1, 3] - M[0, 3] * M[1, 0]
-        r0 = dw_e - M[0, 1] * (-t_road) - M[0, 2] * t1
-        r1 = dw_out - M[1, 1] * (-t_road) - M[1, 2] * t1
-        t_e = (r0 * M[1, 3] - M[0, 3] * r1) / det
-        t2 = (M[0, 0] * r1 - M[1, 0] * r0) / det
+        t_e, t2 = _solve_rows(M, 0, 3, dw_e - M[0, 1] * (-t_road) - M[0, 2] * t1, dw_out - M[1, 1] * (-t_road) - M[1, 2] * t1)
         ok = (t_e <= 1e-9) & (np.abs(dw_e) <= acc_lim)
         sel = np.flatnonzero(ok)
         finish(src[sel], np.full(sel.size, -1), mg1_i[sel], 3, w0[sel], np.zeros(sel.size), t_e[sel], t1[sel], t2[sel], np.zeros(sel.size), False)
@@ -316,10 +314,10 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
     )
 
 
-def _on_to_on_torque_grid(problem, M, N, on_speeds, t1_all, mg1_order, dw_out, t_road, w_out_mid, finish):
+def _on_to_on_torque_grid(problem, M, N, on_speeds, t_e_grid, t1_all, mg1_order, dw_out, t_road, w_out_mid, finish):
     """On -> on transitions with the MG1 torque from its grid (Table 5.2)."""
     pt, g, dt = problem.powertrain, problem.grids, problem.dt_s
-    engine, mg2 = pt.engine, pt.mg2
+    mg2 = pt.mg2
     w_lo, w_hi = g.engine_speed_radps[0], g.engine_speed_radps[-1]
     acc_lim = g.engine_accel_limit_radps2
     E, H, G = len(on_speeds), len(g.throttle), len(t1_all)
@@ -329,7 +327,6 @@ def _on_to_on_torque_grid(problem, M, N, on_speeds, t1_all, mg1_order, dw_out, t
     # Without braking, ω̇_e = A(state, throttle) + B·T_MG1 (MG2's torque eliminated with the output
     # row), so "next speed in range" is a bound on B·T_MG1 per (state, throttle): one comparison
     # per (state, throttle, MG1) candidate instead of solving each.
-    t_e_grid = engine.torque_from_throttle(g.throttle[None, :], on_speeds[:, None])  # (E, H)
     r = M[0, 3] / M[1, 3]
     A = (M[0, 0] - r * M[1, 0]) * t_e_grid + (M[0, 1] - r * M[1, 1]) * (-t_road) + r * dw_out
     B = M[0, 2] - r * M[1, 2]
@@ -356,25 +353,32 @@ def _speed_landing(M, dw_e, dw_out, t_e, t_out, w_e0, w_out_mid, N, mg2):
     """MG1 and MG2 torques for imposed engine and output accelerations (rows 0 and 1 of Ω̇ = M T);
     where MG2 would regenerate beyond its limit while decelerating, MG2 stays at the limit and
     MG1 and the friction brake (≤ 0) are solved instead. Returns (T_MG1, T_MG2, T_brake)."""
-    det = M[0, 2] * M[1, 3] - M[0, 3] * M[1, 2]
-    if abs(det) < 1e-12 * max(abs(M[0, 2] * M[1, 3]), abs(M[0, 3] * M[1, 2]), 1e-300):
-        raise ConfigError("[ddp.mg1_control] next_speed: MG1 cannot set the engine speed independently of MG2 in this design; use torque_grid")
     r0 = dw_e - M[0, 0] * t_e - M[0, 1] * t_out
     r1 = dw_out - M[1, 0] * t_e - M[1, 1] * t_out
-    t1 = (r0 * M[1, 3] - M[0, 3] * r1) / det
-    t2 = (M[0, 2] * r1 - M[1, 2] * r0) / det
+    t1, t2 = _solve_rows(M, 2, 3, r0, r1)
     w2 = N[1, 0] * w_e0 + N[1, 1] * w_out_mid  # approximate speed for the regen limit (as _with_brake)
     lo2, _ = mg2.torque_limits(w2)
     need = (t2 < lo2) & (dw_out < 0)
     t_brake = np.zeros_like(t1)
     if np.any(need):
         t2 = np.where(need, lo2, t2)
-        det_b = M[0, 2] * M[1, 1] - M[0, 1] * M[1, 2]
-        q0 = r0 - M[0, 3] * t2
-        q1 = r1 - M[1, 3] * t2
-        t1 = np.where(need, (q0 * M[1, 1] - M[0, 1] * q1) / det_b, t1)
-        t_brake = np.where(need, (M[0, 2] * q1 - M[1, 2] * q0) / det_b, 0.0)
+        t1_b, brake = _solve_rows(M, 2, 1, r0 - M[0, 3] * t2, r1 - M[1, 3] * t2)  # unknowns T_MG1 and the brake
+        t1 = np.where(need, t1_b, t1)
+        t_brake = np.where(need, brake, 0.0)
     return t1, t2, t_brake
+
+
+def _solve_rows(M, a, b, r0, r1):
+    """Solve rows 0 and 1 of Ω̇ = M T (engine and output accelerations) for the torques on nodes
+    ``a`` and ``b``, the other torques moved into the right-hand sides ``r0`` and ``r1`` (Cramer's rule)."""
+    det = M[0, a] * M[1, b] - M[0, b] * M[1, a]
+    return (r0 * M[1, b] - M[0, b] * r1) / det, (M[0, a] * r1 - M[1, a] * r0) / det
+
+
+def _solvable(M, a, b) -> bool:
+    """Whether torques on nodes ``a`` and ``b`` can set both accelerations independently."""
+    det = M[0, a] * M[1, b] - M[0, b] * M[1, a]
+    return abs(det) >= 1e-12 * max(abs(M[0, a] * M[1, b]), abs(M[0, b] * M[1, a]), 1e-300)
 
 
 def with_shifts(problem: DPProblem, k: int, tr: StepTransitions, mode: int, src_offset: int = 0) -> StepTransitions:
@@ -451,7 +455,6 @@ class Backward:
     cost_to_go: np.ndarray  # (N + 1, n_states, n_soc)
     violation: np.ndarray  # (N + 1, n_states, n_soc): ≤ FEASIBLE_TOL where the cycle can be finished
     policy: np.ndarray  # (N, n_modes·n_states, n_soc, 4): kind, throttle, MG1, next mode; -2 where infeasible
-    terminal: str
     blocked_step: int | None = None  # first step no input can drive, else the latest step no state can finish from
     blocked_cause: str | None = None
 
@@ -484,7 +487,7 @@ def soc_step(problem: DPProblem, tr: StepTransitions, soc: np.ndarray):
     and the battery-feasibility mask (power limits at the current SOC, next SOC within the grid's range)."""
     soc = np.atleast_1d(np.asarray(soc, dtype=float))
     g = problem.grids.soc
-    cols = problem.battery_cols if soc is problem.grids.soc else battery_columns(problem.powertrain.battery, soc)
+    cols = battery_columns(problem.powertrain.battery, soc)
     nxt, ok = soc_steps(np.ascontiguousarray(tr.battery_power_w, dtype=float), soc, cols, problem.dt_per_capacity)
     return nxt, ok & (nxt >= g[0] - FEASIBLE_TOL) & (nxt <= g[-1] + FEASIBLE_TOL)
 
@@ -538,10 +541,10 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
     locally_dead = []
     for k in range(n - 1, -1, -1):
         tr = all_transitions(problem, k)
-        J[k], V[k] = BIG, DEAD_VIOLATION
         if tr.src.size == 0:
+            J[k], V[k] = BIG, DEAD_VIOLATION
             locally_dead.append(k)
-        if tr.src.size:
+        else:
             J[k], best_row, _, V[k] = best_of_step(problem, tr, J[k + 1], V[k + 1], n_states)
             has = best_row >= 0
             rows = np.where(has, best_row, 0)
@@ -553,7 +556,7 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
     # the first step that no input can drive at all; else the latest step no state can finish from
     blocked = min(locally_dead) if locally_dead else (max(dead) if dead else None)
     cause = None if blocked is None else ("no feasible input" if locally_dead else "no reachable continuation")
-    return Backward(J, V, policy, terminal, blocked, cause)
+    return Backward(J, V, policy, blocked, cause)
 
 
 def _subset(tr: StepTransitions, rows: np.ndarray) -> StepTransitions:
@@ -576,9 +579,6 @@ class DPResult:
     feasible: bool
     infeasible_step: int | None
     audit: dict
-
-    def to_frame(self):
-        return self.frame
 
 
 def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0: bool = False) -> DPResult:
@@ -610,7 +610,7 @@ def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0
         if tr.src.size == 0:
             infeasible = k
             break
-        _, best_row, best_next, _ = best_of_step(problem, tr, backward.cost_to_go[k + 1], backward.violation[k + 1], 1, soc=[soc], src=np.zeros(tr.src.size))
+        _, best_row, best_next, _ = best_of_step(problem, tr, backward.cost_to_go[k + 1], backward.violation[k + 1], 1, soc=[soc], src=np.zeros(tr.src.size, dtype=np.int64))
         best = int(best_row[0, 0])
         if best < 0:
             infeasible = k
@@ -648,8 +648,8 @@ def audit_trajectory(problem: DPProblem, frame) -> dict:
     J = pt.inertias
     dt = problem.dt_s
     r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
-    modes = frame["mode"].to_numpy() - 1 if "mode" in frame else np.zeros(len(frame), dtype=int)
-    modes_next = frame["mode_next"].to_numpy() - 1 if "mode_next" in frame else modes
+    modes = frame["mode"].to_numpy() - 1
+    modes_next = frame["mode_next"].to_numpy() - 1
     t_road = pt.road_load_force_n(0.5 * (frame["speed_mps"] + frame["speed_next_mps"]).to_numpy()) * r_w / fd
     w_out0 = frame["speed_mps"].to_numpy() * fd / r_w
     w_out1 = frame["speed_next_mps"].to_numpy() * fd / r_w
@@ -846,11 +846,7 @@ def diagnose_step(problem: DPProblem, k: int, soc: float) -> dict:
         if g.mg1_control == "next_speed":  # inputs: throttle x next grid speed, MG1 and MG2 solved (no braking)
             w1 = np.broadcast_to(g.engine_speed_radps[None, None, :], (g.n_on, len(g.throttle), g.n_on))
             dw_e = (w1 - w0) / dt
-            det = M[0, 2] * M[1, 3] - M[0, 3] * M[1, 2]
-            r0 = dw_e - M[0, 0] * t_e + M[0, 1] * t_road
-            r1 = dw_out - M[1, 0] * t_e + M[1, 1] * t_road
-            t1 = (r0 * M[1, 3] - M[0, 3] * r1) / det
-            t2 = (M[0, 2] * r1 - M[1, 2] * r0) / det
+            t1, t2 = _solve_rows(M, 2, 3, dw_e - M[0, 0] * t_e + M[0, 1] * t_road, dw_out - M[1, 0] * t_e + M[1, 1] * t_road)
         else:
             t1 = g.mg1_torque_nm[None, None, :]
             t2 = (dw_out - M[1, 0] * t_e + M[1, 1] * t_road - M[1, 2] * t1) / M[1, 3]

@@ -278,20 +278,21 @@ def ddp_run(
     return summary
 
 
-DDP_CHOICES = {"mode_rule": ("--mode-rule", ("optimal", "thesis")), "mg1_control": ("--mg1-control", ("torque_grid", "next_speed"))}
 
 
 def _ddp_setup(vehicle, design, mode2, engine_off, grid_overrides: dict | None = None, mode_rule: str | None = None,
                mg1_control: str | None = None):
+    from typing import get_args
+
     from .ddp import Grids
-    from .vehicle import build_powertrain, load_vehicle_config
+    from .vehicle import DPGridSection, build_powertrain, load_vehicle_config
 
     config = load_vehicle_config(vehicle) if not hasattr(vehicle, "ddp") else vehicle
     updates = {k: v for k, v in (("mode_rule", mode_rule), ("mg1_control", mg1_control)) if v is not None}
     for key, value in updates.items():
-        option, allowed = DDP_CHOICES[key]
+        allowed = get_args(DPGridSection.model_fields[key].annotation)  # the [ddp] field's Literal choices
         if value not in allowed:
-            raise ConfigError(f"{option} {value!r}: allowed: {', '.join(allowed)}")
+            raise ConfigError(f"--{key.replace('_', '-')} {value!r}: allowed: {', '.join(allowed)}")
     if updates:
         config = config.model_copy(update={"ddp": config.ddp.model_copy(update=updates)})
     powertrain = build_powertrain(config, design, mode2)

@@ -411,8 +411,8 @@ def test_kernel_best_transition_equals_brute_force_and_keeps_the_first_of_ties()
 
 def test_feasible_soc_range_does_not_depend_on_the_soc_grid():
     """Level-set feasibility (Backward): over FTP75's first bag without the engine-off state, the
-    initial SOCs that can finish are the same for SOC steps 0.006 and 0.003. With feasibility as
-    a large interpolated cost (or any on/off flag) they were 0.484-0.58 and 0.40-0.64 on this grid:
+    initial SOCs that can finish are the same for SOC steps 0.006 and 0.003. With an on/off
+    feasibility flag in place of V (measured) they were 0.484-0.58 and 0.40-0.64 on this grid:
     the feasible set shrank by up to a cell wherever the SOC moved less than a cell in a step."""
     from splitsearch import cycles
 
