@@ -10,10 +10,10 @@ import argparse
 import resource
 import time
 
-from splitsearch import cycles
-from splitsearch.ddp import DPProblem, Grids, backward_pass, forward_pass
+from splitsearch.powertrain import cycles
+from splitsearch.dp.ddp import DPProblem, Grids, backward_pass, forward_pass
 from splitsearch.screen.criteria import Grid
-from splitsearch.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
 
 def run(config, design, cycle, section, soc, mode2=None):

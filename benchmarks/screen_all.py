@@ -10,7 +10,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from splitsearch.pipeline import enumerate_run, screen_run
+from splitsearch.study.pipeline import enumerate_run, screen_run
 
 
 def main() -> None:

@@ -6,9 +6,9 @@ raw and SOC-corrected mpg, SOC end, the verdict and the energy-audit imbalance.
 
 import time
 
-from splitsearch import cycles
-from splitsearch.simulate import simulate
-from splitsearch.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.powertrain import cycles
+from splitsearch.sim.simulate import simulate
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
 RUNS = [
     ("configs/prius_ths.toml", None, None, "FTP75"),

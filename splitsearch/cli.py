@@ -1,4 +1,4 @@
-"""The ``splitsearch`` command line: a thin layer over :mod:`splitsearch.pipeline`.
+"""The ``splitsearch`` command line: a thin layer over :mod:`splitsearch.study.pipeline`.
 
 Only this module prints and sets exit codes: 0 on success, 2 on bad input (one line on stderr,
 no traceback), 1 on an unexpected internal error.
@@ -14,8 +14,8 @@ from typing import Annotated, Optional
 
 import typer
 
-from . import __version__
-from .errors import SplitsearchError
+from splitsearch import __version__
+from splitsearch.errors import SplitsearchError
 
 DEFAULT_RUN = Path("results/default")
 DEFAULT_CONFIG = Path("configs/default.toml")
@@ -88,7 +88,7 @@ def enumerate_cli(
     Writes RUN/enumerate.parquet and RUN/enumerate.csv (design_id, design code, kind, mirror code,
     D matrix) and the count per class, reconciled with the thesis's 1152, in RUN/summary.json.
     """
-    from .pipeline import enumerate_run
+    from splitsearch.study.pipeline import enumerate_run
 
     table, summary = enumerate_run(run, pgs)
     for kind, count in summary["found"].items():
@@ -120,12 +120,12 @@ def screen_cli(
     RUN/summary.json keeps the counts, the criteria with their hash and the funnel
     (also drawn as RUN/funnel.png).
     """
-    from .pipeline import screen_run
-    from .plots import plot_funnel
+    from splitsearch.study.pipeline import screen_run
+    from splitsearch.study.plots import plot_funnel
 
     with _status(f"screening: {stage.value}"):
         table, info = screen_run(run, stage.value, jobs, config, from_step.value if from_step else None)
-    from .report import read_summary
+    from splitsearch.study.report import read_summary
 
     rows = read_summary(run).get("funnel", [])
     typer.echo(f"{'step':<18}{'in':>6}{'passed':>8}")
@@ -146,7 +146,7 @@ def screen_cli(
 
 
 def _previous(stage: str) -> str:
-    from .pipeline import PREVIOUS
+    from splitsearch.study.pipeline import PREVIOUS
 
     return PREVIOUS.get(stage, "")
 
@@ -167,13 +167,13 @@ def show_cli(
     Mechanical points are the engine/output speed ratios with MG1 or MG2 at standstill, computed
     exactly at the given gear ratios.
     """
-    from .pipeline import describe_design
+    from splitsearch.study.pipeline import describe_design
 
     info = describe_design(code, [k1, k2, k3])
     if plot:
-        from .design import Design
-        from .plots import plot_design
-        from .report import prepare_run_dir
+        from splitsearch.design.codes import Design
+        from splitsearch.study.plots import plot_design
+        from splitsearch.study.report import prepare_run_dir
 
         prepare_run_dir(out.parent)
         second = Design.parse(mode2) if mode2 else None
@@ -228,7 +228,7 @@ def simulate_cli(
     Writes RUN/simulate.parquet (time series), RUN/simulate.json (fuel, L/100 km, mpg, SOC,
     SOC-corrected mpg, cycle following, limits, energy audit) and RUN/simulate_{speed,soc,engine_map}.png.
     """
-    from .pipeline import simulate_run
+    from splitsearch.study.pipeline import simulate_run
 
     info = _with_progress(
         "simulating",
@@ -272,7 +272,7 @@ def ddp_cli(
     Writes RUN/ddp.parquet and .csv (fuel_g, fuel_economy_mpg, SOC, SOC-corrected mpg, solve_s),
     RUN/ddp_trajectory.parquet, RUN/ddp.json (with the energy audit) and Fig. 5.2-style plots.
     """
-    from .pipeline import ddp_run, ddp_screen_run
+    from splitsearch.study.pipeline import ddp_run, ddp_screen_run
 
     if from_screen is not None:
         if design or mode2:
@@ -345,16 +345,16 @@ def run_cli(
     config: Annotated[Path, typer.Option("--config", help="Main-job config (TOML).")] = DEFAULT_CONFIG,
 ):
     """The main job on a config: enumerate the design space, then every configured screening stage."""
-    from .config import MainConfig, load_model
-    from .pipeline import enumerate_run, screen_run
+    from splitsearch.config import MainConfig, load_model
+    from splitsearch.study.pipeline import enumerate_run, screen_run
 
     cfg = load_model(config, MainConfig)
     run = Path(cfg.run.dir)
     _, summary = enumerate_run(run, cfg.search.pgs)
     typer.echo(f"enumerate   {summary['total_found']:>5} designs (thesis Eq. 4.5: {summary['thesis_total']})")
-    from .pipeline import PREVIOUS, STAGES
-    from .plots import plot_funnel
-    from .report import read_summary
+    from splitsearch.study.pipeline import PREVIOUS, STAGES
+    from splitsearch.study.plots import plot_funnel
+    from splitsearch.study.report import read_summary
 
     stages = [s for s in STAGES if s in cfg.search.stages]
     previous = "enumerate"
@@ -364,7 +364,7 @@ def run_cli(
         previous = stage
     plot_funnel(read_summary(run).get("funnel", []), run / "funnel.png")
     if cfg.ddp.enabled and "mode-shift" in stages:
-        from .pipeline import ddp_screen_run
+        from splitsearch.study.pipeline import ddp_screen_run
 
         job = cfg.ddp
         table = ddp_screen_run(Path(job.vehicle), job.cycle, run, run, cfg.run.jobs, job.charge, job.engine_off, None, job.end_s, job.grid_steps or None)

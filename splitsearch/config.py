@@ -14,7 +14,7 @@ from typing import Literal, Optional, TypeVar
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from .errors import ConfigError
+from splitsearch.errors import ConfigError
 
 M = TypeVar("M", bound=BaseModel)
 

@@ -38,7 +38,7 @@ class JoblibRunner:
 def make_runner(jobs: int) -> Runner:
     """``jobs == 1``: sequential; otherwise joblib with that many workers (-1: all cores)."""
     if not isinstance(jobs, int) or jobs == 0 or jobs < -1:
-        from .errors import ConfigError
+        from splitsearch.errors import ConfigError
 
         raise ConfigError(f"jobs = {jobs}: must be >= 1, or -1 for all cores")
     return SequentialRunner() if jobs == 1 else JoblibRunner(jobs)

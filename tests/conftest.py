@@ -6,7 +6,7 @@ import pytest
 @functools.lru_cache(maxsize=1)
 def _rank_table():
     from splitsearch.screen.rank import rank_stage
-    from splitsearch.space import enumerate_designs
+    from splitsearch.design.space import enumerate_designs
 
     return rank_stage(enumerate_designs())
 

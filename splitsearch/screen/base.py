@@ -7,8 +7,8 @@ from typing import Callable, Optional
 
 import pandas as pd
 
-from ..parallel import Runner, SequentialRunner, chunked, flatten
-from .criteria import ScreeningCriteria
+from splitsearch.parallel import Runner, SequentialRunner, chunked, flatten
+from splitsearch.screen.criteria import ScreeningCriteria
 
 
 def _run_chunk(item) -> list[dict]:

@@ -9,8 +9,8 @@ from typing import Optional
 
 from pydantic import Field, model_validator
 
-from ..config import Strict, load_model
-from ..errors import ConfigError
+from splitsearch.config import Strict, load_model
+from splitsearch.errors import ConfigError
 
 
 class Range(Strict):

@@ -24,11 +24,11 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from ..cycles import MPS_PER_MPH
-from ..design import Design
-from ..parallel import Runner
-from .base import apply_checks
-from .criteria import ScreeningCriteria
+from splitsearch.powertrain.cycles import MPS_PER_MPH
+from splitsearch.design.codes import Design
+from splitsearch.parallel import Runner
+from splitsearch.screen.base import apply_checks
+from splitsearch.screen.criteria import ScreeningCriteria
 
 RADPS_PER_RPM = np.pi / 30.0
 START_S = 0.01
@@ -97,7 +97,7 @@ def launch_profile(criteria: ScreeningCriteria, powertrain) -> LaunchProfile:
 
 @functools.lru_cache(maxsize=4)
 def _setup(criteria_json: str):
-    from ..vehicle import build_powertrain, load_vehicle_config
+    from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
     criteria = ScreeningCriteria.model_validate_json(criteria_json)
     config = load_vehicle_config(criteria.vehicle)
@@ -115,7 +115,7 @@ def _setup(criteria_json: str):
 
 def check_design(code: str, criteria: ScreeningCriteria) -> dict:
     """Drivability of one design (module docstring)."""
-    from ..model import D_at, dynamics_matrix_numeric, mg_speed_matrix_numeric
+    from splitsearch.design.model import D_at, dynamics_matrix_numeric, mg_speed_matrix_numeric
 
     criteria, pt, profile = _setup(criteria.model_dump_json())
     design = Design.parse(code)

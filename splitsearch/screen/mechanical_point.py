@@ -12,12 +12,12 @@ from __future__ import annotations
 import pandas as pd
 import sympy as sp
 
-from ..design import Design
-from ..errors import SingularDesignError
-from ..model import ModeAnalysis, analyze_mode
-from ..parallel import Runner
-from .base import apply_checks
-from .criteria import Range, ScreeningCriteria
+from splitsearch.design.codes import Design
+from splitsearch.errors import SingularDesignError
+from splitsearch.design.model import ModeAnalysis, analyze_mode
+from splitsearch.parallel import Runner
+from splitsearch.screen.base import apply_checks
+from splitsearch.screen.criteria import Range, ScreeningCriteria
 
 COLUMNS = ("passed", "reason", "mp_mg1", "mp_mg2", "alpha", "beta", "split_type", "launch_mp")
 

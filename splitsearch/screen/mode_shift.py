@@ -14,15 +14,15 @@ from __future__ import annotations
 
 import pandas as pd
 
-from ..catalog import identify
-from ..design import NODES, Design
-from ..errors import SingularDesignError
-from ..model import analyze_mode
-from ..parallel import Runner
-from .base import apply_checks
-from .criteria import ScreeningCriteria
-from .mechanical_point import fmt, in_range
-from .rank import check_design as rank_check
+from splitsearch.design.catalog import identify
+from splitsearch.design.codes import NODES, Design
+from splitsearch.errors import SingularDesignError
+from splitsearch.design.model import analyze_mode
+from splitsearch.parallel import Runner
+from splitsearch.screen.base import apply_checks
+from splitsearch.screen.criteria import ScreeningCriteria
+from splitsearch.screen.mechanical_point import fmt, in_range
+from splitsearch.screen.rank import check_design as rank_check
 
 COLUMNS = (
     "passed", "reason", "mode2", "mp_mode1", "mp_mode2", "split_type_mode1", "split_type_mode2",

@@ -19,10 +19,10 @@ from __future__ import annotations
 import pandas as pd
 import sympy as sp
 
-from ..design import Design
-from ..model import split_D
-from ..parallel import Runner
-from .base import apply_checks
+from splitsearch.design.codes import Design
+from splitsearch.design.model import split_D
+from splitsearch.parallel import Runner
+from splitsearch.screen.base import apply_checks
 
 COLUMNS = ("passed", "reason", "det_D_EV", "det_D_MG", "singular_when")
 

@@ -7,10 +7,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from splitsearch import cycles
+from splitsearch.powertrain import cycles
 from splitsearch.cli import main
-from splitsearch.simulate import energy_audit, simulate
-from splitsearch.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.sim.simulate import energy_audit, simulate
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
 PRIUS = "configs/prius_ths.toml"
 HMMWV = "configs/hmmwv.toml"

@@ -3,7 +3,7 @@
 import pytest
 import sympy as sp
 
-from splitsearch.design import Design
+from splitsearch.design.codes import Design
 
 R1, S1, R2, S2, R3, S3, Sf, Sr = sp.symbols("R1 S1 R2 S2 R3 S3 Sf Sr", positive=True)
 

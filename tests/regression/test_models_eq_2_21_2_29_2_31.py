@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from splitsearch.model import UniversalModel, model_for
-from splitsearch.design import Design
+from splitsearch.design.model import UniversalModel, model_for
+from splitsearch.design.codes import Design
 
 rng = np.random.default_rng(20070101)
 

@@ -2,8 +2,8 @@
 
 import sympy as sp
 
-from splitsearch.design import Design, gear_substitutions
-from splitsearch.model import mechanical_points
+from splitsearch.design.codes import Design, gear_substitutions
+from splitsearch.design.model import mechanical_points
 
 
 def test_eq_4_15_D_at_k_equals_2():

@@ -4,7 +4,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from splitsearch.components import Battery, Engine, MotorGenerator, bilinear
+from splitsearch.powertrain.components import Battery, Engine, MotorGenerator, bilinear
 from splitsearch.errors import ConfigError
 
 

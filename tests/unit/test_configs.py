@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from splitsearch.errors import ConfigError, DesignCodeError
-from splitsearch.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
 PRIUS = "configs/prius_ths.toml"
 HMMWV = "configs/hmmwv.toml"

@@ -4,7 +4,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from splitsearch import cycles
+from splitsearch.powertrain import cycles
 from splitsearch.errors import ConfigError
 
 SANITY = json.loads(resources.files("splitsearch.data").joinpath("sanity_summary.json").read_text())["cycles"]

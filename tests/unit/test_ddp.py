@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from splitsearch.cycles import Cycle
-from splitsearch.ddp import BIG, DEAD_VIOLATION, VIOLATION_COST_G, DPProblem, Grids, backward_pass, forward_pass
-from splitsearch.model import model_for
+from splitsearch.powertrain.cycles import Cycle
+from splitsearch.dp.ddp import BIG, DEAD_VIOLATION, VIOLATION_COST_G, DPProblem, Grids, backward_pass, forward_pass
+from splitsearch.design.model import model_for
 from splitsearch.screen.criteria import Grid
-from splitsearch.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
 
 def tiny(engine_off=True, control="torque_grid"):
@@ -259,8 +259,8 @@ def test_engine_off_can_only_lower_the_fuel():
 def test_dp_never_needs_more_fuel_than_the_rule_based_controller():
     """Optimality sanity (Prius, first 200 s of UDDS): the rule-based controller of Table 2.1 run
     through the DP's own model and grid, against the DP held to the same final SOC."""
-    from splitsearch import cycles
-    from splitsearch.ddp import rule_based_trajectory
+    from splitsearch.powertrain import cycles
+    from splitsearch.dp.ddp import rule_based_trajectory
 
     config = load_vehicle_config("configs/prius_ths.toml")
     pt = build_powertrain(config)
@@ -296,7 +296,7 @@ def test_trajectory_audit_reports_margins_and_the_coulomb_count():
 def test_dual_mode_shifts_follow_their_rule(rule):
     """GM two-mode on a gentle 0-12 m/s cycle: with the optimal rule every shift happens with the
     joining MG shaft at rest; with the thesis's rule the mode is the prescribed one at every step."""
-    from splitsearch.ddp import thesis_mode_rule
+    from splitsearch.dp.ddp import thesis_mode_rule
 
     config = load_vehicle_config("configs/hmmwv.toml")
     config = config.model_copy(update={"ddp": config.ddp.model_copy(update={
@@ -339,7 +339,7 @@ def test_dual_mode_shifts_follow_their_rule(rule):
 def test_kernel_battery_step_equals_the_battery_model():
     """The compiled SOC step against Battery.current / power_limits (Eqs. 2.12-2.13), including
     powers outside the limits and next SOCs outside the grid."""
-    from splitsearch.ddp_kernel import battery_columns, soc_steps
+    from splitsearch.dp.kernel import battery_columns, soc_steps
 
     pt = build_powertrain(load_vehicle_config("configs/prius_ths.toml"))
     batt = pt.battery
@@ -359,7 +359,7 @@ def test_kernel_battery_step_equals_the_battery_model():
 def test_kernel_best_transition_equals_brute_force_and_keeps_the_first_of_ties():
     """The compiled step against plain loops: least violation, the cost among the feasible (else
     the least violating), the first row of exact ties, and a state with no rows."""
-    from splitsearch.ddp_kernel import battery_columns, best_transitions
+    from splitsearch.dp.kernel import battery_columns, best_transitions
 
     pt = build_powertrain(load_vehicle_config("configs/prius_ths.toml"))
     batt = pt.battery
@@ -414,7 +414,7 @@ def test_feasible_soc_range_does_not_depend_on_the_soc_grid():
     initial SOCs that can finish are the same for SOC steps 0.006 and 0.003. With an on/off
     feasibility flag in place of V (measured) they were 0.484-0.58 and 0.40-0.64 on this grid:
     the feasible set shrank by up to a cell wherever the SOC moved less than a cell in a step."""
-    from splitsearch import cycles
+    from splitsearch.powertrain import cycles
 
     config = load_vehicle_config("configs/prius_ths.toml")
     pt = build_powertrain(config)

@@ -1,10 +1,10 @@
 import pytest
 import sympy as sp
 
-from splitsearch.catalog import TABLE_3_1
-from splitsearch.design import Design, gear_substitutions
+from splitsearch.design.catalog import TABLE_3_1
+from splitsearch.design.codes import Design, gear_substitutions
 from splitsearch.errors import DesignCodeError
-from splitsearch.space import enumerate_designs
+from splitsearch.design.space import enumerate_designs
 
 
 def all_published_codes():

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from splitsearch.model import model_for
+from splitsearch.design.model import model_for
 
 # A fixed sample of rank-passing designs of both classes plus the published ones; the
 # symbolic derivation is cached per code, so examples stay fast.
@@ -86,8 +86,8 @@ def test_accelerations_broadcast_over_batches():
 @SETTINGS
 @given(code=st.sampled_from(CODES), k=ratios, inertias=st.lists(positive, min_size=4, max_size=4))
 def test_numeric_eq_3_4_equals_the_lambdified_symbolic_model(code, k, inertias):
-    from splitsearch.design import Design
-    from splitsearch.model import D_at, dynamics_matrix_numeric, mg_speed_matrix_numeric
+    from splitsearch.design.codes import Design
+    from splitsearch.design.model import D_at, dynamics_matrix_numeric, mg_speed_matrix_numeric
 
     model = model_for(code)
     D = D_at(Design.parse(code), k)

@@ -2,11 +2,11 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from splitsearch.design import Design, gear_substitutions
-from splitsearch.model import split_D
+from splitsearch.design.codes import Design, gear_substitutions
+from splitsearch.design.model import split_D
 from splitsearch.parallel import JoblibRunner, SequentialRunner
 from splitsearch.screen.rank import check_design, rank_stage
-from splitsearch.space import enumerate_designs
+from splitsearch.design.space import enumerate_designs
 
 
 def test_counts_of_the_rank_stage(rank_table):

@@ -4,8 +4,8 @@ import pandas as pd
 import pytest
 import sympy as sp
 
-from splitsearch.design import Design
-from splitsearch.model import analyze_mode
+from splitsearch.design.codes import Design
+from splitsearch.design.model import analyze_mode
 from splitsearch.parallel import JoblibRunner, SequentialRunner
 from splitsearch.screen import drivability, mechanical_point, mode_shift
 from splitsearch.screen.criteria import Range, load_criteria

@@ -1,5 +1,5 @@
-from splitsearch.design import Design
-from splitsearch.space import enumerate_designs, ratio_columns, space_summary, split_columns
+from splitsearch.design.codes import Design
+from splitsearch.design.space import enumerate_designs, ratio_columns, space_summary, split_columns
 
 
 def test_column_counts_eqs_4_3_and_4_4():

@@ -16,12 +16,12 @@ from typing import Literal, Optional
 import numpy as np
 from pydantic import Field, model_validator
 
-from .components import Battery, Engine, MotorGenerator
-from .config import Strict, load_model
-from .screen.criteria import Grid
-from .design import Design
-from .errors import ConfigError, DesignCodeError
-from .model import UniversalModel, mechanical_points
+from splitsearch.powertrain.components import Battery, Engine, MotorGenerator
+from splitsearch.config import Strict, load_model
+from splitsearch.screen.criteria import Grid
+from splitsearch.design.codes import Design
+from splitsearch.errors import ConfigError, DesignCodeError
+from splitsearch.design.model import UniversalModel, mechanical_points
 
 RADPS_PER_RPM = np.pi / 30.0
 
@@ -267,7 +267,7 @@ def build_powertrain(
     ratios = list(gear_ratios or config.design.gear_ratios)
     if len(ratios) < d.n_pgs:
         raise ConfigError(f"[design.gear_ratios] {ratios}: design {d.code!r} has {d.n_pgs} PGs, give one K each")
-    from .screen.rank import check_design
+    from splitsearch.screen.rank import check_design
 
     for item in [d] + ([d2] if d2 else []):
         verdict = check_design(item)

@@ -35,10 +35,10 @@ from typing import Callable, Optional, Protocol
 import numpy as np
 import pandas as pd
 
-from .cycles import M_PER_MILE, MPS_PER_MPH, Cycle
-from .design import Design
-from .errors import ConfigError
-from .vehicle import Powertrain
+from splitsearch.powertrain.cycles import M_PER_MILE, MPS_PER_MPH, Cycle
+from splitsearch.design.codes import Design
+from splitsearch.errors import ConfigError
+from splitsearch.powertrain.vehicle import Powertrain
 
 LITERS_PER_GALLON = 3.785411784
 AUDIT_TOLERANCE = 1e-3  # energy imbalance / energy throughput
@@ -164,7 +164,7 @@ class SimulationResult:
         return self.frame
 
     def plot(self, folder, prefix: str = "simulate_") -> list:
-        from .plots import plot_simulation
+        from splitsearch.study.plots import plot_simulation
 
         return plot_simulation(self, folder, prefix)
 

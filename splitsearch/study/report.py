@@ -14,7 +14,7 @@ from typing import Callable
 
 import pandas as pd
 
-from .errors import InputTableError, OutputError
+from splitsearch.errors import InputTableError, OutputError
 
 SUMMARY = "summary.json"
 

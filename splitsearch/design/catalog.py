@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .design import Design
+from splitsearch.design.codes import Design
 
 
 @dataclass(frozen=True)

@@ -9,14 +9,14 @@ from pathlib import Path
 import pandas as pd
 import sympy as sp
 
-from . import report
-from .catalog import identify
-from .design import Design, D_to_text, gear_substitutions
-from .errors import ConfigError, SingularDesignError
-from .model import mechanical_points, mg_speed_matrix, ev_speed_matrix
-from .parallel import make_runner
-from .screen.rank import check_design, rank_stage
-from .space import enumerate_designs, space_summary
+from splitsearch.study import report
+from splitsearch.design.catalog import identify
+from splitsearch.design.codes import Design, D_to_text, gear_substitutions
+from splitsearch.errors import ConfigError, SingularDesignError
+from splitsearch.design.model import mechanical_points, mg_speed_matrix, ev_speed_matrix
+from splitsearch.parallel import make_runner
+from splitsearch.screen.rank import check_design, rank_stage
+from splitsearch.design.space import enumerate_designs, space_summary
 
 STAGES = ("rank", "drivability", "mechanical-point", "mode-shift")
 PREVIOUS = {"rank": "enumerate", "drivability": "rank", "mechanical-point": "drivability", "mode-shift": "mechanical-point"}
@@ -49,7 +49,7 @@ def screen_run(
     design it examined; ``summary.json`` gets the stage's counts, the criteria and their hash,
     and the funnel.
     """
-    from .screen.criteria import load_criteria
+    from splitsearch.screen.criteria import load_criteria
 
     runner = make_runner(jobs)  # validates jobs before any file is touched
     stages = list(STAGES) if stage == "all" else [stage]
@@ -73,7 +73,7 @@ def screen_run(
         if name == "rank":
             info["passed_but_singular_at_some_ratios"] = int((table.loc[table["passed"], "singular_when"] != "").sum())
         if name == "drivability":
-            from .screen.drivability import launch_info
+            from splitsearch.screen.drivability import launch_info
 
             info["launch"] = launch_info(criteria)
         if criteria is not None and name != "rank":
@@ -91,14 +91,14 @@ def _run_stage(name, designs, criteria, runner):
     if name == "rank":
         return rank_stage(designs, runner=runner)
     if name == "drivability":
-        from .screen.drivability import drivability_stage
+        from splitsearch.screen.drivability import drivability_stage
 
         return drivability_stage(designs, criteria, runner)
     if name == "mechanical-point":
-        from .screen.mechanical_point import mechanical_point_stage
+        from splitsearch.screen.mechanical_point import mechanical_point_stage
 
         return mechanical_point_stage(designs, criteria, runner)
-    from .screen.mode_shift import mode_shift_stage
+    from splitsearch.screen.mode_shift import mode_shift_stage
 
     return mode_shift_stage(designs, criteria, runner)
 
@@ -181,7 +181,7 @@ def describe_design(code: str, ratios: list[float]) -> dict:
 
 def _load_cycle(cycle: str, end_s: float | None):
     """A shipped or user cycle, cut at ``end_s`` when given."""
-    from . import cycles
+    from splitsearch.powertrain import cycles
 
     trace = cycles.load(cycle)
     return trace if end_s is None else trace.truncated(end_s)
@@ -210,8 +210,8 @@ def simulate_run(
     """Forward-looking simulation (chapter 2): validates every input before anything is written,
     then writes ``simulate.parquet`` (time series), ``simulate.json`` (summary, energy audit,
     powertrain) and the ``simulate_*.png`` plots into ``run_dir``."""
-    from .simulate import RuleBasedController, simulate
-    from .vehicle import build_powertrain, load_vehicle_config
+    from splitsearch.sim.simulate import RuleBasedController, simulate
+    from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
     if controller != "rule-based":
         raise ConfigError(f"--controller {controller!r}: allowed: rule-based")
@@ -259,7 +259,7 @@ def ddp_run(
     mg1_control: str | None = None,
 ) -> dict:
     """DDP fuel benchmark of one design (section 5.1); validates before writing ``ddp.*``."""
-    from .ddp import solve
+    from splitsearch.dp.ddp import solve
 
     powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off, None, mode_rule, mg1_control)
     trace = _load_cycle(cycle, end_s)
@@ -272,7 +272,7 @@ def ddp_run(
     report.write_frame(bench.trajectory.frame, run_dir, "ddp_trajectory")
     report.write_json(summary, run_dir, "ddp")
     if plots and len(bench.trajectory.frame):
-        from .plots import plot_ddp
+        from splitsearch.study.plots import plot_ddp
 
         summary["plots"] = [str(p) for p in plot_ddp(bench, powertrain, run_dir)]
     return summary
@@ -284,8 +284,8 @@ def _ddp_setup(vehicle, design, mode2, engine_off, grid_overrides: dict | None =
                mg1_control: str | None = None):
     from typing import get_args
 
-    from .ddp import Grids
-    from .vehicle import DPGridSection, build_powertrain, load_vehicle_config
+    from splitsearch.dp.ddp import Grids
+    from splitsearch.powertrain.vehicle import DPGridSection, build_powertrain, load_vehicle_config
 
     config = load_vehicle_config(vehicle) if not hasattr(vehicle, "ddp") else vehicle
     updates = {k: v for k, v in (("mode_rule", mode_rule), ("mg1_control", mg1_control)) if v is not None}
@@ -305,7 +305,7 @@ def _ddp_setup(vehicle, design, mode2, engine_off, grid_overrides: dict | None =
 def _ddp_one(item) -> dict:
     """One survivor's DDP (module-level: sent to worker processes)."""
     vehicle, cycle, design, mode2, charge, engine_off, soc_target, end_s, overrides, mode_rule, mg1_control = item
-    from .ddp import solve
+    from splitsearch.dp.ddp import solve
 
     powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off, overrides, mode_rule, mg1_control)
     trace = _load_cycle(cycle, end_s)

@@ -33,7 +33,7 @@ Examples (Table 3.1):
 * GM three-PG (Schmidt 1999), mode 1 of Eq. (3.21): ``R00 00C SR0 0SS CC0``
 
 Everything here is symbolic (sympy); numeric code receives lambdified functions from
-``splitsearch.model``.
+``splitsearch.design.model``.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .errors import DesignCodeError
+from splitsearch.errors import DesignCodeError
 
 NODES = "CRS"
 NODE_NAMES = {"C": "carrier", "R": "ring", "S": "sun"}

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cycles import MPS_PER_MPH
+from splitsearch.powertrain.cycles import MPS_PER_MPH
 
 RPM_PER_RADPS = 30.0 / np.pi
 
@@ -122,8 +122,8 @@ def plot_design(design, ratios, path: Path, mode2=None) -> Path:
     input/output speed ratio, normalised to the engine (speed 1, torque 1: Figs. 3.2, B.2-B.5),
     for each mode given (mode 1 solid, mode 2 dashed)."""
 
-    from .design import gear_substitutions
-    from .model import analyze_mode, mg_speed_matrix, mg_torque_matrix
+    from splitsearch.design.codes import gear_substitutions
+    from splitsearch.design.model import analyze_mode, mg_speed_matrix, mg_torque_matrix
 
     plt = _pyplot()
     modes = [design] + ([mode2] if mode2 is not None else [])

@@ -16,8 +16,8 @@ from typing import Callable
 import numpy as np
 import sympy as sp
 
-from .design import Design, gear_substitutions
-from .errors import SingularDesignError
+from splitsearch.design.codes import Design, gear_substitutions
+from splitsearch.errors import SingularDesignError
 
 NODE_ORDER = ("engine", "output", "MG1", "MG2")
 

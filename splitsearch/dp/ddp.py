@@ -18,7 +18,7 @@ clutch) found from the dynamics with ω̇_e = −ω_e/Δt.
 
 The mechanical part of a transition does not depend on SOC: it is computed once per engine
 speed and control (:func:`stage_transitions`), then the battery (Eqs. 2.12-2.13) is broadcast
-over the SOC grid by one compiled kernel (:mod:`splitsearch.ddp_kernel`). The next state's
+over the SOC grid by one compiled kernel (:mod:`splitsearch.dp.kernel`). The next state's
 cost-to-go is interpolated linearly in ω_e and SOC.
 
 Feasibility is a level-set function V beside J (see :class:`Backward`), so the feasible set does
@@ -35,9 +35,9 @@ from functools import cached_property
 
 import numpy as np
 
-from .errors import ConfigError
-from .ddp_kernel import FEASIBLE_TOL, battery_columns, best_transitions, soc_steps, violation_rows
-from .model import D_at, dynamics_matrix_numeric, mg_speed_matrix_numeric
+from splitsearch.errors import ConfigError
+from splitsearch.dp.kernel import FEASIBLE_TOL, battery_columns, best_transitions, soc_steps, violation_rows
+from splitsearch.design.model import D_at, dynamics_matrix_numeric, mg_speed_matrix_numeric
 
 RADPS_PER_RPM = np.pi / 30.0
 INFEASIBLE = np.inf
@@ -118,7 +118,7 @@ class DPProblem:
 
     @cached_property
     def battery_cols(self) -> np.ndarray:
-        """(5, n_soc) battery numbers at the SOC grid (:func:`splitsearch.ddp_kernel.battery_columns`)."""
+        """(5, n_soc) battery numbers at the SOC grid (:func:`splitsearch.dp.kernel.battery_columns`)."""
         return battery_columns(self.powertrain.battery, self.grids.soc)
 
     @cached_property
@@ -155,7 +155,7 @@ class DPProblem:
                 raise ConfigError(f"[ddp.mg1_control] next_speed: in {design.code!r} MG1 cannot set the engine speed independently of MG2; use torque_grid")
         join = None
         if len(designs) == 2:
-            from .simulate import _joining_row
+            from splitsearch.sim.simulate import _joining_row
 
             join = _joining_row(powertrain) - 2
         tol = shift_tolerance_radps if shift_tolerance_radps is not None else powertrain.config.controller.shift_speed_tolerance_radps
@@ -509,7 +509,7 @@ def speed_weights(problem: DPProblem, tr: StepTransitions):
 
 
 def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_next: np.ndarray, n_states: int, soc=None, src=None):
-    """Eq. (5.8) for one step (compiled kernel :func:`splitsearch.ddp_kernel.best_transitions`): per
+    """Eq. (5.8) for one step (compiled kernel :func:`splitsearch.dp.kernel.best_transitions`): per
     (source state, current SOC) the cost, the first feasible transition that attains it (−1: none),
     its next SOC and the violation V."""
     g = problem.grids
@@ -748,8 +748,8 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
     """
     import time
 
-    from .cycles import M_PER_MILE
-    from .simulate import LITERS_PER_GALLON
+    from splitsearch.powertrain.cycles import M_PER_MILE
+    from splitsearch.sim.simulate import LITERS_PER_GALLON
 
     start = time.perf_counter()
     problem = DPProblem.build(powertrain, cycle, grids)
@@ -901,7 +901,7 @@ def rule_based_trajectory(problem: DPProblem, soc0: float, reachable: Backward |
     """
     import pandas as pd
 
-    from .simulate import ControllerInput, RuleBasedController
+    from splitsearch.sim.simulate import ControllerInput, RuleBasedController
 
     g, pt = problem.grids, problem.powertrain
     controller = RuleBasedController(pt)

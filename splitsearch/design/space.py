@@ -20,8 +20,8 @@ import itertools
 
 import pandas as pd
 
-from .design import Design, D_to_text
-from .errors import ConfigError
+from splitsearch.design.codes import Design, D_to_text
+from splitsearch.errors import ConfigError
 
 N_SHAFTS = 4
 

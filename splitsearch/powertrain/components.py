@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError
+from splitsearch.errors import ConfigError
 
 RADPS_PER_RPM = np.pi / 30.0
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ConfigError
+from splitsearch.errors import ConfigError
 
 M_PER_MILE = 1609.344
 MPS_PER_MPH = 0.44704

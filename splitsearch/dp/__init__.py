@@ -1,0 +1,4 @@
+"""Deterministic dynamic programming benchmark (thesis section 5.1) and its compiled SOC kernel.
+
+May import :mod:`splitsearch.sim`, :mod:`splitsearch.powertrain`, :mod:`splitsearch.design` and the base modules.
+"""
