@@ -12,7 +12,8 @@ import tomllib
 from pathlib import Path
 from typing import Literal, Optional, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from splitsearch.errors import ConfigError
 
@@ -21,6 +22,24 @@ M = TypeVar("M", bound=BaseModel)
 
 class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Grid(Strict):
+    """An inclusive grid start:step:stop (like MATLAB's 1000:50:3000)."""
+
+    start: float
+    stop: float
+    step: float = Field(gt=0)
+
+    @model_validator(mode="after")
+    def _ordered(self):
+        if not self.start <= self.stop:
+            raise ValueError(f"empty grid: start {self.start} > stop {self.stop}")
+        return self
+
+    def values(self) -> np.ndarray:
+        n = int(round((self.stop - self.start) / self.step))
+        return self.start + self.step * np.arange(n + 1)
 
 
 class RunSection(Strict):

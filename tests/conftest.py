@@ -1,6 +1,9 @@
 import functools
+from pathlib import Path
 
 import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
 @functools.lru_cache(maxsize=1)
@@ -12,8 +15,14 @@ def _rank_table():
 
 
 @pytest.fixture(scope="session")
+def repo_root() -> Path:
+    """The repository root, so that tests do not depend on the working folder."""
+    return REPO_ROOT
+
+
+@pytest.fixture(scope="session")
 def rank_table():
-    """The rank stage over the whole two-PG space (computed once per test session)."""
+    """The rank stage over the whole two-PG space (computed once per test session; each test gets a copy)."""
     return _rank_table().copy()
 
 

@@ -2,3 +2,7 @@
 
 May import :mod:`splitsearch.sim`, :mod:`splitsearch.powertrain`, :mod:`splitsearch.design` and the base modules.
 """
+
+from splitsearch.dp.ddp import DDPBenchmark, DPProblem, DPResult, Grids, backward_pass, forward_pass, solve
+
+__all__ = ["DDPBenchmark", "DPProblem", "DPResult", "Grids", "backward_pass", "forward_pass", "solve"]

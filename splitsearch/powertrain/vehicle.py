@@ -17,8 +17,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from splitsearch.powertrain.components import Battery, Engine, MotorGenerator
-from splitsearch.config import Strict, load_model
-from splitsearch.screen.criteria import Grid
+from splitsearch.config import Grid, Strict, load_model
 from splitsearch.design.codes import Design
 from splitsearch.errors import ConfigError, DesignCodeError
 from splitsearch.design.model import UniversalModel, mechanical_points

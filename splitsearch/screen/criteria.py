@@ -9,7 +9,7 @@ from typing import Optional
 
 from pydantic import Field, model_validator
 
-from splitsearch.config import Strict, load_model
+from splitsearch.config import Grid, Strict, load_model
 from splitsearch.errors import ConfigError
 
 
@@ -22,26 +22,6 @@ class Range(Strict):
         if not self.low <= self.high:
             raise ValueError(f"empty range: low {self.low} > high {self.high}")
         return self
-
-
-class Grid(Strict):
-    """An inclusive grid start:step:stop (like MATLAB's 1000:50:3000)."""
-
-    start: float
-    stop: float
-    step: float = Field(gt=0)
-
-    @model_validator(mode="after")
-    def _ordered(self):
-        if not self.start <= self.stop:
-            raise ValueError(f"empty grid: start {self.start} > stop {self.stop}")
-        return self
-
-    def values(self):
-        import numpy as np
-
-        n = int(round((self.stop - self.start) / self.step))
-        return self.start + self.step * np.arange(n + 1)
 
 
 class DrivabilityCriteria(Strict):

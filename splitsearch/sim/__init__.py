@@ -2,3 +2,7 @@
 
 May import :mod:`splitsearch.powertrain`, :mod:`splitsearch.design` and the base modules.
 """
+
+from splitsearch.sim.simulate import RuleBasedController, SimulationResult, SupervisoryController, simulate
+
+__all__ = ["RuleBasedController", "SimulationResult", "SupervisoryController", "simulate"]
