@@ -11,8 +11,8 @@ import resource
 import time
 
 from splitsearch.powertrain import cycles
-from splitsearch.dp.ddp import DPProblem, Grids, backward_pass, forward_pass
-from splitsearch.screen.criteria import Grid
+from splitsearch.dp import DPProblem, Grids, backward_pass, forward_pass
+from splitsearch.config import Grid
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
 

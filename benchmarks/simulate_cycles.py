@@ -7,7 +7,7 @@ raw and SOC-corrected mpg, SOC end, the verdict and the energy-audit imbalance.
 import time
 
 from splitsearch.powertrain import cycles
-from splitsearch.sim.simulate import simulate
+from splitsearch.sim import simulate
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
 RUNS = [

@@ -6,6 +6,7 @@ no traceback), 1 on an unexpected internal error.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from enum import Enum
@@ -15,7 +16,14 @@ from typing import Annotated, Optional
 import typer
 
 from splitsearch import __version__
+from splitsearch.config import load_model
+from splitsearch.design.codes import Design
 from splitsearch.errors import SplitsearchError
+from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS
+from splitsearch.study.jobs import DDPJob, MainConfig, SimulationJob
+from splitsearch.study.pipeline import ddp_run, ddp_screen_run, describe_design, enumerate_run, screen_run, simulate_run
+from splitsearch.study.plots import plot_design, plot_funnel
+from splitsearch.study.report import prepare_run_dir, read_summary
 
 DEFAULT_RUN = Path("results/default")
 DEFAULT_CONFIG = Path("configs/default.toml")
@@ -33,19 +41,9 @@ app = typer.Typer(
 )
 
 
-class Stage(str, Enum):
-    rank = "rank"
-    drivability = "drivability"
-    mechanical_point = "mechanical-point"
-    mode_shift = "mode-shift"
-    all = "all"
-
-
-class FromStep(str, Enum):
-    enumerate = "enumerate"
-    rank = "rank"
-    drivability = "drivability"
-    mechanical_point = "mechanical-point"
+# choices from the stage registry (splitsearch.screen.registry)
+Stage = Enum("Stage", {name.replace("-", "_"): name for name in (*STAGE_NAMES, "all")}, type=str)
+FromStep = Enum("FromStep", {name.replace("-", "_"): name for name in STEPS[:-1]}, type=str)
 
 
 RunOption = Annotated[
@@ -88,7 +86,6 @@ def enumerate_cli(
     Writes RUN/enumerate.parquet and RUN/enumerate.csv (design_id, design code, kind, mirror code,
     D matrix) and the count per class, reconciled with the thesis's 1152, in RUN/summary.json.
     """
-    from splitsearch.study.pipeline import enumerate_run
 
     table, summary = enumerate_run(run, pgs)
     for kind, count in summary["found"].items():
@@ -120,12 +117,9 @@ def screen_cli(
     RUN/summary.json keeps the counts, the criteria with their hash and the funnel
     (also drawn as RUN/funnel.png).
     """
-    from splitsearch.study.pipeline import screen_run
-    from splitsearch.study.plots import plot_funnel
 
     with _status(f"screening: {stage.value}"):
         table, info = screen_run(run, stage.value, jobs, config, from_step.value if from_step else None)
-    from splitsearch.study.report import read_summary
 
     rows = read_summary(run).get("funnel", [])
     typer.echo(f"{'step':<18}{'in':>6}{'passed':>8}")
@@ -146,7 +140,6 @@ def screen_cli(
 
 
 def _previous(stage: str) -> str:
-    from splitsearch.study.pipeline import PREVIOUS
 
     return PREVIOUS.get(stage, "")
 
@@ -167,13 +160,9 @@ def show_cli(
     Mechanical points are the engine/output speed ratios with MG1 or MG2 at standstill, computed
     exactly at the given gear ratios.
     """
-    from splitsearch.study.pipeline import describe_design
 
     info = describe_design(code, [k1, k2, k3])
     if plot:
-        from splitsearch.design.codes import Design
-        from splitsearch.study.plots import plot_design
-        from splitsearch.study.report import prepare_run_dir
 
         prepare_run_dir(out.parent)
         second = Design.parse(mode2) if mode2 else None
@@ -228,11 +217,10 @@ def simulate_cli(
     Writes RUN/simulate.parquet (time series), RUN/simulate.json (fuel, L/100 km, mpg, SOC,
     SOC-corrected mpg, cycle following, limits, energy audit) and RUN/simulate_{speed,soc,engine_map}.png.
     """
-    from splitsearch.study.pipeline import simulate_run
 
     info = _with_progress(
         "simulating",
-        lambda progress: simulate_run(vehicle, cycle, run, design, mode2, controller, step, not no_plots, progress, end),
+        lambda progress: simulate_run(SimulationJob(vehicle, cycle, run, design, mode2, controller, step, end, not no_plots), progress),
     )
     s, a = info["summary"], info["energy_audit"]
     typer.echo(f"{s['vehicle']} | {s['design']}" + (f" / {s['mode2']}" if s["mode2"] else "") + f" | {s['cycle']}")
@@ -272,13 +260,13 @@ def ddp_cli(
     Writes RUN/ddp.parquet and .csv (fuel_g, fuel_economy_mpg, SOC, SOC-corrected mpg, solve_s),
     RUN/ddp_trajectory.parquet, RUN/ddp.json (with the energy audit) and Fig. 5.2-style plots.
     """
-    from splitsearch.study.pipeline import ddp_run, ddp_screen_run
 
+    job = DDPJob(vehicle, cycle, run, design, mode2, charge, False if no_engine_off else None, soc_target, end, not no_plots,
+                 mode_rule, mg1_control)
     if from_screen is not None:
         if design or mode2:
             raise typer.BadParameter("give either --from-screen or --design/--mode2", param_hint="--from-screen")
-        table = ddp_screen_run(vehicle, cycle, from_screen, run, jobs, charge, False if no_engine_off else None, soc_target, end,
-                               mode_rule=mode_rule, mg1_control=mg1_control)
+        table = ddp_screen_run(job, from_screen, jobs)
         if not len(table):
             typer.echo(f"no survivors in {from_screen / 'mode-shift.parquet'}: nothing to benchmark")
         for _, r in table.iterrows():
@@ -286,10 +274,7 @@ def ddp_cli(
             typer.echo(f"{r['design']:<12} {str(r['mode2'] or ''):<12} {verdict}")
         typer.echo(f"wrote {run / 'ddp.parquet'} and .csv")
         return
-    s = _with_progress(
-        "dynamic programming",
-        lambda progress: ddp_run(vehicle, cycle, run, design, mode2, charge, False if no_engine_off else None, soc_target, end, not no_plots, progress, mode_rule, mg1_control),
-    )
+    s = _with_progress("dynamic programming", lambda progress: ddp_run(job, progress)).summary
     if not s["feasible"]:
         d = s["infeasibility"]
         typer.echo(
@@ -320,7 +305,6 @@ def _infeasible_text(diagnosis_json: str) -> str:
 
 def _status(label: str):
     """A spinner on a terminal (quiet when stderr is not a terminal, e.g. in CI)."""
-    import contextlib
 
     if not sys.stderr.isatty():
         return contextlib.nullcontext()
@@ -345,18 +329,13 @@ def run_cli(
     config: Annotated[Path, typer.Option("--config", help="Main-job config (TOML).")] = DEFAULT_CONFIG,
 ):
     """The main job on a config: enumerate the design space, then every configured screening stage."""
-    from splitsearch.config import MainConfig, load_model
-    from splitsearch.study.pipeline import enumerate_run, screen_run
 
     cfg = load_model(config, MainConfig)
     run = Path(cfg.run.dir)
     _, summary = enumerate_run(run, cfg.search.pgs)
     typer.echo(f"enumerate   {summary['total_found']:>5} designs (thesis Eq. 4.5: {summary['thesis_total']})")
-    from splitsearch.study.pipeline import PREVIOUS, STAGES
-    from splitsearch.study.plots import plot_funnel
-    from splitsearch.study.report import read_summary
 
-    stages = [s for s in STAGES if s in cfg.search.stages]
+    stages = [s for s in STAGE_NAMES if s in cfg.search.stages]
     previous = "enumerate"
     for stage in stages:
         table, info = screen_run(run, stage, cfg.run.jobs, Path(cfg.search.criteria), previous if previous != PREVIOUS[stage] else None)
@@ -364,10 +343,10 @@ def run_cli(
         previous = stage
     plot_funnel(read_summary(run).get("funnel", []), run / "funnel.png")
     if cfg.ddp.enabled and "mode-shift" in stages:
-        from splitsearch.study.pipeline import ddp_screen_run
 
-        job = cfg.ddp
-        table = ddp_screen_run(Path(job.vehicle), job.cycle, run, run, cfg.run.jobs, job.charge, job.engine_off, None, job.end_s, job.grid_steps or None)
+        b = cfg.ddp
+        job = DDPJob(Path(b.vehicle), b.cycle, run, charge=b.charge, engine_off=b.engine_off, end_s=b.end_s, grid_steps=dict(b.grid_steps))
+        table = ddp_screen_run(job, run, cfg.run.jobs)
         if not len(table):
             typer.echo("ddp               no screening survivors to benchmark")
         for _, r in table.iterrows():

@@ -10,10 +10,10 @@ import difflib
 import re
 import tomllib
 from pathlib import Path
-from typing import Literal, Optional, TypeVar
+from typing import TypeVar
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from splitsearch.errors import ConfigError
 
@@ -40,48 +40,6 @@ class Grid(Strict):
     def values(self) -> np.ndarray:
         n = int(round((self.stop - self.start) / self.step))
         return self.start + self.step * np.arange(n + 1)
-
-
-class RunSection(Strict):
-    dir: str = Field("results/default", description="run folder for all outputs")
-    jobs: int = Field(2, ge=-1, description="parallel workers (1: sequential, -1: all cores)")
-
-    @field_validator("jobs")
-    @classmethod
-    def _jobs_not_zero(cls, value: int) -> int:
-        if value == 0:
-            raise ValueError("must be >= 1, or -1 for all cores")
-        return value
-
-
-class SearchSection(Strict):
-    pgs: Literal[2] = Field(2, description="number of planetary gears (only 2 for now)")
-    stages: list[Literal["rank", "drivability", "mechanical-point", "mode-shift"]] = Field(
-        default_factory=lambda: ["rank", "drivability", "mechanical-point", "mode-shift"], min_length=1
-    )
-    criteria: str = Field("configs/screening.toml", description="screening criteria file")
-
-
-class DDPJob(Strict):
-    """The DDP benchmark of the screening survivors (section 5.1)."""
-
-    enabled: bool = True
-    vehicle: str = Field("configs/hmmwv.toml", description="vehicle file; its [ddp] section holds the grids")
-    cycle: str = "FTP75"
-    end_s: Optional[float] = Field(None, gt=1, description="stop the cycle early (short CI runs)")
-    charge: Literal["interpolate", "hard", "penalty"] = "interpolate"
-    engine_off: bool = True
-    grid_steps: dict[Literal["engine_speed_rpm", "soc", "throttle", "mg1_torque_nm"], float] = Field(
-        default_factory=dict, description="coarser grid steps than the vehicle file's (e.g. for CI)"
-    )
-
-
-class MainConfig(Strict):
-    """The main job's config (``splitsearch run --config``)."""
-
-    run: RunSection = RunSection()
-    search: SearchSection = SearchSection()
-    ddp: DDPJob = DDPJob()
 
 
 _BOUNDS = (

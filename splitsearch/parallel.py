@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from typing import Callable, Iterable, Protocol, Sequence, TypeVar
 
+from splitsearch.errors import ConfigError
+
 T = TypeVar("T")
 R = TypeVar("R")
 
@@ -38,8 +40,6 @@ class JoblibRunner:
 def make_runner(jobs: int) -> Runner:
     """``jobs == 1``: sequential; otherwise joblib with that many workers (-1: all cores)."""
     if not isinstance(jobs, int) or jobs == 0 or jobs < -1:
-        from splitsearch.errors import ConfigError
-
         raise ConfigError(f"jobs = {jobs}: must be >= 1, or -1 for all cores")
     return SequentialRunner() if jobs == 1 else JoblibRunner(jobs)
 

@@ -274,3 +274,60 @@ def dynamics_matrix_numeric(D: np.ndarray, inertias) -> np.ndarray:
 def mg_speed_matrix_numeric(D: np.ndarray) -> np.ndarray:
     """Eq. (4.8) in numbers: N = −D_MG^-T D_EVᵀ."""
     return -np.linalg.solve(D[2:4].T, D[0:2].T)
+
+
+@dataclass(frozen=True)
+class ModeMatrices:
+    """One mode's numbers at a vehicle's inertias and gear ratios: everything the numeric layer needs.
+
+    ``M`` is Eq. (3.4) (Ω̇ = M T), ``M_locked`` the same with the engine shaft held at rest (one
+    DOF left), ``N`` Eq. (4.8) ([ω_MG1, ω_MG2] = N [ω_e, ω_out]), ``F`` the internal forces
+    (F = F T), ``drive`` the torque delivered to the vehicle node, −(D F)_out, as a row on T, and
+    ``static`` the quasi-static split [T_MG1, T_MG2] = static [T_e, T_out] (Ω̇ = 0).
+
+    Two routes give the same matrices to rounding: :meth:`build` evaluates Eq. (3.4) in numbers
+    (the DP and the screening stages), :meth:`from_model` evaluates the symbolic derivation of
+    :class:`UniversalModel` (the simulation). They differ in the last bits, and the forward
+    simulation's discrete decisions amplify that (≈ 4e-4 of FTP75 fuel), so each consumer keeps
+    its route and its pinned figures.
+    """
+
+    design: Design
+    D: np.ndarray
+    M: np.ndarray
+    M_locked: np.ndarray
+    N: np.ndarray
+    F: np.ndarray
+    drive: np.ndarray
+    static: np.ndarray
+
+    @classmethod
+    def build(cls, design: Design, inertias, ratios) -> "ModeMatrices":
+        """Numeric route: D at K, then Eq. (3.4) and Eq. (4.8) in numbers."""
+        D = D_at(design, ratios)
+        return cls._assemble(design, D, dynamics_matrix_numeric(D, inertias), mg_speed_matrix_numeric(D), inertias)
+
+    @classmethod
+    def from_model(cls, model: UniversalModel, inertias, ratios) -> "ModeMatrices":
+        """Symbolic route: the lambdified :class:`UniversalModel` at K and J."""
+        ratios = list(ratios)
+        D = model.D_numeric(ratios)
+        N = np.column_stack([model.mg_speeds(1.0, 0.0, ratios), model.mg_speeds(0.0, 1.0, ratios)])
+        out = cls._assemble(model.design, D, model.dynamics_matrix(inertias, ratios), N, inertias)
+        static = np.column_stack([model.static_mg_torques(1.0, 0.0, ratios), model.static_mg_torques(0.0, 1.0, ratios)])
+        return cls(out.design, out.D, out.M, out.M_locked, out.N, out.F, out.drive, static)
+
+    @classmethod
+    def _assemble(cls, design, D, M, N, inertias) -> "ModeMatrices":
+        J_inv = np.diag(1.0 / np.asarray(inertias, dtype=float))
+        F = np.linalg.solve(D.T @ J_inv @ D, D.T @ J_inv)
+        D_locked = np.column_stack([D, np.array([1.0, 0.0, 0.0, 0.0])])
+        try:
+            static = D[2:4] @ np.linalg.inv(D[0:2])
+        except np.linalg.LinAlgError:
+            static = np.full((2, 2), np.nan)
+        return cls(design, D, M, dynamics_matrix_numeric(D_locked, inertias), N, F, -(D[1, :] @ F), static)
+
+    def joined_mg_speed(self, join_mg: int, engine_speed_radps, output_speed_radps):
+        """Speed of MG ``join_mg`` (0: MG1, 1: MG2) by Eq. (4.8): zero at a synchronous shift point."""
+        return self.N[join_mg, 0] * engine_speed_radps + self.N[join_mg, 1] * output_speed_radps

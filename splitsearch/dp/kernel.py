@@ -1,9 +1,9 @@
 """The DP's SOC-dependent inner loop, compiled with numba (the one compiled kernel of the package).
 
-For one step, every mechanically feasible transition (rows, from :func:`splitsearch.dp.ddp.stage_transitions`)
+For one step, every mechanically feasible transition (rows, from :func:`splitsearch.dp.transitions.stage_transitions`)
 is combined with every current SOC (columns): the battery gives the next SOC (Eqs. 2.12-2.13, the
 physical root of the quadratic) and its power limits make the pair infeasible; the cost-to-go
-J_{k+1} and the level-set violation V_{k+1} (see :class:`splitsearch.dp.ddp.Backward`) are interpolated
+J_{k+1} and the level-set violation V_{k+1} (see :class:`splitsearch.dp.backward.Backward`) are interpolated
 bilinearly at (next engine speed, next SOC). The least ``fuel + J_{k+1}`` over the feasible pairs is
 kept per (source state, SOC), ties to the first row (Eq. 5.8), with the least violation.
 

@@ -30,7 +30,6 @@ import numpy as np
 
 from splitsearch.errors import ConfigError
 
-RADPS_PER_RPM = np.pi / 30.0
 
 ENGINES = ("FC_PRIUS_JPN", "FC_CI119", "FC_CI205", "FC_CI330")
 MACHINES = ("GC_PRIUS_JPN", "MC_PRIUS_JPN", "MC_PM49", "MC_PM58", "MC_PM100_UQM", "MC_AC75")

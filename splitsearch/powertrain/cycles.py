@@ -16,8 +16,6 @@ import numpy as np
 
 from splitsearch.errors import ConfigError
 
-M_PER_MILE = 1609.344
-MPS_PER_MPH = 0.44704
 
 REGISTRY = {
     "FTP75": ("ftp75.csv", "EPA FTP-75 built from ADVISOR CYC_UDDS (bags 1-2 + bag 1), no soak"),

@@ -8,7 +8,7 @@ runs with any design. Errors name the field, the value and what is allowed:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Literal, Optional
@@ -20,9 +20,9 @@ from splitsearch.powertrain.components import Battery, Engine, MotorGenerator
 from splitsearch.config import Grid, Strict, load_model
 from splitsearch.design.codes import Design
 from splitsearch.errors import ConfigError, DesignCodeError
-from splitsearch.design.model import UniversalModel, mechanical_points
-
-RADPS_PER_RPM = np.pi / 30.0
+from splitsearch.units import RADPS_PER_RPM
+from splitsearch.design.model import ModeMatrices, UniversalModel, mechanical_points
+from splitsearch.design.rank import check_design
 
 
 class VehicleSection(Strict):
@@ -205,6 +205,41 @@ class Powertrain:
     def models(self) -> tuple[UniversalModel, ...]:
         return tuple(UniversalModel(d) for d in ([self.design] + ([self.mode2] if self.mode2 else [])))
 
+    @cached_property
+    def modes(self) -> tuple[ModeMatrices, ...]:
+        """Each mode's numbers by the numeric route (:meth:`ModeMatrices.build`; the DP and the screening)."""
+        return tuple(ModeMatrices.build(d, self.inertias, self.gear_ratios) for d in self.designs)
+
+    @cached_property
+    def symbolic_modes(self) -> tuple[ModeMatrices, ...]:
+        """Each mode's numbers by the symbolic route (:meth:`ModeMatrices.from_model`; the simulation)."""
+        return tuple(ModeMatrices.from_model(m, self.inertias, self.gear_ratios) for m in self.models)
+
+    @property
+    def designs(self) -> tuple[Design, ...]:
+        return (self.design,) + ((self.mode2,) if self.mode2 is not None else ())
+
+    @cached_property
+    def joining_row(self) -> int | None:
+        """Dual mode: the shaft row (2: MG1, 3: MG2) that mode 2 joins a formerly grounded node to
+        (a synchronous shift, section 4.3); None for a single-mode design."""
+        if self.mode2 is None:
+            return None
+        d1, d2 = self.design.D_kinematic(), self.mode2.D_kinematic()
+        diff = [(i, j) for i in range(d1.rows) for j in range(d1.cols) if d1[i, j] != d2[i, j]]
+        rows = sorted({i for i, _ in diff})
+        if len(rows) != 1 or rows[0] < 2:
+            raise ConfigError(
+                f"mode2 {self.mode2.code!r} must differ from {self.design.code!r} by one node joined to an MG shaft "
+                "(a synchronous shift, section 4.3)"
+            )
+        return rows[0]
+
+    @property
+    def join_mg(self) -> int | None:
+        """Dual mode: the MG (0: MG1, 1: MG2) whose shaft the shift clutch joins."""
+        return None if self.joining_row is None else self.joining_row - 2
+
     def speed_mps(self, output_speed_radps):
         return np.asarray(output_speed_radps) * self.vehicle.wheel_radius_m / self.vehicle.final_drive_ratio
 
@@ -266,8 +301,6 @@ def build_powertrain(
     ratios = list(gear_ratios or config.design.gear_ratios)
     if len(ratios) < d.n_pgs:
         raise ConfigError(f"[design.gear_ratios] {ratios}: design {d.code!r} has {d.n_pgs} PGs, give one K each")
-    from splitsearch.screen.rank import check_design
-
     for item in [d] + ([d2] if d2 else []):
         verdict = check_design(item)
         if not verdict["passed"]:
@@ -280,8 +313,6 @@ def build_powertrain(
         machine = MotorGenerator.load(section.map)
         if section.rated_power_kw:
             machine = machine.scaled(section.rated_power_kw * 1e3)
-        from dataclasses import replace
-
         machines.append(replace(machine, time_constant_s=section.time_constant_s))
     b = config.battery
     battery = Battery.load(b.map, b.modules, b.strings, b.temperature_c)

@@ -24,13 +24,15 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from splitsearch.powertrain.cycles import MPS_PER_MPH
+from splitsearch.units import MPS_PER_MPH, RADPS_PER_RPM
 from splitsearch.design.codes import Design
+from splitsearch.design.model import ModeMatrices, D_at
+from splitsearch.powertrain.step import OutputMotion, StepModel, StepState
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 from splitsearch.parallel import Runner
 from splitsearch.screen.base import apply_checks
 from splitsearch.screen.criteria import ScreeningCriteria
 
-RADPS_PER_RPM = np.pi / 30.0
 START_S = 0.01
 TOP_CANDIDATES = 2000  # closest inputs whose battery margin is evaluated when none meets the other limits
 CONSTRAINTS = ("engine_accel", "mg1_speed", "mg1_torque", "mg2_speed", "mg2_torque", "battery_power")
@@ -97,8 +99,6 @@ def launch_profile(criteria: ScreeningCriteria, powertrain) -> LaunchProfile:
 
 @functools.lru_cache(maxsize=4)
 def _setup(criteria_json: str):
-    from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
-
     criteria = ScreeningCriteria.model_validate_json(criteria_json)
     config = load_vehicle_config(criteria.vehicle)
     updates = {}
@@ -115,74 +115,65 @@ def _setup(criteria_json: str):
 
 def check_design(code: str, criteria: ScreeningCriteria) -> dict:
     """Drivability of one design (module docstring)."""
-    from splitsearch.design.model import D_at, dynamics_matrix_numeric, mg_speed_matrix_numeric
-
     criteria, pt, profile = _setup(criteria.model_dump_json())
     design = Design.parse(code)
     D = D_at(design, criteria.gear_ratios)
     scale = np.abs(D).max()
     if abs(np.linalg.det(D[:2])) < 1e-9 * scale**2 or abs(np.linalg.det(D[2:])) < 1e-9 * scale**2:
         return _result(False, f"kinematics singular at K = {criteria.gear_ratios}", 0.0, "kinematics", -np.inf, 0)
-    M = dynamics_matrix_numeric(D, pt.inertias)
-    N = mg_speed_matrix_numeric(D)
+    step = StepModel(pt, ModeMatrices.build(design, pt.inertias, criteria.gear_ratios))
+    M = step.M
     if abs(M[1, 3]) < 1e-12 * np.abs(M).max():
         return _result(False, "MG2 torque cannot act on the output (M[out, MG2] = 0)", 0.0, "mg2_torque", -np.inf, 0)
     g = _grids(criteria.model_dump_json())
-    mg1, mg2 = pt.mg1, pt.mg2
-    w_e, t1, T_e = g["w_e"], g["t1"], g["T_e"]
-    acc_lim, w1_max, w2_max = g["acc_lim"], g["w1_max"], g["w2_max"]
-    p_lo, p_hi, p_scale, t1_scale, t2_scale = g["p_lo"], g["p_hi"], g["p_scale"], g["t1_scale"], g["t2_scale"]
-    r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
-
     smallest = np.inf
     for k, (v, a) in enumerate(zip(profile.speed_mps, profile.accel_mps2)):
-        w_out = v * fd / r_w
-        dw_out = a * fd / r_w
-        t_out = -float(pt.road_load_force_n(v)) * r_w / fd
-        w1 = w_e * N[0, 0] + w_out * N[0, 1]  # (E,)
-        w2 = w_e * N[1, 0] + w_out * N[1, 1]
-        lo1, hi1 = mg1.torque_limits(w1)
-        lo2, hi2 = mg2.torque_limits(w2)
-        # margins that need no map lookup, on the whole grid (E, H, G)
-        Te = T_e[:, :, None]
-        T1 = t1[None, None, :]
-        T2 = (dw_out - M[1, 0] * Te - M[1, 1] * t_out - M[1, 2] * T1) / M[1, 3]
-        dw_e = M[0, 0] * Te + M[0, 1] * t_out + M[0, 2] * T1 + M[0, 3] * T2
-        cheap = [
-            (acc_lim - np.abs(dw_e)) / acc_lim,
-            np.broadcast_to(((w1_max - np.abs(w1)) / w1_max)[:, None, None], T2.shape),
-            np.broadcast_to((np.minimum(hi1[:, None, None] - T1, T1 - lo1[:, None, None]) / t1_scale), T2.shape),
-            np.broadcast_to(((w2_max - np.abs(w2)) / w2_max)[:, None, None], T2.shape),
-            np.minimum(hi2[:, None, None] - T2, T2 - lo2[:, None, None]) / t2_scale,
-        ]
+        margins, state = launch_sample(step, step.output_at(v, a), g)
+        cheap = [margins[name] for name in CONSTRAINTS[:-1]]
         cheap_min = np.minimum.reduce(cheap).ravel()
         # the battery margin (MG efficiency maps) on the inputs that meet every other limit,
         # or, when none does, on the closest ones (for the report)
         ok = np.flatnonzero(cheap_min >= 0)
         pool = ok if ok.size else np.argsort(-cheap_min)[:TOP_CANDIDATES]
-        e_i, _, g_i = np.unravel_index(pool, T2.shape)
-        t2_flat = T2.ravel()[pool]
-        p_elec = mg1.electrical_power(w1[e_i], t1[g_i]) + mg2.electrical_power(w2[e_i], t2_flat)
-        battery = np.minimum(p_hi - p_elec, p_elec - p_lo) / p_scale
+        e_i, _, g_i = np.unravel_index(pool, state.mg2_torque_nm.shape)
+        picked = StepState(step, state.output, 0.0, 0.0, state.mg1_start_radps[e_i, 0, 0], state.mg1_end_radps[e_i, 0, 0],
+                           state.mg2_start_radps[e_i, 0, 0], state.mg2_end_radps[e_i, 0, 0], 0.0,
+                           g["t1"][g_i], state.mg2_torque_nm.ravel()[pool], 0.0)
+        battery = step.battery_margin(picked.battery_power_w(), (g["p_lo"], g["p_hi"]), g["p_scale"])
         total = np.minimum(cheap_min[pool], battery)
         best = int(np.argmax(total))
         best_margin = float(total[best])
         smallest = min(smallest, best_margin)
         if best_margin < 0:
             flat = pool[best]
-            names = list(CONSTRAINTS)
             values = [float(m.ravel()[flat]) for m in cheap] + [float(battery[best])]
-            binding = names[int(np.argmin(values))]
+            binding = CONSTRAINTS[int(np.argmin(values))]
             t = float(profile.time_s[k])
-            return _result(
-                False,
-                f"launch fails at t = {t:g} s ({v / MPS_PER_MPH:.1f} mph): {binding} limit binds for every input",
-                t,
-                binding,
-                smallest,
-                k + 1,
-            )
+            return _result(False, f"launch fails at t = {t:g} s ({v / MPS_PER_MPH:.1f} mph): {binding} limit binds for every input",
+                           t, binding, smallest, k + 1)
     return _result(True, "", np.nan, "", smallest, len(profile.time_s))
+
+
+def launch_sample(step: StepModel, out: OutputMotion, grids: dict) -> tuple[dict, StepState]:
+    """One launch sample on the whole input grid (engine speed E × throttle H × MG1 torque G): the
+    MG2 torque and the engine acceleration from the step model with the output acceleration imposed,
+    and every margin that needs no efficiency map (Eq. 4.11), each (E, H, G)."""
+    w_e = grids["w_e"][:, None, None]
+    T_e = grids["T_e"][:, :, None]
+    T1 = grids["t1"][None, None, :]
+    T2 = step.mg2_torque(out.accel_radps2, T_e, out.torque_nm, T1)
+    dw_e = step.engine_accel(T_e, out.torque_nm, T1, T2)
+    state = step.evaluate(out, w_e, w_e, T_e, T1, T2)
+    m = state.margins()
+    shape = T2.shape
+    margins = {
+        "engine_accel": step.engine_accel_margin(dw_e, grids["acc_lim"]),
+        "mg1_speed": np.broadcast_to(m["mg1_speed"], shape),
+        "mg1_torque": np.broadcast_to(m["mg1_torque"], shape),
+        "mg2_speed": np.broadcast_to(m["mg2_speed"], shape),
+        "mg2_torque": m["mg2_torque"],
+    }
+    return margins, state
 
 
 @functools.lru_cache(maxsize=4)
@@ -196,13 +187,9 @@ def _grids(criteria_json: str) -> dict:
         "t1": c.mg1_torque_nm.values(),
         "T_e": pt.engine.torque_from_throttle(c.throttle.values()[None, :], w_e[:, None]),
         "acc_lim": c.engine_accel_limit_rpm_per_s * RADPS_PER_RPM,
-        "w1_max": pt.mg_max_speed_radps(1),
-        "w2_max": pt.mg_max_speed_radps(2),
         "p_lo": p_lo,
         "p_hi": p_hi,
         "p_scale": max(p_hi, -p_lo, 1.0),
-        "t1_scale": float(pt.mg1.max_torque_nm_vs_speed.max()),
-        "t2_scale": float(pt.mg2.max_torque_nm_vs_speed.max()),
     }
 
 

@@ -22,7 +22,7 @@ from splitsearch.parallel import Runner
 from splitsearch.screen.base import apply_checks
 from splitsearch.screen.criteria import ScreeningCriteria
 from splitsearch.screen.mechanical_point import fmt, in_range
-from splitsearch.screen.rank import check_design as rank_check
+from splitsearch.design.rank import check_design as rank_check
 
 COLUMNS = (
     "passed", "reason", "mode2", "mp_mode1", "mp_mode2", "split_type_mode1", "split_type_mode2",

@@ -1,26 +1,38 @@
-"""Library twins of the CLI commands: each reads and writes a run folder via :mod:`splitsearch.report`."""
+"""Library twins of the CLI commands: each reads and writes a run folder via :mod:`splitsearch.study.report`."""
 
 from __future__ import annotations
 
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import get_args
 
 import pandas as pd
 import sympy as sp
 
-from splitsearch.study import report
 from splitsearch.design.catalog import identify
 from splitsearch.design.codes import Design, D_to_text, gear_substitutions
-from splitsearch.errors import ConfigError, SingularDesignError
-from splitsearch.design.model import mechanical_points, mg_speed_matrix, ev_speed_matrix
-from splitsearch.parallel import make_runner
-from splitsearch.screen.rank import check_design, rank_stage
+from splitsearch.design.model import ev_speed_matrix, mechanical_points, mg_speed_matrix
+from splitsearch.design.rank import check_design
 from splitsearch.design.space import enumerate_designs, space_summary
+from splitsearch.dp import TABLE_COLUMNS as DDP_COLUMNS
+from splitsearch.dp import DDPResult, Grids, solve
+from splitsearch.errors import ConfigError, SingularDesignError
+from splitsearch.parallel import make_runner
+from splitsearch.powertrain import cycles
+from splitsearch.powertrain.vehicle import DPGridSection, build_powertrain, load_vehicle_config
+from splitsearch.screen.criteria import load_criteria
+from splitsearch.screen.drivability import launch_info
+from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS, get_stage
+from splitsearch.sim import RuleBasedController, SimulationResult, simulate
+from splitsearch.study import report
+from splitsearch.study.jobs import DDPJob, SimulationJob
+from splitsearch.study.plots import plot_funnel
 
-STAGES = ("rank", "drivability", "mechanical-point", "mode-shift")
-PREVIOUS = {"rank": "enumerate", "drivability": "rank", "mechanical-point": "drivability", "mode-shift": "mechanical-point"}
+STAGES = STAGE_NAMES  # the registry's names, in pipeline order
 BASE_COLUMNS = ("design_id", "design", "kind", "mirror")
+CONTROLLERS = {"rule-based": RuleBasedController}
 
 
 def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
@@ -35,13 +47,37 @@ def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
     return table, summary
 
 
+@dataclass
+class ScreenResult:
+    """The last stage's table and its summary entry; unpacks as ``(table, info)``."""
+
+    stage: str
+    table: pd.DataFrame
+    info: dict
+    run_dir: Path
+
+    def to_pandas(self) -> pd.DataFrame:
+        return self.table
+
+    @property
+    def survivors(self) -> pd.DataFrame:
+        return self.table[self.table["passed"]]
+
+    def plot(self, path: Path | None = None) -> Path:
+        """The screening funnel so far (``funnel.png`` in the run folder by default)."""
+        return plot_funnel(funnel(self.run_dir), Path(path) if path else self.run_dir / "funnel.png")
+
+    def __iter__(self):
+        return iter((self.table, self.info))
+
+
 def screen_run(
     run_dir: Path,
     stage: str = "rank",
     jobs: int = 1,
     config: Path | None = None,
     from_stage: str | None = None,
-) -> tuple[pd.DataFrame, dict]:
+) -> ScreenResult:
     """Run one screening stage (or ``all`` in order) on a run folder.
 
     Each stage reads the survivors of the previous stage (``from_stage`` to start from an earlier
@@ -49,58 +85,36 @@ def screen_run(
     design it examined; ``summary.json`` gets the stage's counts, the criteria and their hash,
     and the funnel.
     """
-    from splitsearch.screen.criteria import load_criteria
-
     runner = make_runner(jobs)  # validates jobs before any file is touched
-    stages = list(STAGES) if stage == "all" else [stage]
-    if stages[0] not in STAGES:
-        raise ConfigError(f"--stage {stage!r}: allowed: {', '.join(STAGES)}, all")
-    order = ["enumerate", *STAGES]
-    source = from_stage or PREVIOUS[stages[0]]
-    if source not in order or order.index(source) >= order.index(stages[0]):
-        allowed = ", ".join(order[: order.index(stages[0])])
-        raise ConfigError(f"--from {source!r}: must be a step before {stages[0]} ({allowed})")
-    criteria = load_criteria(config) if any(s != "rank" for s in stages) else None
+    stages = [get_stage(name) for name in (STAGE_NAMES if stage == "all" else [stage])]
+    first = stages[0].name
+    source = from_stage or PREVIOUS[first]
+    if source not in STEPS or STEPS.index(source) >= STEPS.index(first):
+        allowed = ", ".join(STEPS[: STEPS.index(first)])
+        raise ConfigError(f"--from {source!r}: must be a step before {first} ({allowed})")
+    criteria = load_criteria(config) if any(s.needs_criteria for s in stages) else None
     table_in = report.read_table(run_dir, source, hint=f"run `splitsearch {'enumerate' if source == 'enumerate' else 'screen --stage ' + source} --run {run_dir}` first")
     run_dir = report.prepare_run_dir(run_dir)
     info = {}
-    for name in stages:
+    for spec in stages:
         designs = table_in if source == "enumerate" else table_in[table_in["passed"]]
         designs = designs[[c for c in BASE_COLUMNS if c in designs.columns]].reset_index(drop=True)
         start = time.perf_counter()
-        table = _run_stage(name, designs, criteria, runner)
+        table = spec.run(designs, criteria, runner)
         info = _stage_info(table, time.perf_counter() - start, jobs, source)
-        if name == "rank":
+        if spec.name == "rank":
             info["passed_but_singular_at_some_ratios"] = int((table.loc[table["passed"], "singular_when"] != "").sum())
-        if name == "drivability":
-            from splitsearch.screen.drivability import launch_info
-
+        if spec.name == "drivability":
             info["launch"] = launch_info(criteria)
-        if criteria is not None and name != "rank":
+        if criteria is not None and spec.needs_criteria:
             info["criteria_hash"] = criteria.digest()
-        report.write_table(table, run_dir, name)
-        report.update_summary(run_dir, name, info)
+        report.write_table(table, run_dir, spec.name)
+        report.update_summary(run_dir, spec.name, info)
         if criteria is not None:
             report.update_summary(run_dir, "screening_criteria", {"hash": criteria.digest(), "file": str(config) if config else "(defaults)", **criteria.model_dump()})
         report.update_summary(run_dir, "funnel", funnel(run_dir))
-        table_in, source = table, name
-    return table, info
-
-
-def _run_stage(name, designs, criteria, runner):
-    if name == "rank":
-        return rank_stage(designs, runner=runner)
-    if name == "drivability":
-        from splitsearch.screen.drivability import drivability_stage
-
-        return drivability_stage(designs, criteria, runner)
-    if name == "mechanical-point":
-        from splitsearch.screen.mechanical_point import mechanical_point_stage
-
-        return mechanical_point_stage(designs, criteria, runner)
-    from splitsearch.screen.mode_shift import mode_shift_stage
-
-    return mode_shift_stage(designs, criteria, runner)
+        table_in, source = table, spec.name
+    return ScreenResult(stages[-1].name, table, info, run_dir)
 
 
 def _stage_info(table: pd.DataFrame, seconds: float, jobs: int, source: str) -> dict:
@@ -123,7 +137,7 @@ def funnel(run_dir: Path) -> list[dict]:
     rows = []
     if "enumerate" in summary:
         rows.append({"stage": "enumerate", "in": summary["enumerate"]["total_found"], "passed": summary["enumerate"]["total_found"]})
-    for name in STAGES:
+    for name in STAGE_NAMES:
         if name in summary:
             rows.append({"stage": name, "in": summary[name]["in"], "passed": summary[name]["passed"], "from": summary[name].get("from", "")})
     return rows
@@ -181,8 +195,6 @@ def describe_design(code: str, ratios: list[float]) -> dict:
 
 def _load_cycle(cycle: str, end_s: float | None):
     """A shipped or user cycle, cut at ``end_s`` when given."""
-    from splitsearch.powertrain import cycles
-
     trace = cycles.load(cycle)
     return trace if end_s is None else trace.truncated(end_s)
 
@@ -195,151 +207,93 @@ def _soc_target(soc_target, section, config, grids) -> float:
     return target
 
 
-def simulate_run(
-    vehicle: Path,
-    cycle: str,
-    run_dir: Path,
-    design: str | None = None,
-    mode2: str | None = None,
-    controller: str = "rule-based",
-    step_s: float | None = None,
-    plots: bool = True,
-    progress=None,
-    end_s: float | None = None,
-) -> dict:
+def simulate_run(job: SimulationJob, progress=None) -> dict:
     """Forward-looking simulation (chapter 2): validates every input before anything is written,
     then writes ``simulate.parquet`` (time series), ``simulate.json`` (summary, energy audit,
-    powertrain) and the ``simulate_*.png`` plots into ``run_dir``."""
-    from splitsearch.sim.simulate import RuleBasedController, simulate
-    from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
-
-    if controller != "rule-based":
-        raise ConfigError(f"--controller {controller!r}: allowed: rule-based")
-    config = load_vehicle_config(vehicle)
-    powertrain = build_powertrain(config, design, mode2)
-    trace = _load_cycle(cycle, end_s)
-    if step_s is not None and not 0 < step_s <= 1:
-        raise ConfigError(f"--step {step_s}: must be in (0, 1] s")
-    run_dir = report.prepare_run_dir(run_dir)
+    powertrain) and the ``simulate_*.png`` plots into ``job.run_dir``."""
+    if job.controller not in CONTROLLERS:
+        raise ConfigError(f"--controller {job.controller!r}: allowed: {', '.join(CONTROLLERS)}")
+    config = load_vehicle_config(job.vehicle)
+    powertrain = build_powertrain(config, job.design, job.mode2)
+    trace = _load_cycle(job.cycle, job.end_s)
+    if job.step_s is not None and not 0 < job.step_s <= 1:
+        raise ConfigError(f"--step {job.step_s}: must be in (0, 1] s")
+    run_dir = report.prepare_run_dir(job.run_dir)
     start = time.perf_counter()
-    result = simulate(powertrain, trace, RuleBasedController(powertrain), step_s, progress)
-    seconds = time.perf_counter() - start
+    result: SimulationResult = simulate(powertrain, trace, CONTROLLERS[job.controller](powertrain), job.step_s, progress)
     info = {
         "summary": result.summary,
         "energy_audit": result.audit,
         "powertrain": powertrain.describe(),
-        "vehicle_file": str(vehicle),
-        "controller": controller,
-        "seconds": round(seconds, 2),
+        "vehicle_file": str(job.vehicle),
+        "controller": job.controller,
+        "seconds": round(time.perf_counter() - start, 2),
     }
-    report.write_frame(result.frame, run_dir, "simulate")
+    report.write_frame(result.to_pandas(), run_dir, "simulate")
     report.write_json(info, run_dir, "simulate")
-    if plots:
+    if job.plots:
         info["plots"] = [str(p) for p in result.plot(run_dir)]
     return info
 
 
-DDP_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "engine_off", "charge_sustaining", "feasible",
-               "fuel_g", "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "solve_s")
-
-
-def ddp_run(
-    vehicle: Path | object,
-    cycle: str,
-    run_dir: Path,
-    design: str | None = None,
-    mode2: str | None = None,
-    charge: str = "interpolate",
-    engine_off: bool | None = None,
-    soc_target: float | None = None,
-    end_s: float | None = None,
-    plots: bool = True,
-    progress=None,
-    mode_rule: str | None = None,
-    mg1_control: str | None = None,
-) -> dict:
-    """DDP fuel benchmark of one design (section 5.1); validates before writing ``ddp.*``."""
-    from splitsearch.dp.ddp import solve
-
-    powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off, None, mode_rule, mg1_control)
-    trace = _load_cycle(cycle, end_s)
-    target = _soc_target(soc_target, section, config, grids)
-    run_dir = report.prepare_run_dir(run_dir)
-    bench = solve(powertrain, trace, grids, charge, target, weight=section.soc_weight, progress=progress)
+def ddp_run(job: DDPJob, progress=None) -> DDPResult:
+    """DDP fuel benchmark of one design (section 5.1); validates before writing ``ddp.*`` into ``job.run_dir``."""
+    bench = _ddp_solve(job, progress, validate_only=False, before_writing=lambda: report.prepare_run_dir(job.run_dir))
+    run_dir = Path(job.run_dir)
     summary = bench.summary
-    row = {k: summary[k] for k in DDP_COLUMNS}
-    report.write_table(pd.DataFrame([row]), run_dir, "ddp")
-    report.write_frame(bench.trajectory.frame, run_dir, "ddp_trajectory")
+    report.write_table(pd.DataFrame([bench.row()]), run_dir, "ddp")
+    report.write_frame(bench.to_pandas(), run_dir, "ddp_trajectory")
     report.write_json(summary, run_dir, "ddp")
-    if plots and len(bench.trajectory.frame):
-        from splitsearch.study.plots import plot_ddp
-
-        summary["plots"] = [str(p) for p in plot_ddp(bench, powertrain, run_dir)]
-    return summary
+    if job.plots and len(bench.trajectory.frame):
+        summary["plots"] = [str(p) for p in bench.plot(run_dir)]
+    return bench
 
 
+def _ddp_solve(job: DDPJob, progress=None, validate_only: bool = False, before_writing=None):
+    """Build the powertrain, grids and cycle of ``job`` (every input validated), then solve."""
+    powertrain, config, section, grids = _ddp_setup(job)
+    trace = _load_cycle(job.cycle, job.end_s)
+    target = _soc_target(job.soc_target, section, config, grids)
+    if validate_only:
+        return None
+    if before_writing is not None:
+        before_writing()
+    return solve(powertrain, trace, grids, job.charge, target, weight=section.soc_weight, progress=progress)
 
 
-def _ddp_setup(vehicle, design, mode2, engine_off, grid_overrides: dict | None = None, mode_rule: str | None = None,
-               mg1_control: str | None = None):
-    from typing import get_args
-
-    from splitsearch.dp.ddp import Grids
-    from splitsearch.powertrain.vehicle import DPGridSection, build_powertrain, load_vehicle_config
-
-    config = load_vehicle_config(vehicle) if not hasattr(vehicle, "ddp") else vehicle
-    updates = {k: v for k, v in (("mode_rule", mode_rule), ("mg1_control", mg1_control)) if v is not None}
+def _ddp_setup(job: DDPJob):
+    config = load_vehicle_config(job.vehicle) if not hasattr(job.vehicle, "ddp") else job.vehicle
+    updates = {k: v for k, v in (("mode_rule", job.mode_rule), ("mg1_control", job.mg1_control)) if v is not None}
     for key, value in updates.items():
         allowed = get_args(DPGridSection.model_fields[key].annotation)  # the [ddp] field's Literal choices
         if value not in allowed:
             raise ConfigError(f"--{key.replace('_', '-')} {value!r}: allowed: {', '.join(allowed)}")
     if updates:
         config = config.model_copy(update={"ddp": config.ddp.model_copy(update=updates)})
-    powertrain = build_powertrain(config, design, mode2)
-    section = config.ddp if engine_off is None else config.ddp.model_copy(update={"engine_off": engine_off})
-    if grid_overrides:
-        section = section.model_copy(update={k: getattr(section, k).model_copy(update={"step": v}) for k, v in grid_overrides.items()})
+    powertrain = build_powertrain(config, job.design, job.mode2)
+    section = config.ddp if job.engine_off is None else config.ddp.model_copy(update={"engine_off": job.engine_off})
+    if job.grid_steps:
+        section = section.model_copy(update={k: getattr(section, k).model_copy(update={"step": v}) for k, v in job.grid_steps.items()})
     return powertrain, config, section, Grids.from_config(section)
 
 
-def _ddp_one(item) -> dict:
+def _ddp_one(job: DDPJob) -> dict:
     """One survivor's DDP (module-level: sent to worker processes)."""
-    vehicle, cycle, design, mode2, charge, engine_off, soc_target, end_s, overrides, mode_rule, mg1_control = item
-    from splitsearch.dp.ddp import solve
-
-    powertrain, config, section, grids = _ddp_setup(vehicle, design, mode2, engine_off, overrides, mode_rule, mg1_control)
-    trace = _load_cycle(cycle, end_s)
-    target = _soc_target(soc_target, section, config, grids)
-    bench = solve(powertrain, trace, grids, charge, target, weight=section.soc_weight)
-    row = {k: bench.summary[k] for k in DDP_COLUMNS}
+    bench = _ddp_solve(job)
+    row = bench.row()
     row["infeasibility"] = json.dumps(bench.summary["infeasibility"]) if bench.summary["infeasibility"] else ""
-    return {"row": row, "trajectory": bench.trajectory.frame}
+    return {"row": row, "trajectory": bench.to_pandas()}
 
 
-def ddp_screen_run(
-    vehicle: Path,
-    cycle: str,
-    screen_dir: Path,
-    run_dir: Path,
-    jobs: int = 1,
-    charge: str = "interpolate",
-    engine_off: bool | None = None,
-    soc_target: float | None = None,
-    end_s: float | None = None,
-    grid_overrides: dict | None = None,
-    mode_rule: str | None = None,
-    mg1_control: str | None = None,
-) -> pd.DataFrame:
+def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1) -> pd.DataFrame:
     """DDP of every survivor of a screening run (``mode-shift`` survivors with their second
-    modes), in parallel; writes ``run_dir/ddp.{parquet,csv}`` and one trajectory per design."""
+    modes), in parallel; writes ``job.run_dir/ddp.{parquet,csv}`` and one trajectory per design."""
     runner = make_runner(jobs)
     shift = report.read_table(screen_dir, "mode-shift", hint=f"run `splitsearch screen --stage all --run {screen_dir}` first")
     survivors = shift[shift["passed"]]
-    _ddp_setup(vehicle, survivors["design"].iloc[0] if len(survivors) else "C0 0C S0 RS", None, engine_off, grid_overrides,
-               mode_rule, mg1_control)  # validate first
-    run_dir = report.prepare_run_dir(run_dir)
-    items = [(str(vehicle), cycle, r["design"], r["mode2"] or None, charge, engine_off, soc_target, end_s, grid_overrides, mode_rule, mg1_control)
-             for _, r in survivors.iterrows()]
+    _ddp_solve(job.for_design(survivors["design"].iloc[0] if len(survivors) else "C0 0C S0 RS", None), validate_only=True)
+    run_dir = report.prepare_run_dir(job.run_dir)
+    items = [job.for_design(r["design"], r["mode2"] or None) for _, r in survivors.iterrows()]
     results = runner.map(_ddp_one, items)
     table = pd.DataFrame([r["row"] for r in results], columns=[*DDP_COLUMNS, "infeasibility"])
     for (_, survivor), result in zip(survivors.iterrows(), results):
@@ -347,5 +301,5 @@ def ddp_screen_run(
             report.write_frame(result["trajectory"], run_dir, f"ddp_trajectory_{survivor['design_id']}")
     report.write_table(table, run_dir, "ddp")
     report.update_summary(run_dir, "ddp", {"in": int(len(survivors)), "feasible": int(table["feasible"].sum()) if len(table) else 0,
-                                           "cycle": cycle, "charge": charge})
+                                           "cycle": job.cycle, "charge": job.charge})
     return table

@@ -1,4 +1,5 @@
-"""Figures (matplotlib, imported here only; Agg backend, no display needed)."""
+"""Figures of the study layer: the screening funnel and a design's lever diagram (matplotlib via
+:mod:`splitsearch.plotting`); the result objects' figures live in :mod:`splitsearch.plotting`."""
 
 from __future__ import annotations
 
@@ -6,92 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from splitsearch.powertrain.cycles import MPS_PER_MPH
+from splitsearch.design.codes import gear_substitutions
+from splitsearch.design.model import analyze_mode, mg_speed_matrix, mg_torque_matrix
+from splitsearch.plotting import _pyplot, _save, plot_ddp, plot_engine_map, plot_simulation
 
-RPM_PER_RADPS = 30.0 / np.pi
-
-
-def _pyplot():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig, path: Path) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    tmp.replace(path)
-    return path
-
-
-def plot_simulation(result, folder, prefix: str = "simulate_") -> list[Path]:
-    """PREFIXspeed.png (speed vs the cycle and the error), PREFIXsoc.png, PREFIXengine_map.png (operating points on BSFC)."""
-    plt = _pyplot()
-    folder = Path(folder)
-    f = result.frame
-    s = result.summary
-    out = []
-    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-    ax.plot(f["time_s"], f["speed_ref_mps"] / MPS_PER_MPH, color="0.6", lw=2, label=f"cycle {s['cycle']}")
-    ax.plot(f["time_s"], f["speed_mps"] / MPS_PER_MPH, color="C0", lw=1, label="vehicle")
-    ax.set_ylabel("speed [mph]")
-    ax.legend(loc="upper right")
-    ax.set_title(f"{s['vehicle']} — {s['design']}" + (f" / {s['mode2']}" if s.get("mode2") else ""))
-    err = (f["speed_mps"] - f["speed_ref_mps"]) / MPS_PER_MPH
-    ax2.plot(f["time_s"], err, color="C3", lw=0.8)
-    ax2.axhspan(-2, 2, color="C2", alpha=0.15, label="±2 mph")
-    ax2.set_ylabel("error [mph]")
-    ax2.set_xlabel("time [s]")
-    ax2.legend(loc="upper right")
-    out.append(_save(fig, folder / f"{prefix}speed.png"))
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(10, 3.5))
-    ax.plot(f["time_s"], f["soc"], color="C1")
-    b = result.powertrain.config.battery
-    ax.axhline(b.soc_min, color="0.5", ls=":")
-    ax.axhline(b.soc_max, color="0.5", ls=":")
-    ax.set_ylabel("SOC [-]")
-    ax.set_xlabel("time [s]")
-    if "mode" in f and f["mode"].max() > 1:
-        ax3 = ax.twinx()
-        ax3.step(f["time_s"], f["mode"], color="C4", lw=0.7, where="post")
-        ax3.set_ylabel("mode")
-        ax3.set_yticks([1, 2])
-    out.append(_save(fig, folder / f"{prefix}soc.png"))
-    plt.close(fig)
-
-    out.append(plot_engine_map(result.powertrain.engine, f["engine_speed_radps"], f["engine_torque_nm"], f["fuel_rate_gps"] > 0, folder / f"{prefix}engine_map.png"))
-    return out
-
-
-def plot_engine_map(engine, speed_radps, torque_nm, mask, path: Path, title: str = "engine operating points") -> Path:
-    """Operating points over the BSFC map (g/kWh), with the max-torque curve and the optimal line."""
-    plt = _pyplot()
-    w = np.linspace(engine.min_speed_radps, engine.max_speed_radps, 120)
-    t = np.linspace(max(1.0, engine.torque_nm[0] * 0.2), float(engine.max_torque_nm_vs_speed.max()) * 1.02, 120)
-    W, T = np.meshgrid(w, t)
-    fuel = engine.fuel_rate(W, T)
-    bsfc = np.where(T <= engine.max_torque(W), fuel * 3.6e6 / np.maximum(W * T, 1e-9), np.nan)
-    fig, ax = plt.subplots(figsize=(8, 5.5))
-    levels = np.unique(np.percentile(bsfc[np.isfinite(bsfc)], [1, 5, 10, 20, 35, 50, 70, 90]).round(0))
-    cs = ax.contour(W * RPM_PER_RADPS, T, bsfc, levels=levels, cmap="viridis_r", linewidths=0.8)
-    ax.clabel(cs, fmt="%d", fontsize=7)
-    ax.plot(engine.speed_radps * RPM_PER_RADPS, engine.max_torque_nm_vs_speed, "k-", lw=1.5, label="max torque")
-    ool = engine.optimal_line()
-    ax.plot(ool.speed_radps * RPM_PER_RADPS, ool.torque_nm, "k--", lw=1, label="optimal operating line")
-    m = np.asarray(mask, dtype=bool)
-    ax.plot(np.asarray(speed_radps)[m] * RPM_PER_RADPS, np.asarray(torque_nm)[m], ".", ms=2, color="C3", alpha=0.4, label="operating points")
-    ax.set_xlabel("engine speed [rpm]")
-    ax.set_ylabel("engine torque [N·m]")
-    ax.set_title(f"{title} — {engine.name} (BSFC contours, g/kWh)")
-    ax.legend(loc="lower right", fontsize=8)
-    out = _save(fig, path)
-    plt.close(fig)
-    return out
+__all__ = ["plot_ddp", "plot_design", "plot_engine_map", "plot_funnel", "plot_simulation"]
 
 
 def plot_funnel(rows: list[dict], path: Path) -> Path:
@@ -121,9 +41,6 @@ def plot_design(design, ratios, path: Path, mode2=None) -> Path:
     """Lever diagram (one lever per PG) and the MG speed, torque and power against the
     input/output speed ratio, normalised to the engine (speed 1, torque 1: Figs. 3.2, B.2-B.5),
     for each mode given (mode 1 solid, mode 2 dashed)."""
-
-    from splitsearch.design.codes import gear_substitutions
-    from splitsearch.design.model import analyze_mode, mg_speed_matrix, mg_torque_matrix
 
     plt = _pyplot()
     modes = [design] + ([mode2] if mode2 is not None else [])
@@ -196,27 +113,3 @@ def _lever(ax, design, ratios, title):
     ax.set_xlim(-0.5, design.n_pgs + 0.2)
     ax.set_ylim(-0.15, 1.15)
     ax.axis("off")
-
-
-def plot_ddp(bench, powertrain, folder) -> list[Path]:
-    """Fig. 5.2-style panels (speed, SOC, engine command, MG1 torque) and the engine points on BSFC."""
-    plt = _pyplot()
-    folder = Path(folder)
-    f = bench.trajectory.frame
-    s = bench.summary
-    fig, axes = plt.subplots(4, 1, figsize=(10, 9), sharex=True)
-    axes[0].plot(f["time_s"], f["speed_mps"] / MPS_PER_MPH, color="C0")
-    axes[0].set_ylabel("speed [mph]")
-    axes[1].plot(f["time_s"], f["soc"], color="C1")
-    axes[1].set_ylabel("SOC [-]")
-    axes[2].plot(f["time_s"], f["throttle"], color="C3", lw=0.8)
-    axes[2].set_ylabel("engine throttle [-]")
-    axes[3].plot(f["time_s"], f["mg1_torque_nm"], color="C2", lw=0.8)
-    axes[3].set_ylabel("MG1 torque [N·m]")
-    axes[3].set_xlabel("time [s]")
-    axes[0].set_title(f"DDP — {s['vehicle']} — {s['design']} — {s['cycle']} ({s['fuel_economy_mpg']:.1f} mpg)")
-    out = [_save(fig, folder / "ddp_fig52.png")]
-    plt.close(fig)
-    on = f["fuel_g"] > 0
-    out.append(plot_engine_map(powertrain.engine, f["engine_speed_mid_radps"], f["engine_torque_nm"], on, folder / "ddp_engine_map.png", "DDP engine operating points"))
-    return out

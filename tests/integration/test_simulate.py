@@ -9,7 +9,7 @@ import pytest
 
 from splitsearch.powertrain import cycles
 from splitsearch.cli import main
-from splitsearch.sim.simulate import energy_audit, simulate
+from splitsearch.sim import energy_audit, simulate
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
 PRIUS = "configs/prius_ths.toml"

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from splitsearch.powertrain.cycles import Cycle
-from splitsearch.dp.ddp import BIG, DEAD_VIOLATION, VIOLATION_COST_G, DPProblem, Grids, backward_pass, forward_pass
+from splitsearch.dp import BIG, DEAD_VIOLATION, VIOLATION_COST_G, DPProblem, Grids, backward_pass, forward_pass
 from splitsearch.design.model import model_for
-from splitsearch.screen.criteria import Grid
+from splitsearch.config import Grid
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
 
@@ -260,7 +260,7 @@ def test_dp_never_needs_more_fuel_than_the_rule_based_controller():
     """Optimality sanity (Prius, first 200 s of UDDS): the rule-based controller of Table 2.1 run
     through the DP's own model and grid, against the DP held to the same final SOC."""
     from splitsearch.powertrain import cycles
-    from splitsearch.dp.ddp import rule_based_trajectory
+    from splitsearch.dp import rule_based_trajectory
 
     config = load_vehicle_config("configs/prius_ths.toml")
     pt = build_powertrain(config)
@@ -296,7 +296,7 @@ def test_trajectory_audit_reports_margins_and_the_coulomb_count():
 def test_dual_mode_shifts_follow_their_rule(rule):
     """GM two-mode on a gentle 0-12 m/s cycle: with the optimal rule every shift happens with the
     joining MG shaft at rest; with the thesis's rule the mode is the prescribed one at every step."""
-    from splitsearch.dp.ddp import thesis_mode_rule
+    from splitsearch.dp import thesis_mode_rule
 
     config = load_vehicle_config("configs/hmmwv.toml")
     config = config.model_copy(update={"ddp": config.ddp.model_copy(update={

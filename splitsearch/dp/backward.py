@@ -1,0 +1,141 @@
+"""The backward pass (thesis Eqs. 5.7-5.8) with a level-set feasibility function beside the cost-to-go.
+
+The mechanical part of a transition does not depend on SOC (:mod:`splitsearch.dp.transitions`);
+the battery (Eqs. 2.12-2.13) is broadcast over the SOC grid by one compiled kernel
+(:mod:`splitsearch.dp.kernel`). The next state's cost-to-go is interpolated linearly in ω_e and SOC.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from splitsearch.dp.kernel import FEASIBLE_TOL, battery_columns, best_transitions, soc_steps
+from splitsearch.dp.problem import DPProblem, Grids
+from splitsearch.dp.transitions import StepTransitions, TransitionKind, all_transitions
+from splitsearch.errors import ConfigError
+
+BIG = 1e9  # cost-to-go of a state with no transition at all (g); finite so that interpolation stays finite
+DEAD_VIOLATION = 1e3  # V of a state with no transition (SOC units): any weight on it above 1e-3 is infeasible
+VIOLATION_COST_G = 1e5  # J beyond the feasible set rises by this per unit violation (0.003 SOC: 300 g)
+
+
+@dataclass
+class Backward:
+    """Cost-to-go J[k] and the level-set violation V[k] over (state, SOC), and the policy.
+
+    Feasibility is carried by V (Elbert, Ebbesen & Guzzella's level-set DP): V_N is the terminal
+    constraint's violation, V_k = min over inputs of max(SOC-bound violation, V_{k+1} at the next
+    state), in SOC units; a state is feasible where V_k ≤ 0. Because V is continuous and is
+    interpolated linearly like J, the feasibility boundary moves by the real SOC change of a step,
+    not by whole grid cells: with a large cost marking infeasible states (the usual way) the
+    feasible set shrinks by up to a grid cell per step wherever the SOC moves less than a cell.
+    """
+
+    cost_to_go: np.ndarray  # (N + 1, n_states, n_soc)
+    violation: np.ndarray  # (N + 1, n_states, n_soc): ≤ FEASIBLE_TOL where the cycle can be finished
+    policy: np.ndarray  # (N, n_modes·n_states, n_soc, 4): kind, throttle, MG1, next mode; -2 where infeasible
+    blocked_step: int | None = None  # first step no input can drive, else the latest step no state can finish from
+    blocked_cause: str | None = None
+
+    def feasible(self, k: int) -> np.ndarray:
+        """States (mode·state, SOC) at step k from which the rest of the cycle can be driven."""
+        return self.violation[k] <= FEASIBLE_TOL
+
+
+def terminal_cost(grids: Grids, mode: str, soc_final: float, weight: float) -> tuple[np.ndarray, np.ndarray]:
+    """(J_N, V_N) over (state, SOC): Eq. (5.11)'s α (SOC_N − SOC_f)² with no terminal constraint
+    (``penalty``), SOC_N within one SOC grid step of SOC_f as a constraint (``hard``, V_N =
+    |SOC_N − SOC_f| − step), or neither (``free``)."""
+    soc = grids.soc
+    zeros = np.zeros_like(soc)
+    if mode == "penalty":
+        J, V = weight * (soc - soc_final) ** 2, zeros
+    elif mode == "hard":
+        step = soc[1] - soc[0]
+        V = np.abs(soc - soc_final) - step * (1 + 1e-9)
+        J = VIOLATION_COST_G * np.maximum(V, 0.0)  # the extension of J beyond the band, as at every step
+    elif mode == "free":
+        J, V = zeros, zeros
+    else:
+        raise ConfigError(f"terminal {mode!r}: allowed: penalty, hard, free")
+    return np.tile(J, (grids.n_states, 1)), np.tile(V, (grids.n_states, 1))
+
+
+def soc_step(problem: DPProblem, tr: StepTransitions, soc: np.ndarray):
+    """Next SOC (F × S) by Eqs. (2.12)-(2.13) — the physical root I = (V_oc − sqrt(V_oc² − 4PR)) / 2R —
+    and the battery-feasibility mask (power limits at the current SOC, next SOC within the grid's range)."""
+    soc = np.atleast_1d(np.asarray(soc, dtype=float))
+    g = problem.grids.soc
+    cols = battery_columns(problem.powertrain.battery, soc)
+    nxt, ok = soc_steps(np.ascontiguousarray(tr.battery_power_w, dtype=float), soc, cols, problem.dt_per_capacity)
+    return nxt, ok & (nxt >= g[0] - FEASIBLE_TOL) & (nxt <= g[-1] + FEASIBLE_TOL)
+
+
+def speed_weights(problem: DPProblem, tr: StepTransitions):
+    """Rows of J_{k+1} on either side of each transition's next engine speed and the linear weight
+    on the upper one; an engine-off destination is its own row; rows are offset by the destination mode."""
+    g = problem.grids
+    w = g.engine_speed_radps
+    a = np.clip((tr.dest_speed - w[0]) / (w[1] - w[0]), 0.0, len(w) - 1.0)
+    i0 = np.minimum(np.floor(a).astype(np.int64), len(w) - 2)
+    f = a - i0
+    off = ~TransitionKind.ends_on(tr.kind)
+    base = 0 if tr.dest_mode is None else tr.dest_mode.astype(np.int64) * g.n_states
+    i1 = np.where(off, g.n_on, i0 + 1) + base
+    i0 = np.where(off, g.n_on, i0) + base
+    f = np.where(off, 0.0, f)
+    return np.ascontiguousarray(i0, dtype=np.int64), np.ascontiguousarray(i1, dtype=np.int64), np.ascontiguousarray(f, dtype=float)
+
+
+def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_next: np.ndarray, n_states: int, soc=None, src=None):
+    """Eq. (5.8) for one step (compiled kernel :func:`splitsearch.dp.kernel.best_transitions`): per
+    (source state, current SOC) the cost, the first feasible transition that attains it (−1: none),
+    its next SOC and the violation V."""
+    g = problem.grids
+    if soc is None:
+        soc, cols = g.soc, problem.battery_cols
+    else:
+        soc = np.atleast_1d(np.asarray(soc, dtype=float))
+        cols = battery_columns(problem.powertrain.battery, soc)
+    i0, i1, f = speed_weights(problem, tr)
+    src = tr.src if src is None else src
+    return best_transitions(
+        np.ascontiguousarray(src, dtype=np.int64), np.ascontiguousarray(tr.fuel_g, dtype=float),
+        np.ascontiguousarray(tr.battery_power_w, dtype=float), i0, i1, f, soc, cols, problem.dt_per_capacity,
+        g.soc, np.ascontiguousarray(J_next), np.ascontiguousarray(V_next), n_states, BIG, DEAD_VIOLATION, VIOLATION_COST_G,
+    )
+
+
+def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: float = 0.55, weight: float = 1e6, progress=None) -> Backward:
+    """Eqs. (5.7)-(5.8) backwards from J_N, with the level-set violation V carrying feasibility
+    (see :class:`Backward`); ties go to the first transition in a fixed order."""
+    g = problem.grids
+    n, n_soc = problem.n_steps, len(g.soc)
+    n_states = g.n_states * problem.n_modes  # (mode, engine-speed state) pairs
+    J = np.empty((n + 1, n_states, n_soc))
+    V = np.empty((n + 1, n_states, n_soc))
+    J_N, V_N = terminal_cost(g, terminal, soc_final, weight)
+    J[n], V[n] = np.tile(J_N, (problem.n_modes, 1)), np.tile(V_N, (problem.n_modes, 1))
+    policy = np.full((n, n_states, n_soc, 4), -2, dtype=np.int16)
+    locally_dead = []
+    for k in range(n - 1, -1, -1):
+        tr = all_transitions(problem, k)
+        if tr.src.size == 0:
+            J[k], V[k] = BIG, DEAD_VIOLATION
+            locally_dead.append(k)
+        else:
+            J[k], best_row, _, V[k] = best_of_step(problem, tr, J[k + 1], V[k + 1], n_states)
+            has = best_row >= 0
+            rows = np.where(has, best_row, 0)
+            chosen = np.stack([tr.kind[rows], tr.throttle_idx[rows], tr.mg1_idx[rows], tr.dest_mode[rows]], axis=-1).astype(np.int16)
+            policy[k] = np.where(has[..., None], chosen, -2)
+        if progress and k % 50 == 0:
+            progress((n - k) / n)
+    dead = [k for k in range(n) if not (V[k] <= FEASIBLE_TOL).any()]
+    # the first step that no input can drive at all; else the latest step no state can finish from
+    blocked = min(locally_dead) if locally_dead else (max(dead) if dead else None)
+    cause = None if blocked is None else ("no feasible input" if locally_dead else "no reachable continuation")
+    return Backward(J, V, policy, blocked, cause)
+

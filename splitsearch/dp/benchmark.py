@@ -1,0 +1,137 @@
+"""The DDP fuel benchmark of one design on one cycle (thesis section 5.1), charge-sustained."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from splitsearch.dp.backward import backward_pass
+from splitsearch.dp.diagnosis import diagnose_step
+from splitsearch.dp.forward import DPResult, forward_pass
+from splitsearch.dp.problem import DPProblem, Grids
+from splitsearch.errors import ConfigError
+from splitsearch.plotting import plot_ddp
+from splitsearch.units import fuel_economy_mpg
+
+CHARGE_METHODS = ("interpolate", "hard", "penalty")
+TABLE_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "engine_off", "charge_sustaining", "feasible",
+                 "fuel_g", "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "solve_s")
+
+
+@dataclass
+class DDPResult:
+    """Fuel economy of one design on one cycle by DDP, charge-sustained by the chosen method:
+    ``summary`` (figures, diagnosis, audit), the main ``trajectory`` and every forward ``traces``."""
+
+    summary: dict
+    trajectory: DPResult
+    traces: list
+    powertrain: object = field(default=None, repr=False)
+
+    @property
+    def feasible(self) -> bool:
+        return bool(self.summary["feasible"])
+
+    @property
+    def fuel_economy_mpg(self) -> float:
+        return float(self.summary["fuel_economy_mpg"])
+
+    def to_pandas(self) -> pd.DataFrame:
+        """The main trajectory, one row per step."""
+        return self.trajectory.to_pandas()
+
+    def row(self) -> dict:
+        """The benchmark table's columns (:data:`TABLE_COLUMNS`)."""
+        return {k: self.summary[k] for k in TABLE_COLUMNS}
+
+    def plot(self, folder) -> list[Path]:
+        """Fig. 5.2-style panels and the engine points on BSFC (``ddp_*.png`` in ``folder``)."""
+        return plot_ddp(self, self.powertrain, folder) if len(self.trajectory.frame) else []
+
+
+DDPBenchmark = DDPResult  # the former name
+
+def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_target: float = 0.55,
+          soc_spread: float = 0.03, n_traces: int = 5, weight: float = 1e6, progress=None) -> DDPResult:
+    """DDP benchmark (section 5.1) with a charge-sustaining method:
+
+    * ``interpolate`` (the thesis's Figs. 5.3-5.4): one backward pass with the terminal penalty of
+      Eq. (5.11) towards ``soc_target``, forward traces from several initial SOCs around it, and
+      the fuel interpolated (least squares, linear) to zero SOC change;
+    * ``hard``: SOC_N within one SOC grid step of SOC_0 = ``soc_target``;
+    * ``penalty``: Eq. (5.11) alone, one trace from ``soc_target``.
+    """
+    start = time.perf_counter()
+    problem = DPProblem.build(powertrain, cycle, grids)
+    terminal = "hard" if charge == "hard" else "penalty"
+    if charge not in CHARGE_METHODS:
+        raise ConfigError(f"charge {charge!r}: allowed: {', '.join(CHARGE_METHODS)}")
+    backward = backward_pass(problem, terminal, soc_target, weight, progress)
+    socs = [soc_target] if charge != "interpolate" else list(np.linspace(soc_target - soc_spread, soc_target + soc_spread, n_traces))
+    traces = [forward_pass(problem, backward, s) for s in socs]
+    main = min(traces, key=lambda r: abs(r.soc_start - soc_target))
+    seconds = time.perf_counter() - start
+    diagnosis = None
+    if not main.feasible:
+        step = backward.blocked_step if backward.blocked_step is not None else main.infeasible_step
+        diagnosis = diagnose_step(problem, step, soc_target)
+        diagnosis["cause"] = backward.blocked_cause or "no path from this state"
+        hint = " (an engine-speed grid effect is likely: try --mg1-control next_speed)" if grids.mg1_control == "torque_grid" else ""
+        if backward.blocked_step is None:
+            # other states can finish the cycle, the trace's own state cannot (with the MG1 torque
+            # grid, typically an off-grid engine speed whose reachable next speeds miss the grid's)
+            diagnosis["binding_constraint"] = f"the state reached (SOC {main.soc_end:.3f}) has no feasible continuation{hint}"
+        elif diagnosis["cause"] == "no reachable continuation":
+            # inputs exist at this step, but none lands on a state from which the rest of the
+            # cycle can be driven (the limits bind over more than one step, or the grids do not
+            # reach each other)
+            diagnosis["binding_constraint"] = (f"reachability: every input lands where the rest of the cycle cannot be driven "
+                                               f"(the latest step with no way through; earlier steps can fail too){hint}")
+    distance_m = float(np.trapezoid(problem.speeds_mps, dx=problem.dt_s))
+    density = powertrain.engine.fuel_density_g_per_l
+
+    def mpg(fuel_g):
+        return fuel_economy_mpg(distance_m, fuel_g, density)
+
+    feasible = [t for t in traces if t.feasible]
+    corrected = float("nan")
+    if charge == "interpolate" and len(feasible) >= 2:
+        dsoc = np.array([t.soc_end - t.soc_start for t in feasible])
+        fuel = np.array([t.fuel_g for t in feasible])
+        slope, intercept = np.polyfit(dsoc, fuel, 1)
+        corrected_fuel = float(intercept)
+        corrected = mpg(corrected_fuel)
+    elif main.feasible:
+        corrected_fuel = main.fuel_g
+        corrected = mpg(main.fuel_g)
+    summary = {
+        "design": powertrain.design.code,
+        "mode2": powertrain.mode2.code if powertrain.mode2 else None,
+        "vehicle": powertrain.vehicle.name,
+        "cycle": cycle.name,
+        "grid": (
+            f"w_e {len(grids.engine_speed_radps)} x SOC {len(grids.soc)} x throttle {len(grids.throttle)} x "
+            f"T_MG1 {len(grids.mg1_torque_nm)}" + (" + engine off" if grids.engine_off else "")
+            + (" | engine on: next grid speed (MG1 torque solved)" if grids.mg1_control == "next_speed" else "")
+        ),
+        "engine_off": grids.engine_off,
+        "mg1_control": grids.mg1_control,
+        "charge_sustaining": charge,
+        "feasible": main.feasible,
+        "infeasible_step": None if diagnosis is None else diagnosis["step"],
+        "infeasibility": diagnosis,
+        "fuel_g": main.fuel_g,
+        "fuel_economy_mpg": mpg(main.fuel_g) if main.feasible else float("nan"),
+        "soc_start": main.soc_start,
+        "soc_end": main.soc_end,
+        "soc_corrected_mpg": corrected,
+        "traces": [{"soc_start": t.soc_start, "soc_end": t.soc_end, "fuel_g": t.fuel_g, "feasible": t.feasible} for t in traces],
+        "audit": main.audit,
+        "solve_s": round(seconds, 2),
+    }
+    return DDPResult(summary, main, traces, powertrain)
+

@@ -1,0 +1,251 @@
+"""The SOC-independent transitions of one DP step (thesis section 5.1, Eqs. 5.10 and 5.12).
+
+For a step from t_k to t_k+1 the cycle gives the output motion; for every engine-speed state and
+control the step model (:class:`splitsearch.powertrain.step.StepModel`) gives the MG2 torque and
+the engine acceleration from the two-DOF dynamics, every speed at both ends and mid-step, the
+limits and the power terms. Engine-off transitions: off → off holds the engine at rest (a one-way
+clutch: the engine shaft is an extra constraint, one DOF left); off → on cranks the unfuelled
+engine with MG1 and lands on the speed grid; on → off stops the engine within the step, its
+torque (≤ 0, friction and clutch) found from the dynamics with ω̇_e = −ω_e/Δt.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+
+from splitsearch.dp.problem import DPProblem
+
+
+class TransitionKind(IntEnum):
+    """What a transition does to the engine."""
+
+    ON_ON = 0  # running -> running (fuelled)
+    OFF_OFF = 1  # held at rest by the one-way clutch
+    CRANK = 2  # off -> on, cranked unfuelled by MG1
+    STOP = 3  # on -> off within the step
+
+    @staticmethod
+    def ends_on(kind):
+        """Whether the engine runs at the end of the step (elementwise)."""
+        return (kind == TransitionKind.ON_ON) | (kind == TransitionKind.CRANK)
+
+
+@dataclass
+class StepTransitions:
+    """All mechanically feasible transitions of one step, independent of SOC (flat arrays)."""
+
+    src: np.ndarray  # source engine-speed state (0..n_on-1 on, n_on = off)
+    throttle_idx: np.ndarray  # -1 where the throttle is not used (engine off / cranking / stopping)
+    mg1_idx: np.ndarray  # MG1 grid index; with mg1_control next_speed, on->on and cranking: the next engine-speed index
+    kind: np.ndarray  # TransitionKind values
+    dest_speed: np.ndarray  # next engine speed (rad/s), 0 for off
+    fuel_g: np.ndarray
+    battery_power_w: np.ndarray  # MG electrical power + accessories (W, > 0 discharging)
+    detail: dict = field(default_factory=dict)  # torques and speeds, for trajectories and audits
+    dest_mode: np.ndarray | None = None  # mode after the step (dual-mode designs); None: all 0
+
+
+class _Batches:
+    """Candidate transitions queued batch by batch, then checked and costed together by the step model."""
+
+    def __init__(self, step, out):
+        self.step, self.out, self.parts = step, out, []
+
+    def add(self, src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on):
+        n = np.size(src)
+        self.parts.append((src, thr, mg1i, np.full(n, int(kind)), w_e0, w_e1, t_e, t1, t2, t_brake, np.full(n, bool(fuel_on))))
+
+    def check(self, dt: float) -> StepTransitions:
+        """Eq. (5.12) on every candidate: MG speeds at both ends and MG torques at mid-step speed within
+        their limits, a friction brake that only brakes; fuel and battery power of those kept."""
+        src, thr, mg1i, kinds, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on = (np.concatenate(c) for c in zip(*self.parts))
+        s = self.step.evaluate(self.out, w_e0, w_e1, t_e, t1, t2, t_brake)
+        w1_max, w2_max = self.step.mg_max_speed_radps
+        lo1, hi1 = s.mg1_limits_nm
+        lo2, hi2 = s.mg2_limits_nm
+        braking = t_brake < 0  # MG2 at its regeneration limit: judged at the speed mg2_with_brake used
+        ok = (
+            (s.mg1_peak_speed_radps <= w1_max)
+            & (s.mg2_peak_speed_radps <= w2_max)
+            & (t1 >= lo1 - 1e-9) & (t1 <= hi1 + 1e-9)
+            & ((t2 >= lo2 - 1e-9) | braking) & (t2 <= hi2 + 1e-9)
+            & (t_brake <= 1e-9)
+        )
+        keep = np.flatnonzero(ok)
+        s = s.subset(keep)
+        return StepTransitions(
+            src=src[keep], throttle_idx=thr[keep], mg1_idx=mg1i[keep], kind=kinds[keep], dest_speed=w_e1[keep],
+            fuel_g=s.fuel_rate_gps(fuel_on[keep]) * dt, battery_power_w=s.battery_power_w(),
+            detail={"t_e": s.engine_torque_nm, "t1": s.mg1_torque_nm, "t2": s.mg2_torque_nm, "t_brake": s.brake_torque_nm,
+                    "w_e_mid": s.engine_mid_radps, "w1_mid": s.mg1_mid_radps, "w2_mid": s.mg2_mid_radps},
+        )
+
+
+def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: bool | None = None, mode: int = 0) -> StepTransitions:
+    """The SOC-independent part of step k for every engine-speed state and control (vectorised).
+
+    Each transition is checked against Eq. (5.12): engine speed within its grid, |ω̇_e| within
+    the limit, MG speeds at both ends of the step and MG torques (at mid-step speed) within
+    their limits, and a friction-brake torque that only brakes.
+    """
+    g, dt = problem.grids, problem.dt_s
+    step = problem.steps[mode]
+    out = step.output_over_step(problem.speeds_mps[k], problem.speeds_mps[k + 1], dt)
+    on_speeds = g.engine_speed_radps if source_speeds is None else np.atleast_1d(np.asarray(source_speeds, dtype=float))
+    from_off = g.engine_off if from_off is None else (from_off and g.engine_off)
+    # engine torque at each (source speed, throttle): the grid's is computed once per problem
+    t_e_grid = (problem.grid_engine_torque_nm if source_speeds is None
+                else problem.powertrain.engine.torque_from_throttle(g.throttle[None, :], on_speeds[:, None]))
+    batches = _Batches(step, out)
+    if g.mg1_control == "next_speed":
+        _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches)
+    else:
+        _on_to_on_torque_grid(problem, step, out, on_speeds, t_e_grid, batches)
+    if from_off:
+        _from_off(problem, step, out, batches)
+    if g.engine_off and len(on_speeds):
+        _stopping(problem, step, out, on_speeds, batches)
+    return batches.check(dt)
+
+
+def _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches):
+    """On -> on, throttle x next grid engine speed from every on state; MG1 and MG2 torques from
+    rows 0 and 1 of Ω̇ = M T (engine and output accelerations imposed), so the engine lands exactly
+    on the grid; MG1's torque is checked against its limits like any other."""
+    g, dt = problem.grids, problem.dt_s
+    src, thr_i, nxt = (a.ravel() for a in np.meshgrid(np.arange(len(on_speeds)), np.arange(len(g.throttle)), np.arange(g.n_on), indexing="ij"))
+    w0, w1 = on_speeds[src], g.engine_speed_radps[nxt]
+    dw_e = (w1 - w0) / dt
+    sel = np.flatnonzero(np.abs(dw_e) <= g.engine_accel_limit_radps2)
+    src, thr_i, nxt, w0, w1, dw_e = src[sel], thr_i[sel], nxt[sel], w0[sel], w1[sel], dw_e[sel]
+    t_e = t_e_grid[src, thr_i]
+    t1, t2, t_brake = step.landing_torques(out, dw_e, t_e, w0)
+    batches.add(src, thr_i, nxt, TransitionKind.ON_ON, w0, w1, t_e, t1, t2, t_brake, True)
+
+
+def _on_to_on_torque_grid(problem, step, out, on_speeds, t_e_grid, batches):
+    """On -> on transitions with the MG1 torque from its grid (Table 5.2).
+
+    A cheap first pass on the full (state, throttle, MG1) grid without braking keeps the candidates
+    whose next engine speed can be in range; braking only raises MG2's torque, so it is re-solved on
+    those alone. Without braking, ω̇_e = A(state, throttle) + B·T_MG1 (MG2's torque eliminated with
+    the output row), so "next speed in range" is a bound on B·T_MG1 per (state, throttle): one
+    comparison per candidate instead of solving each."""
+    g, dt, M = problem.grids, problem.dt_s, step.M
+    w_lo, w_hi = g.engine_speed_radps[0], g.engine_speed_radps[-1]
+    acc_lim = g.engine_accel_limit_radps2
+    t1_all, mg1_order = g.mg1_torque_nm[problem.mg1_order], problem.mg1_order
+    E, H, G = len(on_speeds), len(g.throttle), len(t1_all)
+    r = M[0, 3] / M[1, 3]
+    A = (M[0, 0] - r * M[1, 0]) * t_e_grid + (M[0, 1] - r * M[1, 1]) * out.torque_nm + r * out.accel_radps2
+    B = M[0, 2] - r * M[1, 2]
+    margin = (w_hi - w_lo) + acc_lim * dt  # braking changes ω̇_e by a bounded amount; keep a wide band
+    band = margin if out.accel_radps2 < 0 else 1e-6  # no braking while the vehicle does not decelerate (1e-6: rounding slack)
+    lo = ((w_lo - band - on_speeds[:, None]) / dt - A)[:, :, None]
+    hi = ((w_hi + band - on_speeds[:, None]) / dt - A)[:, :, None]
+    x = (B * t1_all)[None, None, :]
+    cand = np.flatnonzero(((x >= lo) & (x <= hi)).ravel())
+    src, thr_i, mg1_pos = np.unravel_index(cand, (E, H, G))
+    w0 = on_speeds[src]
+    t_e = t_e_grid[src, thr_i]
+    t1 = t1_all[mg1_pos]
+    t2, t_brake = step.mg2_with_brake(out, t_e, t1, w0)
+    dw_e = step.engine_accel(t_e, out.torque_nm + t_brake, t1, t2)
+    w1 = w0 + dt * dw_e
+    sel = np.flatnonzero((w1 >= w_lo - 1e-9) & (w1 <= w_hi + 1e-9) & (np.abs(dw_e) <= acc_lim))
+    batches.add(src[sel], thr_i[sel], mg1_order[mg1_pos][sel], TransitionKind.ON_ON, w0[sel], w1[sel], t_e[sel], t1[sel], t2[sel], t_brake[sel], True)
+
+
+def _from_off(problem, step, out, batches):
+    """Off -> off (engine held at rest, one DOF, MG1 torque the control) and off -> on (cranking)."""
+    g, dt = problem.grids, problem.dt_s
+    acc_lim = g.engine_accel_limit_radps2
+    mg1_order = problem.mg1_order
+    t1_all = g.mg1_torque_nm[mg1_order]
+    G, OFF = len(t1_all), g.n_on
+    zeros = np.zeros(G)
+    t2, t_brake = step.mg2_with_brake(out, zeros, t1_all, zeros, M=step.M_locked)
+    batches.add(np.full(G, OFF), np.full(G, -1), mg1_order, TransitionKind.OFF_OFF, zeros, zeros, zeros, t1_all, t2, t_brake, False)
+    if g.mg1_control == "next_speed":
+        # crank the unfuelled engine onto each grid speed (MG1 torque solved)
+        w1 = g.engine_speed_radps
+        dw_e = w1 / dt
+        ok = np.flatnonzero(np.abs(dw_e) <= acc_lim)
+        z = np.zeros(ok.size)
+        t1, t2, t_brake = step.landing_torques(out, dw_e[ok], z, z)
+        batches.add(np.full(ok.size, OFF), np.full(ok.size, -1), ok, TransitionKind.CRANK, z, w1[ok], z, t1, t2, t_brake, False)
+        return
+    # crank the unfuelled engine with MG1, land on the speed grid
+    t2, t_brake = step.mg2_with_brake(out, zeros, t1_all, zeros)
+    dw_e = step.engine_accel(zeros, out.torque_nm + t_brake, t1_all, t2)
+    w1 = dt * dw_e
+    sel = np.flatnonzero((w1 >= g.engine_speed_radps[0] - 1e-9) & (w1 <= g.engine_speed_radps[-1] + 1e-9) & (np.abs(dw_e) <= acc_lim))
+    batches.add(np.full(sel.size, OFF), np.full(sel.size, -1), mg1_order[sel], TransitionKind.CRANK, zeros[sel], w1[sel], zeros[sel],
+                t1_all[sel], t2[sel], t_brake[sel], False)
+
+
+def _stopping(problem, step, out, on_speeds, batches):
+    """On -> off: stop the engine within the step; engine torque (≤ 0) and MG2 from the dynamics."""
+    g, dt = problem.grids, problem.dt_s
+    mg1_order = problem.mg1_order
+    t1_all = g.mg1_torque_nm[mg1_order]
+    E, G = len(on_speeds), len(t1_all)
+    w0 = np.repeat(on_speeds, G)
+    src = np.repeat(np.arange(E), G)
+    mg1_pos = np.tile(np.arange(G), E)
+    t1 = t1_all[mg1_pos]
+    dw_e = -w0 / dt
+    t_e, t2 = step.stopping_torques(out, dw_e, t1)
+    sel = np.flatnonzero((t_e <= 1e-9) & (np.abs(dw_e) <= g.engine_accel_limit_radps2))
+    n = sel.size
+    batches.add(src[sel], np.full(n, -1), mg1_order[mg1_pos][sel], TransitionKind.STOP, w0[sel], np.zeros(n), t_e[sel], t1[sel], t2[sel], np.zeros(n), False)
+
+
+def with_shifts(problem: DPProblem, k: int, tr: StepTransitions, mode: int, src_offset: int = 0) -> StepTransitions:
+    """Tag ``tr`` (mode ``mode``) with its destination mode and, for a dual-mode design, add a copy
+    of every transition that ends with the joining MG's shaft at rest (within the shift tolerance):
+    there the clutches can swap synchronously and the next step runs in the other mode."""
+    n = tr.src.size
+    tr.src = tr.src + src_offset
+    tr.dest_mode = np.full(n, mode)
+    if problem.rule_modes is not None:  # the thesis's rule prescribes the next mode
+        tr.dest_mode = np.full(n, int(problem.rule_modes[k + 1]))
+        return tr
+    if problem.join_mg is None or n == 0:
+        return tr
+    w_out1 = problem.powertrain.output_speed_radps(problem.speeds_mps[k + 1])
+    joined = problem.modes[mode].joined_mg_speed(problem.join_mg, tr.dest_speed, w_out1)
+    rows = np.flatnonzero(np.abs(joined) <= problem.shift_tolerance_radps)
+    if rows.size == 0:
+        return tr
+    shifted = subset(tr, rows)
+    shifted.dest_mode = np.full(rows.size, 1 - mode)
+    return concat([tr, shifted])
+
+
+def concat(parts: list[StepTransitions]) -> StepTransitions:
+    parts = [p for p in parts if p.src.size] or parts[:1]
+    cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+    return StepTransitions(
+        cat("src"), cat("throttle_idx"), cat("mg1_idx"), cat("kind"), cat("dest_speed"), cat("fuel_g"), cat("battery_power_w"),
+        {k: np.concatenate([p.detail[k] for p in parts]) for k in parts[0].detail},
+        np.concatenate([p.dest_mode if p.dest_mode is not None else np.zeros(p.src.size, dtype=int) for p in parts]),
+    )
+
+
+def subset(tr: StepTransitions, rows: np.ndarray) -> StepTransitions:
+    return StepTransitions(
+        tr.src[rows], tr.throttle_idx[rows], tr.mg1_idx[rows], tr.kind[rows], tr.dest_speed[rows],
+        tr.fuel_g[rows], tr.battery_power_w[rows], {k: v[rows] for k, v in tr.detail.items()},
+        None if tr.dest_mode is None else tr.dest_mode[rows],
+    )
+
+
+def all_transitions(problem: DPProblem, k: int) -> StepTransitions:
+    """Step k for every mode, source states numbered mode × n_states + state, with shifts."""
+    n_states = problem.grids.n_states
+    modes = [int(problem.rule_modes[k])] if problem.rule_modes is not None else range(problem.n_modes)
+    return concat([with_shifts(problem, k, stage_transitions(problem, k, mode=m), m, m * n_states) for m in modes])

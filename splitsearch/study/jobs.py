@@ -1,0 +1,92 @@
+"""Typed jobs of the study layer: the main job's config (``splitsearch run --config``) and the job
+objects of the DDP and simulation commands (one object instead of a dozen parameters)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Literal, Optional
+
+from pydantic import Field, field_validator
+
+from splitsearch.config import Strict
+from splitsearch.dp import CHARGE_METHODS
+from splitsearch.screen.registry import STAGE_NAMES, StageName
+
+
+class RunSection(Strict):
+    dir: str = Field("results/default", description="run folder for all outputs")
+    jobs: int = Field(2, ge=-1, description="parallel workers (1: sequential, -1: all cores)")
+
+    @field_validator("jobs")
+    @classmethod
+    def _jobs_not_zero(cls, value: int) -> int:
+        if value == 0:
+            raise ValueError("must be >= 1, or -1 for all cores")
+        return value
+
+
+class SearchSection(Strict):
+    pgs: Literal[2] = Field(2, description="number of planetary gears (only 2 for now)")
+    stages: list[StageName] = Field(default_factory=lambda: list(STAGE_NAMES), min_length=1)
+    criteria: str = Field("configs/screening.toml", description="screening criteria file")
+
+
+class BenchmarkSection(Strict):
+    """The DDP benchmark of the screening survivors (section 5.1)."""
+
+    enabled: bool = True
+    vehicle: str = Field("configs/hmmwv.toml", description="vehicle file; its [ddp] section holds the grids")
+    cycle: str = "FTP75"
+    end_s: Optional[float] = Field(None, gt=1, description="stop the cycle early (short CI runs)")
+    charge: Literal[CHARGE_METHODS] = "interpolate"
+    engine_off: bool = True
+    grid_steps: dict[Literal["engine_speed_rpm", "soc", "throttle", "mg1_torque_nm"], float] = Field(
+        default_factory=dict, description="coarser grid steps than the vehicle file's (e.g. for CI)"
+    )
+
+
+class MainConfig(Strict):
+    """The main job's config (``splitsearch run --config``)."""
+
+    run: RunSection = RunSection()
+    search: SearchSection = SearchSection()
+    ddp: BenchmarkSection = BenchmarkSection()
+
+
+@dataclass(frozen=True)
+class SimulationJob:
+    """One forward simulation (``splitsearch simulate``)."""
+
+    vehicle: Path
+    cycle: str
+    run_dir: Path
+    design: str | None = None
+    mode2: str | None = None
+    controller: str = "rule-based"
+    step_s: float | None = None
+    end_s: float | None = None
+    plots: bool = True
+
+
+@dataclass(frozen=True)
+class DDPJob:
+    """One DDP benchmark (``splitsearch ddp``); ``design`` None: the vehicle file's. The ``[ddp]``
+    section of the vehicle file holds the grids; the fields here override it where given."""
+
+    vehicle: Path | str
+    cycle: str
+    run_dir: Path
+    design: str | None = None
+    mode2: str | None = None
+    charge: str = "interpolate"
+    engine_off: bool | None = None
+    soc_target: float | None = None
+    end_s: float | None = None
+    plots: bool = True
+    mode_rule: str | None = None
+    mg1_control: str | None = None
+    grid_steps: dict = field(default_factory=dict)  # coarser grid steps than the vehicle file's
+
+    def for_design(self, design: str, mode2: str | None) -> "DDPJob":
+        return replace(self, design=design, mode2=mode2)
