@@ -16,10 +16,9 @@ def audit_trajectory(problem: DPProblem, frame) -> dict:
     pt = problem.powertrain
     J = pt.inertias
     dt = problem.dt_s
-    r_w, fd = pt.vehicle.wheel_radius_m, pt.vehicle.final_drive_ratio
     modes = frame["mode"].to_numpy() - 1
     modes_next = frame["mode_next"].to_numpy() - 1
-    t_road = pt.road_load_force_n(0.5 * (frame["speed_mps"] + frame["speed_next_mps"]).to_numpy()) * r_w / fd
+    t_road = pt.road_load_torque_nm(0.5 * (frame["speed_mps"] + frame["speed_next_mps"]).to_numpy())
     w_out0 = pt.output_speed_radps(frame["speed_mps"].to_numpy())
     w_out1 = pt.output_speed_radps(frame["speed_next_mps"].to_numpy())
     w_e0 = frame["engine_speed_radps"].to_numpy()

@@ -19,20 +19,8 @@ def diagnose_step(problem: DPProblem, k: int, soc: float) -> dict:
     total = 0
     all_fails = []
     for step in problem.steps:
-        M = step.M
-        out = step.output_over_step(v0, v1, dt)
-        w0 = g.engine_speed_radps[:, None, None]
-        t_e = pt.engine.torque_from_throttle(g.throttle[None, :, None], w0)
-        if g.mg1_control == "next_speed":  # inputs: throttle x next grid speed, MG1 and MG2 solved (no braking)
-            w1 = np.broadcast_to(g.engine_speed_radps[None, None, :], (g.n_on, len(g.throttle), g.n_on))
-            dw_e = (w1 - w0) / dt
-            t1, t2 = step.solve_rows(2, 3, dw_e - M[0, 0] * t_e - M[0, 1] * out.torque_nm, out.accel_radps2 - M[1, 0] * t_e - M[1, 1] * out.torque_nm)
-        else:
-            t1 = g.mg1_torque_nm[None, None, :]
-            t2 = step.mg2_torque(out.accel_radps2, t_e, out.torque_nm, t1)
-            dw_e = step.engine_accel(t_e, out.torque_nm, t1, t2)
-            w1 = w0 + dt * dw_e
-        s = step.evaluate(out, w0, w1, t_e, t1, t2)
+        c = step_inputs(problem, step, k)
+        s, t1, t2, dw_e, w1 = c["state"], c["mg1_torque_nm"], c["mg2_torque_nm"], c["engine_accel_radps2"], c["engine_speed_next_radps"]
         lo1, hi1 = s.mg1_limits_nm
         lo2, hi2 = s.mg2_limits_nm
         p = s.battery_power_w()
@@ -64,3 +52,24 @@ def diagnose_step(problem: DPProblem, k: int, soc: float) -> dict:
     return {"step": k, "time_s": k * dt, "speed_mps": [float(v0), float(v1)], "binding_constraint": binding,
             "inputs_failing_only_this": only, "inputs": total}
 
+
+
+def step_inputs(problem: DPProblem, step, k: int) -> dict:
+    """Every engine-on input of step k in one mode on the (engine speed, throttle, MG1 or next speed)
+    grid, without braking: the torques, the engine acceleration and next speed, and the step state."""
+    g, pt, dt = problem.grids, problem.powertrain, problem.dt_s
+    M = step.M
+    out = step.output_over_step(problem.speeds_mps[k], problem.speeds_mps[k + 1], dt)
+    w0 = g.engine_speed_radps[:, None, None]
+    t_e = pt.engine.torque_from_throttle(g.throttle[None, :, None], w0)
+    if g.mg1_control == "next_speed":  # inputs: throttle x next grid speed, MG1 and MG2 solved
+        w1 = np.broadcast_to(g.engine_speed_radps[None, None, :], (g.n_on, len(g.throttle), g.n_on))
+        dw_e = (w1 - w0) / dt
+        t1, t2 = step.solve_rows(2, 3, dw_e - M[0, 0] * t_e - M[0, 1] * out.torque_nm, out.accel_radps2 - M[1, 0] * t_e - M[1, 1] * out.torque_nm)
+    else:
+        t1 = g.mg1_torque_nm[None, None, :]
+        t2 = step.mg2_torque(out.accel_radps2, t_e, out.torque_nm, t1)
+        dw_e = step.engine_accel(t_e, out.torque_nm, t1, t2)
+        w1 = w0 + dt * dw_e
+    return {"engine_torque_nm": t_e, "mg1_torque_nm": t1, "mg2_torque_nm": t2, "engine_accel_radps2": dw_e,
+            "engine_speed_next_radps": w1, "state": step.evaluate(out, w0, w1, t_e, t1, t2)}

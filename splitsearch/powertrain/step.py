@@ -142,18 +142,16 @@ class StepModel:
     # ---- 1. the output node
     def output_over_step(self, speed_start_mps: float, speed_end_mps: float, dt_s: float) -> OutputMotion:
         """Output speeds at both ends of a step, its mean acceleration, and minus the road load at mid-step speed."""
-        veh = self.powertrain.vehicle
-        r_w, fd = veh.wheel_radius_m, veh.final_drive_ratio
-        w0, w1 = speed_start_mps * fd / r_w, speed_end_mps * fd / r_w
-        road = float(self.powertrain.road_load_force_n(0.5 * (speed_start_mps + speed_end_mps))) * r_w / fd
+        pt = self.powertrain
+        w0, w1 = float(pt.output_speed_radps(speed_start_mps)), float(pt.output_speed_radps(speed_end_mps))
+        road = float(pt.road_load_torque_nm(0.5 * (speed_start_mps + speed_end_mps)))
         return OutputMotion(w0, w1, (w1 - w0) / dt_s, -road)
 
     def output_at(self, speed_mps: float, accel_mps2: float) -> OutputMotion:
         """The output node at one instant (start = end) with an imposed acceleration (drivability)."""
-        veh = self.powertrain.vehicle
-        r_w, fd = veh.wheel_radius_m, veh.final_drive_ratio
-        w = speed_mps * fd / r_w
-        return OutputMotion(w, w, accel_mps2 * fd / r_w, -float(self.powertrain.road_load_force_n(speed_mps)) * r_w / fd)
+        pt = self.powertrain
+        w = float(pt.output_speed_radps(speed_mps))
+        return OutputMotion(w, w, float(pt.output_speed_radps(accel_mps2)), -float(pt.road_load_torque_nm(speed_mps)))
 
     # ---- 2. kinematics
     def mg_speeds(self, engine_speed_radps, output_speed_radps):

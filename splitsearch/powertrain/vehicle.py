@@ -246,6 +246,14 @@ class Powertrain:
     def output_speed_radps(self, speed_mps):
         return np.asarray(speed_mps) * self.vehicle.final_drive_ratio / self.vehicle.wheel_radius_m
 
+    def output_torque_nm(self, wheel_force_n):
+        """A force at the wheels as a torque at the output node (before the final drive): F R_tire / K."""
+        return np.asarray(wheel_force_n) * self.vehicle.wheel_radius_m / self.vehicle.final_drive_ratio
+
+    def road_load_torque_nm(self, speed_mps):
+        """The road load (:meth:`road_load_force_n`) as a torque at the output node."""
+        return self.output_torque_nm(self.road_load_force_n(speed_mps))
+
     def road_load_force_n(self, speed_mps):
         """Rolling resistance plus aerodynamic drag on a flat road (Eq. 2.19 bracket, divided by R_tire)."""
         v = np.asarray(speed_mps, dtype=float)

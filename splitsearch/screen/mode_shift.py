@@ -12,12 +12,14 @@ some second mode is compound-split with a mechanical point in the cruise range (
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import pandas as pd
 
 from splitsearch.design.catalog import identify
 from splitsearch.design.codes import NODES, Design
 from splitsearch.errors import SingularDesignError
-from splitsearch.design.model import analyze_mode
+from splitsearch.design.model import ModeAnalysis, analyze_mode
 from splitsearch.parallel import Runner
 from splitsearch.screen.base import apply_checks
 from splitsearch.screen.criteria import ScreeningCriteria
@@ -30,8 +32,55 @@ COLUMNS = (
 )
 
 
-def second_modes(design: Design) -> list[tuple[Design, str]]:
-    """Every second mode the rules of section 4.3 allow, with a note of the shift it needs."""
+@dataclass(frozen=True)
+class SecondMode:
+    """A second mode by the rule of section 4.3: PG ``pg``'s grounded ``node`` joined to MG ``joined_mg`` (0: MG1, 1: MG2)."""
+
+    design: Design
+    pg: int
+    node: str
+    joined_mg: int
+
+    @property
+    def shift(self) -> str:
+        return f"PG{self.pg + 1} {self.node} joined to MG{self.joined_mg + 1}"
+
+    def __iter__(self):  # unpacks as (design, shift text), as the former (design, note) pairs did
+        return iter((self.design, self.shift))
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """The verdict on one second mode: ``status`` is one of rank, no-sync, singular, checked."""
+
+    mode2: str
+    status: str
+    detail: str = ""  # the rank reason, or the gear ratios where singular
+    split_type: str = ""
+    mechanical_points: tuple = ()
+    passes: bool = False
+    shift_ratio: object = None
+
+    def text(self, cruise) -> str:
+        """The human-readable verdict (the ``candidates`` column), rendered from the record."""
+        if self.status == "rank":
+            return f"{self.mode2}: fails rank ({self.detail})"
+        if self.status == "no-sync":
+            return f"{self.mode2}: the joined MG never stands still in mode 1 (no synchronous point)"
+        if self.status == "singular":
+            return f"{self.mode2}: singular at K = {self.detail}"
+        status = "passes" if self.passes else (
+            f"{self.split_type}" + ("" if self.split_type != "compound-split" else f", no MP in [{cruise.low:g}, {cruise.high:g}]")
+        )
+        return f"{self.mode2}: {status} (MPs {', '.join(fmt(m) for m in self.mechanical_points) or 'none'})"
+
+    def columns(self) -> dict:
+        return {"mode2": self.mode2, "mp_mode2": ", ".join(fmt(m) for m in self.mechanical_points),
+                "split_type_mode2": self.split_type, "shift_ratio": fmt(self.shift_ratio)}
+
+
+def second_modes(design: Design) -> list[SecondMode]:
+    """Every second mode the rules of section 4.3 allow, with the shift it needs."""
     out = []
     for j in range(design.n_pgs):
         if design.pg_class(j) != "ratio":
@@ -43,9 +92,25 @@ def second_modes(design: Design) -> list[tuple[Design, str]]:
                 continue
             rows = list(design.rows)
             rows[i] = rows[i][:j] + missing + rows[i][j + 1 :]
-            label = design.row_labels[i]
-            out.append((Design(tuple(rows), design.mg2_on_output, design.kinds), f"PG{j + 1} {missing} joined to {label}"))
+            out.append(SecondMode(Design(tuple(rows), design.mg2_on_output, design.kinds), j, missing, i - 2))
     return out
+
+
+def judge(candidate: SecondMode, mode1: ModeAnalysis, ratios, cruise) -> Candidate:
+    """One second mode: two-DOF (rank), a synchronous point in mode 1, its MPs and split type."""
+    mode2 = candidate.design
+    shift_mp = (mode1.mp_mg1, mode1.mp_mg2)[candidate.joined_mg]
+    verdict = rank_check(mode2)
+    if not verdict["passed"]:
+        return Candidate(mode2.code, "rank", verdict["reason"])
+    if shift_mp is None:
+        return Candidate(mode2.code, "no-sync")
+    try:
+        a2 = analyze_mode(mode2, ratios)
+    except SingularDesignError:
+        return Candidate(mode2.code, "singular", str(ratios))
+    ok = a2.split_type == "compound-split" and any(in_range(m, cruise) for m in a2.mechanical_points)
+    return Candidate(mode2.code, "checked", "", a2.split_type, tuple(a2.mechanical_points), ok, shift_mp)
 
 
 def check_design(code: str, criteria: ScreeningCriteria) -> dict:
@@ -63,42 +128,13 @@ def check_design(code: str, criteria: ScreeningCriteria) -> dict:
     candidates = second_modes(design)
     if not candidates:
         return {**base, "passed": False, "reason": "no power-ratio PG with a free MG shaft: no synchronous second mode"}
-    notes, best = [], None
-    for mode2, how in candidates:
-        joined_mg = 0 if "MG1" in how else 1
-        shift_mp = (mode1.mp_mg1, mode1.mp_mg2)[joined_mg]
-        verdict = rank_check(mode2)
-        if not verdict["passed"]:
-            notes.append(f"{mode2.code}: fails rank ({verdict['reason']})")
-            continue
-        if shift_mp is None:
-            notes.append(f"{mode2.code}: the joined MG never stands still in mode 1 (no synchronous point)")
-            continue
-        try:
-            a2 = analyze_mode(mode2, ratios)
-        except SingularDesignError:
-            notes.append(f"{mode2.code}: singular at K = {ratios}")
-            continue
-        cruise_mps = [m for m in a2.mechanical_points if in_range(m, cruise)]
-        ok = a2.split_type == "compound-split" and bool(cruise_mps)
-        status = "passes" if ok else (
-            f"{a2.split_type}" + ("" if a2.split_type != "compound-split" else f", no MP in [{cruise.low:g}, {cruise.high:g}]")
-        )
-        notes.append(f"{mode2.code}: {status} (MPs {', '.join(fmt(m) for m in a2.mechanical_points) or 'none'})")
-        record = {
-            "mode2": mode2.code,
-            "mp_mode2": ", ".join(fmt(m) for m in a2.mechanical_points),
-            "split_type_mode2": a2.split_type,
-            "shift_ratio": fmt(shift_mp),
-        }
-        if ok and (best is None or not best[0]):
-            best = (True, record)
-        elif best is None:
-            best = (False, record)
-    result = {**base, "candidates": "; ".join(notes)}
+    records = [judge(c, mode1, ratios, cruise) for c in candidates]
+    checked = [r for r in records if r.status == "checked"]
+    best = next((r for r in checked if r.passes), checked[0] if checked else None)  # the first passing, else the first checked
+    result = {**base, "candidates": "; ".join(r.text(cruise) for r in records)}
     if best is not None:
-        result.update(best[1])
-    if best is not None and best[0]:
+        result.update(best.columns())
+    if best is not None and best.passes:
         result["published"] = _published(design.code, result["mode2"])
         return {**result, "passed": True, "reason": ""}
     return {**result, "passed": False, "reason": "no compound-split second mode with an MP in the cruise range"}

@@ -106,8 +106,7 @@ class Stepper:
         self.driver = Driver.for_powertrain(pt)
         self.ool = pt.engine.optimal_line()
         veh = pt.vehicle
-        self.r_w, self.fd = veh.wheel_radius_m, veh.final_drive_ratio
-        self.brake_cap = (veh.max_brake_force_n or pt.mass_kg * veh.gravity_mps2) * self.r_w / self.fd
+        self.brake_cap = float(pt.output_torque_nm(veh.max_brake_force_n or pt.mass_kg * veh.gravity_mps2))
         self.w_idle, self.w_emax = pt.engine_idle_speed_radps, pt.engine_max_speed_radps
         self.w_mg_max = (pt.mg_max_speed_radps(1), pt.mg_max_speed_radps(2))
         bw = pt.config.controller.engine_speed_bandwidth_radps
@@ -135,7 +134,7 @@ class Stepper:
     def step(self, k: int) -> bool:
         """Advance one step; False after recording the last sample."""
         s = self.state
-        v = s.output_speed_radps * self.r_w / self.fd
+        v = float(self.pt.speed_mps(s.output_speed_radps))
         st = _Step(k, v, self._mg_speeds(s.mode))
         pedal, p_d = self._driver(st)
         out = self.controller.decide(ControllerInput(self.times[k], v, p_d, s.soc, s.engine_speed_radps, s.engine_on, s.mode))
@@ -160,7 +159,7 @@ class Stepper:
         v_ref, v_next = self.v_ref[k], self.v_ref[min(k + 1, self.n_steps)]
         pedal = self.driver.pedal(v_ref, v_next, v, self.dt, self.pt.road_load_force_n)
         f_dem = pedal * self.driver.max_force_n
-        st.t_drive_dem = f_dem * self.r_w / self.fd
+        st.t_drive_dem = float(self.pt.output_torque_nm(f_dem))
         st.t_drive_pt = st.t_drive_dem if (st.t_drive_dem >= 0 or v > REGEN_MIN_SPEED_MPS) else 0.0
         return pedal, f_dem * v
 
