@@ -190,6 +190,8 @@ class Topology:
         return topo
 
     def _parse_clutch(self, term) -> Clutch:
+        """One ``A-B`` term. A node that sits on a shaft is written as that shaft (``R2-S1`` is
+        ``R2-MG1`` when S1 is on MG1; MG2 is ``output`` for an ``out`` code): one topology, one text."""
         if not isinstance(term, str) or term.count("-") != 1:
             raise DesignCodeError(f"--clutch {term!r}: expected two members joined by '-', e.g. R2-G or R2-MG1")
         names = {m.lower(): m for m in self.members}
@@ -199,10 +201,23 @@ class Topology:
             if member is None:
                 raise DesignCodeError(f"--clutch {term!r}: unknown member {part.strip()!r}; allowed: {' '.join(self.members)}")
             ends.append(member)
-        a, b = sorted(ends, key=self.members.index)
-        if a == b:
-            raise DesignCodeError(f"--clutch {term!r}: joins {a} to itself; a clutch joins two different members")
+        if ends[0] == ends[1]:
+            raise DesignCodeError(f"--clutch {term!r}: joins {ends[0]} to itself; a clutch joins two different members")
+        shafts = [self._shaft_of(m) for m in ends]
+        if shafts[0] == shafts[1]:
+            raise DesignCodeError(
+                f"--clutch {term!r}: {ends[0]} and {ends[1]} are already permanently connected (both on {shafts[0]}); "
+                "a clutch must join members that can turn apart"
+            )
+        a, b = sorted(shafts, key=self.members.index)
         return Clutch(a, b)
+
+    def _shaft_of(self, member: str) -> str:
+        if member in SHAFTS:
+            return "output" if member == "MG2" and self.mg2_on_output else member
+        if member == GROUND:
+            return member
+        return self.node_shaft(member) or member
 
     def _clutch_key(self, c: Clutch):
         return (self.members.index(c.a), c.b != GROUND, self.members.index(c.b))
@@ -275,8 +290,9 @@ class Topology:
             out.extend(itertools.combinations(self.clutches, n))
         return out
 
-    def engaged_from_terms(self, terms) -> tuple[Clutch, ...]:
-        wanted = {self._parse_clutch(t) for t in terms}
+    def _engaged(self, engaged) -> tuple[Clutch, ...]:
+        """Clutches (objects or ``A-B`` terms) in canonical order; each must be a clutch of this topology."""
+        wanted = {c if isinstance(c, Clutch) else self._parse_clutch(c) for c in engaged}
         unknown = wanted - set(self.clutches)
         if unknown:
             raise DesignCodeError(f"engaged clutch {sorted(c.term for c in unknown)} is not a clutch of {self.text}")
@@ -319,8 +335,7 @@ class Topology:
 
     def mode(self, engaged=(), ratios=(2, 2)) -> "Mode":
         """The mode of one clutch state at gear ratios K (see :func:`classify`)."""
-        engaged = tuple(c for c in self.clutches if c in set(engaged))
-        return classify(self, engaged, ratios)
+        return classify(self, self._engaged(engaged), ratios)
 
     def modes(self, ratios=(2, 2)) -> list["Mode"]:
         """Every mode (2^k clutch states), none engaged first."""
@@ -532,8 +547,7 @@ def shift(topo: Topology, before, after, ratios=(2, 2), engine_runs: bool = True
     if ``engine_runs`` (both modes use the engine), the engine turning too -- Fig. 4.7a's shift,
     which needs the engine at standstill, is not. ``ratio`` is ω_e/ω_out there when it is fixed.
     """
-    before = tuple(c for c in topo.clutches if c in set(before))
-    after = tuple(c for c in topo.clutches if c in set(after))
+    before, after = topo._engaged(before), topo._engaged(after)
     speed = topo.speeds(tuple(set(before) | set(after)), ratios)  # the points both modes allow
     E, O = speed["engine"], speed["output"]
     terms = (tuple(c.term for c in before), tuple(c.term for c in after))
