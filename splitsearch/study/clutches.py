@@ -10,17 +10,40 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from pydantic import Field
+
+from splitsearch.config import Strict, load_model
 from splitsearch.design.clutch import Topology
-from splitsearch.errors import ConfigError
+from splitsearch.errors import ConfigError, DesignCodeError
 from splitsearch.parallel import make_runner
 from splitsearch.study import report
 
 
-def describe_modes(code: str, clutches: list[str], ratios: list[float]) -> list[dict]:
+class TopologyFile(Strict):
+    """A clutched topology in a TOML file (``splitsearch modes --file``): the same as the command line."""
+
+    code: str = Field(description="design code of the permanent connections, e.g. 'C0 0C S0 RS'")
+    clutches: list[str] = Field(default_factory=list, description="clutch terms A-B, e.g. ['R2-G', 'R2-MG1']")
+    gear_ratios: list[float] = Field(default_factory=lambda: [2.0, 2.0], min_length=1, description="K = R/S per PG")
+    name: str = ""
+    source: str = ""
+
+
+def load_topology(path: Path) -> tuple[Topology, list[float], TopologyFile]:
+    """A topology file, validated (unknown keys rejected; a bad clutch term names the file)."""
+    spec = load_model(Path(path), TopologyFile)
+    try:
+        return Topology.parse(spec.code, spec.clutches), list(spec.gear_ratios), spec
+    except DesignCodeError as exc:
+        raise DesignCodeError(f"{path}: {exc}") from None
+
+
+def describe_modes(topo: Topology, ratios: list[float]) -> list[dict]:
     """What ``splitsearch modes`` prints: one record per clutch state (Mode.to_dict)."""
-    topo = Topology.parse(code, clutches)
     if len(ratios) < topo.n_pgs:
         raise ConfigError(f"--k: {topo.n_pgs} gear ratio(s) needed, got {len(ratios)}")
+    if any(not k > 0 for k in ratios):
+        raise ConfigError(f"--k {ratios}: every gear ratio K must be > 0")
     return [m.to_dict() for m in topo.modes(ratios)]
 
 
