@@ -39,6 +39,7 @@ class Stage(str, Enum):
     mechanical_point = "mechanical-point"
     mode_shift = "mode-shift"
     all = "all"
+    clutches = "clutches"  # the clutch-placement search (issue 15); not part of "all"
 
 
 class FromStep(str, Enum):
@@ -116,10 +117,15 @@ def screen_cli(
     sample for some engine point and MG1 torque (section 4.2).
     mechanical-point: the mode is input-split with an MP in the launch range (section 4.3).
     mode-shift: a synchronous second mode is compound-split with an MP in the cruise range.
+    clutches (not in "all"): every brake/clutch placement on the grounded nodes of the rank
+    survivors, every clutch state's mode classified; a design passes with a launch mode, a cruise
+    mode and a synchronous shift between them (RUN/clutched.*, RUN/modes.*).
     Each writes RUN/STAGE.parquet and .csv (every design examined, passed, reason, metrics);
     RUN/summary.json keeps the counts, the criteria with their hash and the funnel
     (also drawn as RUN/funnel.png).
     """
+    if stage is Stage.clutches:
+        return _screen_clutches(run, jobs, config, from_step)
     from splitsearch.study.pipeline import screen_run
     from splitsearch.study.plots import plot_funnel
 
@@ -143,6 +149,77 @@ def screen_cli(
                 f"({r['split_type_mode1']} -> {r['split_type_mode2']}){named}"
             )
     typer.echo(f"wrote {run / (last + '.parquet')} and .csv, summary.json, funnel.png ({info['seconds']:.2f} s, jobs={jobs})")
+
+
+def _screen_clutches(run: Path, jobs: int, config: Optional[Path], from_step) -> None:
+    from splitsearch.errors import ConfigError
+    from splitsearch.study.clutches import clutches_run
+
+    if from_step is not None and from_step.value != "rank":
+        raise ConfigError(f"--from {from_step.value!r}: the clutches stage reads the rank survivors (allowed: rank)")
+    with _status("screening: clutches"):
+        info = clutches_run(run, jobs, config)
+    typer.echo(f"{info['designs_in']} rank survivors, {info['designs_with_placements']} with a grounded node; "
+               f"placements of up to {info['max_clutches']} clutches at K = {info['gear_ratios_K']}")
+    typer.echo(f"{'placement':<16}" + "".join(f"{s:>8}" for s in ("in", "launch", "cruise", "shift")))
+    for name, steps in [*info["by_placement"].items(), ("all", info["steps"])]:
+        typer.echo(f"{name:<16}" + "".join(f"{steps[s]:>8}" for s in ("in", "launch", "cruise", "shift")))
+    for pair, count in info["passed_by_shift"].items():
+        typer.echo(f"  passed, {pair}: {count}")
+    typer.echo(f"passed: {info['steps']['shift']} clutched designs on {info['passed_base_designs']} base designs; "
+               f"{info['passed_mg_twins_counted_once']} counting MG-relabelled twins once")
+    for entry in info["thesis_mode_shift"]:
+        where = ", ".join(entry["clutched"]) or "NOT among the survivors"
+        typer.echo(f"  thesis mode shift {entry['design']} -> {entry['mode2']}: {where}")
+    typer.echo(f"wrote {run / 'clutched.parquet'}, modes.parquet and .csv, summary.json ({info['seconds']:.2f} s, jobs={jobs})")
+
+
+@app.command("modes")
+def modes_cli(
+    code: Annotated[Optional[str], typer.Argument(help="Design code of the permanent connections, e.g. 'C0 0C S0 RS' (quote it).")] = None,
+    clutch: Annotated[Optional[list[str]], typer.Option("--clutch", help="A clutch A-B (repeatable): nodes S1 C1 R1 S2 ..., engine, output, MG1, MG2, G (ground).")] = None,
+    k1: Annotated[Optional[float], typer.Option("--k1", help="Gear ratio K = R/S of PG1 (default 2).")] = None,
+    k2: Annotated[Optional[float], typer.Option("--k2", help="Gear ratio K of PG2 (default 2).")] = None,
+    k: Annotated[Optional[list[float]], typer.Option("--k", help="Gear ratios K, one per PG, repeated in PG order (instead of --k1/--k2).")] = None,
+    file: Annotated[Optional[Path], typer.Option("--file", help="A topology file (TOML: code, clutches, gear_ratios) instead of CODE/--clutch.")] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON: one object per clutch state.")] = False,
+):
+    """Every mode of a clutched topology: one per clutch state (2^k), classified.
+
+    Classes: locked, neutral, ev (with the MGs coupled to the output), series, fixed_gear (with
+    w_e/w_out), input_split / compound_split / output_split (Appendix B, exact MPs: w_e/w_out
+    with MG1 or MG2 at rest) and one_mg_split. Example, the GM two-mode:
+    splitsearch modes "C0 0C S0 RS" --clutch R2-G --clutch R2-MG1
+    """
+    from splitsearch.design.clutch import Topology
+    from splitsearch.errors import ConfigError
+    from splitsearch.study.clutches import describe_modes, load_topology
+
+    if file is not None:
+        if code is not None or clutch:
+            raise ConfigError("--file: give either a topology file or CODE with --clutch terms, not both")
+        topo, ratios, _ = load_topology(file)
+    elif code is None:
+        raise ConfigError("missing CODE (or --file); e.g. splitsearch modes \"C0 0C S0 RS\" --clutch R2-G --clutch R2-MG1")
+    else:
+        topo, ratios = Topology.parse(code, clutch or []), [2.0, 2.0]
+    if k and (k1 is not None or k2 is not None):
+        raise ConfigError("--k and --k1/--k2: give the gear ratios one way")
+    if k:
+        ratios = list(k)
+    elif k1 is not None or k2 is not None:
+        ratios = [k1 if k1 is not None else ratios[0], k2 if k2 is not None else (ratios[1] if len(ratios) > 1 else 2.0)]
+    records = describe_modes(topo, ratios[: max(topo.n_pgs, 1)])
+    if as_json:
+        typer.echo(json.dumps(records, indent=2))
+        return
+    ks = ", ".join(f"K{i + 1}={v:g}" for i, v in enumerate(ratios[: topo.n_pgs]))
+    typer.echo(f"topology  {topo.text}   ({ks})")
+    typer.echo(f"{'engaged':<24}{'class':<16}{'dof':>3}  {'design':<14}{'ratio':<8}MPs (w_e/w_out, MG1 | MG2 at rest)")
+    for r in records:
+        mps = "" if not r["mps"] else f"{r['mp_mg1'] or '-'} | {r['mp_mg2'] or '-'}"
+        label = r["class"] + (f" ({r['mgs']} MG)" if r["class"] == "ev" else "")
+        typer.echo(f"{' '.join(r['engaged']) or '(none)':<24}{label:<16}{r['dof']:>3}  {r['design'] or '-':<14}{r['ratio'] or '':<8}{mps}")
 
 
 def _previous(stage: str) -> str:
