@@ -126,8 +126,8 @@ def check_clutched(code: str, terms: tuple[str, ...], criteria: ScreeningCriteri
     changes, _, i, j, s = min(shifts, key=lambda t: t[:4])
     row.update(
         passed=True, reason="",
-        launch_state=" ".join(modes[i].engaged), launch_class=modes[i].cls, launch_mp="" if launch[i] is None else str(launch[i]),
-        cruise_state=" ".join(modes[j].engaged), cruise_class=modes[j].cls, cruise_value=str(cruise[j]),
+        launch_state=" ".join(modes[i].engaged) or "(none)", launch_class=modes[i].cls, launch_mp="" if launch[i] is None else str(launch[i]),
+        cruise_state=" ".join(modes[j].engaged) or "(none)", cruise_class=modes[j].cls, cruise_value=str(cruise[j]),
         shift_ratio="any" if s.ratio is None else str(s.ratio), clutch_changes=changes,
     )
     return row, mode_rows
