@@ -178,13 +178,6 @@ class Topology:
             if clutch in seen:
                 raise DesignCodeError(f"--clutch {term!r}: the same clutch as {seen[clutch]!r}; give each clutch once")
             seen[clutch] = term
-        permanent = _components(topo.members, topo.permanent_edges(frozenset(c.a for c in parsed) | frozenset(c.b for c in parsed)))
-        for term, clutch in zip(clutches, parsed):
-            if permanent[clutch.a] == permanent[clutch.b]:
-                raise DesignCodeError(
-                    f"--clutch {term!r}: {clutch.a} and {clutch.b} are already permanently connected in {code!r}; "
-                    "a clutch must join members that can turn apart"
-                )
         topo = cls(tuple(rows), mg2_on_output, tuple(sorted(parsed, key=topo._clutch_key)))
         topo._check_connected(code)
         return topo
@@ -268,10 +261,10 @@ class Topology:
                 return label
         return None
 
-    def permanent_edges(self, clutched: frozenset[str] | None = None) -> list[tuple[str, str]]:
+    def permanent_edges(self) -> list[tuple[str, str]]:
         """Node-to-shaft connections of the code, MG2-output for 'out', and ground for a node on no
         shaft that carries no clutch (a clutched node floats when its clutches are open)."""
-        clutched = clutched if clutched is not None else frozenset(m for c in self.clutches for m in (c.a, c.b))
+        clutched = {m for c in self.clutches for m in (c.a, c.b)}
         edges = []
         for node in self.nodes:
             shaft = self.node_shaft(node)
@@ -417,7 +410,7 @@ def classify(topo: Topology, engaged: tuple[Clutch, ...], ratios) -> Mode:
     terms = tuple(c.term for c in engaged)
     design = _mode_design(topo, comp)
     pieces = _pieces(topo, comp)
-    E, O, M1, M2 = (speed[s] for s in SHAFTS)
+    E, O = speed["engine"], speed["output"]
 
     def zero(v):
         return not any(v)
@@ -427,7 +420,7 @@ def classify(topo: Topology, engaged: tuple[Clutch, ...], ratios) -> Mode:
 
     if zero(O):
         return mode("locked", 0, why="the output cannot turn")
-    drivable = [v for v in (E, M1, M2) if not zero(v)]
+    drivable = [speed[s] for s in ("engine", "MG1", "MG2") if not zero(speed[s])]
     if rank(drivable + [O]) > rank(drivable):
         return mode("neutral", rank([speed[m] for m in members]), why="the output is not determined by engine, MG1, MG2")
     piece_out = pieces.get(comp["output"])
