@@ -186,10 +186,9 @@ def modes_cli(
 ):
     """Every mode of a clutched topology: one per clutch state (2^k), classified.
 
-    Classes: locked, neutral, ev (with the MGs coupled to the output), series, fixed_gear (with
-    w_e/w_out), input_split / compound_split / output_split (Appendix B, exact MPs: w_e/w_out
-    with MG1 or MG2 at rest) and one_mg_split. Example, the GM two-mode:
-    splitsearch modes "C0 0C S0 RS" --clutch R2-G --clutch R2-MG1
+    Classes: locked, neutral, ev (with the MGs coupled to the output), series, fixed_gear (with w_e/w_out), input_split, compound_split, output_split (Appendix B, exact MPs: w_e/w_out with MG1 or MG2 at rest) and one_mg_split.
+
+    Example, the GM two-mode: splitsearch modes "C0 0C S0 RS" --clutch R2-G --clutch R2-MG1
     """
     from splitsearch.design.clutch import Topology
     from splitsearch.errors import ConfigError

@@ -87,3 +87,20 @@ def test_volt_gen1_four_modes():
 def test_volt_output_split_mp_follows_the_willis_equation(k):
     split = Topology.parse("0 C 0 S", ["R1-G", "R1-MG1", "engine-MG1"]).mode(["R1-MG1", "engine-MG1"], [k])
     assert split.mp_mg2 == (k + 1) / k
+
+
+@pytest.mark.parametrize(
+    "name, classes",
+    [
+        ("gm_two_mode", ["neutral", "input_split", "compound_split", "fixed_gear"]),
+        ("timken_two_mode", ["one_mg_split", "input_split", "compound_split", "fixed_gear"]),
+        ("prius_ths", ["input_split"]),
+        ("volt_gen1", ["neutral", "ev", "ev", "neutral", "ev", "series", "output_split", "ev"]),
+    ],
+)
+def test_shipped_topology_files(name, classes):
+    from splitsearch.study.clutches import describe_modes, load_topology
+
+    topo, ratios, spec = load_topology(f"configs/topologies/{name}.toml")
+    assert topo == Topology.parse(spec.code, spec.clutches) and spec.source
+    assert [r["class"] for r in describe_modes(topo, ratios)] == classes
