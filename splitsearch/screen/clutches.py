@@ -200,6 +200,23 @@ def clutches_stage(
     return clutched, pd.DataFrame(mode_rows, columns=MODE_COLUMNS)
 
 
+def best(passed: pd.DataFrame, n: int) -> list[dict]:
+    """The first ``n`` passing clutched designs, MG-relabelled twins once: hybrid (input-split)
+    launch first, then by launch MP (higher first), fewer clutch changes for the shift, more
+    synchronous launch/cruise pairs."""
+    if not len(passed):
+        return []
+    frame = passed.assign(
+        _hybrid=passed["launch_class"] != "input_split",
+        _mp=[-Fraction(v) if v else Fraction(0) for v in passed["launch_mp"]],
+        _pairs=-passed["sync_shifts"],
+    ).sort_values(["_hybrid", "_mp", "clutch_changes", "_pairs", "topology"], kind="stable")
+    frame = frame.drop_duplicates("twin")
+    keep = ["topology", "launch_state", "launch_class", "launch_mp", "cruise_state", "cruise_class", "cruise_value",
+            "shift_ratio", "clutch_changes", "sync_shifts"]
+    return [{k: (int(v) if k in ("clutch_changes", "sync_shifts") else v) for k, v in r.items()} for r in frame[keep].head(n).to_dict(orient="records")]
+
+
 def stage_counts(clutched: pd.DataFrame, n_designs: int) -> dict:
     """Counts before and after each step (in, launch, cruise, shift), in all and per placement
     kind, per design kind and per set of mode classes; MG-relabelled twins counted once too."""
@@ -222,4 +239,5 @@ def stage_counts(clutched: pd.DataFrame, n_designs: int) -> dict:
         "passed_base_designs": int(passed["design"].nunique()),
         "passed_table_3_1_products": sorted(set(passed.loc[passed["in_table_3_1"], "published"])),
         "passed_not_in_table_3_1": int((~passed["in_table_3_1"]).sum()),
+        "best_not_in_table_3_1": best(passed[~passed["in_table_3_1"]], 10),
     }

@@ -41,6 +41,21 @@ def test_thesis_mode_shift_survivors_are_single_clutched_designs():
         assert [m["class"] for m in modes] == [idle, "input_split", "compound_split", "fixed_gear"]
 
 
+def test_best_list_puts_hybrid_launch_first_and_merges_mg_twins():
+    from splitsearch.screen.clutches import best
+
+    rows = [check_clutched(code, terms, ScreeningCriteria())[0] for code, terms in (
+        ("C0 0C RS S0", ("R2-G", "R2-MG2")), ("C0 0C S0 RS", ("R2-G", "R2-MG1")), ("0C C0 R0 SS", ("R2-G", "R2-MG1")),
+        ("R0 CC 0S S0", ("R2-G", "R2-MG2")),
+    )]
+    ranked = best(pd.DataFrame(rows), 5)
+    assert [r["topology"] for r in ranked] == [
+        '"C0 0C RS S0" --clutch R2-G --clutch R2-MG2',  # launch MP 2, twin of the GM two-mode (listed once)
+        '"R0 CC 0S S0" --clutch R2-G --clutch R2-MG2',  # launch MP 3/2
+        '"0C C0 R0 SS" --clutch R2-G --clutch R2-MG1',  # EV launch
+    ]
+
+
 def test_stage_is_independent_of_the_runner(survivors):
     sample = survivors[survivors["kind"] == "split+ratio"].iloc[::24]
     a, ma = clutches_stage(sample, ScreeningCriteria(), SequentialRunner(), chunks=1)
