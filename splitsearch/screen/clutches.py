@@ -38,7 +38,11 @@ COLUMNS = (
     "launch_state", "launch_class", "launch_mp", "cruise_state", "cruise_class", "cruise_value", "shift_ratio",
     "clutch_changes", "sync_shifts", "published", "in_table_3_1", "twin",
 )
-MODE_COLUMNS = ("design_id", "design", "placement", "engaged", "class", "dof", "mode_design", "ratio", "mp_mg1", "mp_mg2", "mgs")
+MODE_COLUMNS = ("design_id", "design", "placement", "engaged", "class", "dof", "mode_design", "ratio", "mp_mg1", "mp_mg2", "mgs",
+                "class_generic")
+# Gear ratios off the usual degeneracies (K1 = K2, K1·K2 = 1, small integers): a mode whose class here
+# differs from its class at the screening ratios is degenerate there (like rank.py's singular_when).
+GENERIC_RATIOS = (Fraction(37, 13), Fraction(59, 23))
 
 
 def placements(design: Design, max_clutches: int = MAX_CLUTCHES) -> list[tuple[str, tuple[str, ...]]]:
@@ -81,9 +85,9 @@ def check_clutched(code: str, terms: tuple[str, ...], criteria: ScreeningCriteri
         {
             "engaged": " ".join(m.engaged) or "(none)", "class": m.cls, "dof": m.dof, "mode_design": m.design or "",
             "ratio": "" if m.ratio is None else str(m.ratio), "mp_mg1": "" if m.mp_mg1 is None else str(m.mp_mg1),
-            "mp_mg2": "" if m.mp_mg2 is None else str(m.mp_mg2), "mgs": m.mgs,
+            "mp_mg2": "" if m.mp_mg2 is None else str(m.mp_mg2), "mgs": m.mgs, "class_generic": g.cls,
         }
-        for m in modes
+        for m, g in zip(modes, topo.modes(GENERIC_RATIOS))
     ]
     launch = {}
     cruise = {}
@@ -200,6 +204,17 @@ def clutches_stage(
     return clutched, pd.DataFrame(mode_rows, columns=MODE_COLUMNS)
 
 
+def _mode_counts(modes: pd.DataFrame, clutched: pd.DataFrame) -> dict:
+    odd = modes[modes["class"] != modes["class_generic"]]
+    passed = set(zip(clutched.loc[clutched["passed"], "design"], clutched.loc[clutched["passed"], "clutches"]))
+    return {
+        "modes": int(len(modes)),
+        "modes_by_class": {k: int(v) for k, v in modes["class"].value_counts().sort_index().items()},
+        "modes_degenerate_at_K": {f"{a} (generic: {b})": int(len(g)) for (a, b), g in odd.groupby(["class", "class_generic"], sort=True)},
+        "passed_with_a_degenerate_mode": int(len({(d, p) for d, p in zip(odd["design"], odd["placement"])} & passed)),
+    }
+
+
 def best(passed: pd.DataFrame, n: int) -> list[dict]:
     """The first ``n`` passing clutched designs, MG-relabelled twins once: hybrid (input-split)
     launch first, then by launch MP (higher first), fewer clutch changes for the shift, more
@@ -217,9 +232,10 @@ def best(passed: pd.DataFrame, n: int) -> list[dict]:
     return [{k: (int(v) if k in ("clutch_changes", "sync_shifts") else v) for k, v in r.items()} for r in frame[keep].head(n).to_dict(orient="records")]
 
 
-def stage_counts(clutched: pd.DataFrame, n_designs: int) -> dict:
+def stage_counts(clutched: pd.DataFrame, n_designs: int, modes: pd.DataFrame | None = None) -> dict:
     """Counts before and after each step (in, launch, cruise, shift), in all and per placement
-    kind, per design kind and per set of mode classes; MG-relabelled twins counted once too."""
+    kind, per design kind and per set of mode classes; MG-relabelled twins counted once too; with
+    the mode table, the modes per class and those whose class differs at generic gear ratios."""
 
     def steps(frame):
         launch = frame["launch"]
@@ -240,4 +256,5 @@ def stage_counts(clutched: pd.DataFrame, n_designs: int) -> dict:
         "passed_table_3_1_products": sorted(set(passed.loc[passed["in_table_3_1"], "published"])),
         "passed_not_in_table_3_1": int((~passed["in_table_3_1"]).sum()),
         "best_not_in_table_3_1": best(passed[~passed["in_table_3_1"]], 10),
+        **(_mode_counts(modes, clutched) if modes is not None else {}),
     }

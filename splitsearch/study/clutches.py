@@ -74,7 +74,7 @@ def clutches_run(run_dir: Path, jobs: int = 1, config: Path | None = None, max_c
     start = time.perf_counter()
     clutched, modes = clutches_stage(survivors, criteria, runner, max_clutches=max_clutches)
     search_s = time.perf_counter() - start
-    info = stage_counts(clutched, len(survivors))
+    info = stage_counts(clutched, len(survivors), modes)
     thesis = thesis_shift_survivors(survivors, criteria, runner)
     passed = clutched[clutched["passed"]]
     for entry in thesis:
