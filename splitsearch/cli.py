@@ -168,6 +168,9 @@ def _screen_clutches(run: Path, jobs: int, config: Optional[Path], from_step) ->
         typer.echo(f"  passed, {pair}: {count}")
     typer.echo(f"passed: {info['steps']['shift']} clutched designs on {info['passed_base_designs']} base designs; "
                f"{info['passed_mg_twins_counted_once']} counting MG-relabelled twins once")
+    degenerate = sum(info.get("modes_degenerate_at_K", {}).values())
+    typer.echo(f"{info.get('modes', 0)} modes; {degenerate} take another class at generic gear ratios (degenerate at K), "
+               f"{info.get('passed_with_a_degenerate_mode', 0)} passing designs have one (modes.parquet: class_generic)")
     for entry in info["thesis_mode_shift"]:
         where = ", ".join(entry["clutched"]) or "NOT among the survivors"
         typer.echo(f"  thesis mode shift {entry['design']} -> {entry['mode2']}: {where}")
