@@ -16,6 +16,10 @@ from splitsearch.config import Strict, load_model
 from splitsearch.design.clutch import Topology
 from splitsearch.errors import ConfigError, DesignCodeError
 from splitsearch.parallel import make_runner
+from splitsearch.screen.clutches import MAX_CLUTCHES, clutches_stage, stage_counts
+from splitsearch.screen.criteria import load_criteria
+from splitsearch.screen.mechanical_point import mechanical_point_stage
+from splitsearch.screen.mode_shift import mode_shift_stage
 from splitsearch.study import report
 
 
@@ -50,9 +54,6 @@ def describe_modes(topo: Topology, ratios: list[float]) -> list[dict]:
 def thesis_shift_survivors(rank_table, criteria, runner) -> list[dict]:
     """The thesis's mode-shift result (section 4.3) on the same designs: the rank survivors that
     pass the mode-shift stage (its mechanical-point stage first), with their second modes."""
-    from splitsearch.screen.mechanical_point import mechanical_point_stage
-    from splitsearch.screen.mode_shift import mode_shift_stage
-
     base = rank_table[["design_id", "design", "kind"]].reset_index(drop=True)
     mp = mechanical_point_stage(base, criteria, runner)
     shifted = mode_shift_stage(mp[mp["passed"]][["design_id", "design", "kind"]].reset_index(drop=True), criteria, runner)
@@ -61,13 +62,10 @@ def thesis_shift_survivors(rank_table, criteria, runner) -> list[dict]:
 
 def clutches_run(run_dir: Path, jobs: int = 1, config: Path | None = None, max_clutches: int | None = None) -> dict:
     """The clutch-placement search on the rank survivors of ``run_dir`` (needs rank.parquet)."""
-    from splitsearch.screen.clutches import MAX_CLUTCHES, clutches_stage, stage_counts
-    from splitsearch.screen.criteria import load_criteria
-
     runner = make_runner(jobs)
     max_clutches = MAX_CLUTCHES if max_clutches is None else max_clutches
     if max_clutches not in (1, 2):
-        raise ConfigError(f"--max-clutches {max_clutches}: allowed 1 (brakes only) or 2 (a brake and one clutch)")
+        raise ConfigError(f"max_clutches = {max_clutches}: allowed 1 (brakes only) or 2 (a brake and one clutch)")
     criteria = load_criteria(config)
     rank = report.read_table(run_dir, "rank", hint=f"run `splitsearch screen --stage rank --run {run_dir}` first")
     survivors = rank[rank["passed"]].reset_index(drop=True)
@@ -82,10 +80,10 @@ def clutches_run(run_dir: Path, jobs: int = 1, config: Path | None = None, max_c
         match = [r for _, r in rows.iterrows() if _has_mode(modes, r, entry["mode2"])]
         entry["clutched"] = [r["topology"] for r in match]
     info.update(
-        from_="rank", max_clutches=max_clutches, gear_ratios_K=criteria.gear_ratios, criteria_hash=criteria.digest(),
+        max_clutches=max_clutches, gear_ratios_K=criteria.gear_ratios, criteria_hash=criteria.digest(),
         thesis_mode_shift=thesis, seconds=round(search_s, 3), seconds_total=round(time.perf_counter() - start, 3), jobs=jobs,
     )
-    info["from"] = info.pop("from_")
+    info["from"] = "rank"
     report.write_table(modes, run_dir, "modes")
     report.write_table(clutched, run_dir, "clutched")
     report.update_summary(run_dir, "clutches", info)
