@@ -20,12 +20,12 @@ def repo_root() -> Path:
     return REPO_ROOT
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture
 def rank_table():
-    """The rank stage over the whole two-PG space (computed once per test session; each test gets a copy)."""
+    """The rank stage over the whole two-PG space (computed once per test session; each test gets its own copy)."""
     return _rank_table().copy()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture
 def passing_codes(rank_table):
     return rank_table.loc[rank_table["passed"], "design"].tolist()

@@ -1,6 +1,7 @@
 """The CLI end to end on the real two-PG space (in-process via ``main(argv)``, plus one subprocess)."""
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -9,6 +10,8 @@ import pandas as pd
 import pytest
 
 from splitsearch.cli import main
+
+ROOT = Path(__file__).resolve().parents[2]  # the repository root: tests do not depend on the working folder
 
 
 def run_cli(capsys, *argv):
@@ -178,9 +181,10 @@ def test_console_script_exit_codes():
     assert helped.returncode == 0 and "rank" in helped.stdout
 
 
-def test_screen_all_stages_and_from(screened_run, capsys):
-    run = screened_run
-    code, out, err = run_cli(capsys, "screen", "--stage", "all", "--run", str(run), "--config", "configs/screening.toml", "--jobs", "2")
+def test_screen_all_stages_and_from(screened_run, tmp_path, capsys):
+    run = tmp_path / "run"
+    shutil.copytree(screened_run, run)  # the module's run folder stays as the fixture made it
+    code, out, err = run_cli(capsys, "screen", "--stage", "all", "--run", str(run), "--config", str(ROOT / "configs/screening.toml"), "--jobs", "2")
     assert code == 0, err
     for name in ("drivability", "mechanical-point", "mode-shift"):
         assert (run / f"{name}.parquet").is_file() and (run / f"{name}.csv").is_file()

@@ -9,6 +9,8 @@ import pytest
 
 from splitsearch.cli import main
 
+ROOT = Path(__file__).resolve().parents[2]  # the repository root: tests do not depend on the working folder
+
 COARSE = """
 [ddp]
 engine_speed_rpm = { start = 1000, stop = 2000, step = 100 }
@@ -19,7 +21,7 @@ mg1_torque_nm = { start = -50, stop = 50, step = 5 }
 
 
 def coarse_prius(tmp_path, extra=COARSE):
-    text = Path("configs/prius_ths.toml").read_text()
+    text = (ROOT / str(ROOT / "configs/prius_ths.toml")).read_text()
     text = text[: text.index("[ddp]")] + text[text.index("[simulation]"):]
     path = tmp_path / "prius_coarse.toml"
     path.write_text(text + extra)
@@ -79,7 +81,7 @@ def test_ddp_bad_input(tmp_path, capsys, extra, argv, fragment):
 def test_ddp_infeasible_cycle_names_the_step(tmp_path, capsys, control):
     # the HMMWV's input-split mode alone overspeeds an MG at 30 m/s for every engine speed: the cruise cannot be driven
     cycle = short_cycle(tmp_path, [30.0] * 6)
-    text = Path("configs/hmmwv.toml").read_text()
+    text = (ROOT / str(ROOT / "configs/hmmwv.toml")).read_text()
     text = text[: text.index("[ddp]")] + text[text.index("[simulation]"):] + COARSE.replace("stop = 0.7", "stop = 0.6")
     vehicle = tmp_path / "h.toml"
     vehicle.write_text(text)
@@ -98,7 +100,7 @@ def test_ddp_from_screen_benchmarks_every_survivor(tmp_path, capsys):
     assert main(["screen", "--stage", "mechanical-point", "--from", "rank", "--run", str(screen)]) == 0
     assert main(["screen", "--stage", "mode-shift", "--run", str(screen)]) == 0
     capsys.readouterr()
-    text = Path("configs/hmmwv.toml").read_text()
+    text = (ROOT / str(ROOT / "configs/hmmwv.toml")).read_text()
     vehicle = tmp_path / "h.toml"
     vehicle.write_text(text[: text.index("[ddp]")] + text[text.index("[simulation]"):] + COARSE.replace("stop = 50, step = 5", "stop = 300, step = 30").replace("start = -50", "start = -300"))
     cycle = short_cycle(tmp_path, [0, 1, 2.5, 4, 5, 5, 4, 2, 0])

@@ -2,6 +2,7 @@
 convergence, energy audit, mode shifts, and the simulate command."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -12,8 +13,10 @@ from splitsearch.cli import main
 from splitsearch.sim import energy_audit, simulate
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
-PRIUS = "configs/prius_ths.toml"
-HMMWV = "configs/hmmwv.toml"
+ROOT = Path(__file__).resolve().parents[2]  # the repository root: tests do not depend on the working folder
+
+PRIUS = str(ROOT / "configs/prius_ths.toml")
+HMMWV = str(ROOT / "configs/hmmwv.toml")
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +131,7 @@ def test_simulate_command_writes_series_summary_and_plots(tmp_path, capsys):
         (["--vehicle", HMMWV, "--cycle", "UDDS", "--design", "CR 0C S0 R0"], "fails the rank check"),
         (["--vehicle", HMMWV, "--cycle", "UDDS"], "no design"),
         (["--vehicle", PRIUS, "--cycle", "UDDS", "--controller", "ecms"], "allowed: rule-based"),
-        (["--vehicle", "configs/nope.toml", "--cycle", "UDDS"], "not found"),
+        (["--vehicle", str(ROOT / "configs/nope.toml"), "--cycle", "UDDS"], "not found"),
     ],
 )
 def test_simulate_bad_input(tmp_path, capsys, argv, fragment):
@@ -150,7 +153,7 @@ def test_simulate_bad_input(tmp_path, capsys, argv, fragment):
 def test_simulate_bad_config(tmp_path, capsys, edit, fragment):
     from pathlib import Path
 
-    bad_map = json.loads(Path("splitsearch/data/components/GC_PRIUS_JPN.json").read_text())
+    bad_map = json.loads((ROOT / "splitsearch/data/components/GC_PRIUS_JPN.json").read_text())
     bad_map["torque_nm"] = bad_map["torque_nm"][::-1]
     (tmp_path / "BADMAP.json").write_text(json.dumps(bad_map))
     vehicle = tmp_path / "v.toml"

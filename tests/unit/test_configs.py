@@ -6,8 +6,10 @@ import pytest
 from splitsearch.errors import ConfigError, DesignCodeError
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
-PRIUS = "configs/prius_ths.toml"
-HMMWV = "configs/hmmwv.toml"
+ROOT = Path(__file__).resolve().parents[2]  # the repository root: tests do not depend on the working folder
+
+PRIUS = str(ROOT / "configs/prius_ths.toml")
+HMMWV = str(ROOT / "configs/hmmwv.toml")
 
 
 def test_prius_config():

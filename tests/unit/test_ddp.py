@@ -2,6 +2,7 @@
 energy consistency."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,9 +13,11 @@ from splitsearch.design.model import model_for
 from splitsearch.config import Grid
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
+ROOT = Path(__file__).resolve().parents[2]  # the repository root: tests do not depend on the working folder
+
 
 def tiny(engine_off=True, control="torque_grid"):
-    config = load_vehicle_config("configs/prius_ths.toml")
+    config = load_vehicle_config(ROOT / "configs/prius_ths.toml")
     pt = build_powertrain(config)
     section = config.ddp.model_copy(update={
         "engine_speed_rpm": Grid(start=1000, stop=1600, step=100),
@@ -214,7 +217,7 @@ def test_vectorised_dp_equals_nested_loops(engine_off, control):
 def tiny_dual_mode():
     """GM two-mode (HMMWV) on a coarse grid and a 6 s cycle near the synchronous point (a wide
     shift tolerance, 40 rad/s, because the coarse grid lands on few engine speeds)."""
-    config = load_vehicle_config("configs/hmmwv.toml")
+    config = load_vehicle_config(ROOT / "configs/hmmwv.toml")
     section = config.ddp.model_copy(update={
         "engine_speed_rpm": Grid(start=1000, stop=3000, step=200),
         "soc": Grid(start=0.5, stop=0.6, step=0.025),
@@ -262,7 +265,7 @@ def test_dp_never_needs_more_fuel_than_the_rule_based_controller():
     from splitsearch.powertrain import cycles
     from splitsearch.dp import rule_based_trajectory
 
-    config = load_vehicle_config("configs/prius_ths.toml")
+    config = load_vehicle_config(ROOT / "configs/prius_ths.toml")
     pt = build_powertrain(config)
     section = config.ddp.model_copy(update={
         "engine_speed_rpm": Grid(start=1000, stop=4000, step=100),
@@ -298,7 +301,7 @@ def test_dual_mode_shifts_follow_their_rule(rule):
     joining MG shaft at rest; with the thesis's rule the mode is the prescribed one at every step."""
     from splitsearch.dp import thesis_mode_rule
 
-    config = load_vehicle_config("configs/hmmwv.toml")
+    config = load_vehicle_config(ROOT / "configs/hmmwv.toml")
     config = config.model_copy(update={"ddp": config.ddp.model_copy(update={
         "mode_rule": rule,
         "engine_speed_rpm": Grid(start=1000, stop=3000, step=100),
@@ -341,7 +344,7 @@ def test_kernel_battery_step_equals_the_battery_model():
     powers outside the limits and next SOCs outside the grid."""
     from splitsearch.dp.kernel import battery_columns, soc_steps
 
-    pt = build_powertrain(load_vehicle_config("configs/prius_ths.toml"))
+    pt = build_powertrain(load_vehicle_config(ROOT / "configs/prius_ths.toml"))
     batt = pt.battery
     soc = np.linspace(0.4, 0.7, 11)
     rng = np.random.default_rng(3)
@@ -361,7 +364,7 @@ def test_kernel_best_transition_equals_brute_force_and_keeps_the_first_of_ties()
     the least violating), the first row of exact ties, and a state with no rows."""
     from splitsearch.dp.kernel import battery_columns, best_transitions
 
-    pt = build_powertrain(load_vehicle_config("configs/prius_ths.toml"))
+    pt = build_powertrain(load_vehicle_config(ROOT / "configs/prius_ths.toml"))
     batt = pt.battery
     grid = np.linspace(0.5, 0.6, 6)
     rng = np.random.default_rng(7)
@@ -416,7 +419,7 @@ def test_feasible_soc_range_does_not_depend_on_the_soc_grid():
     the feasible set shrank by up to a cell wherever the SOC moved less than a cell in a step."""
     from splitsearch.powertrain import cycles
 
-    config = load_vehicle_config("configs/prius_ths.toml")
+    config = load_vehicle_config(ROOT / "configs/prius_ths.toml")
     pt = build_powertrain(config)
     cycle = cycles.load("FTP75").truncated(505)
     ranges = []

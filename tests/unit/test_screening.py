@@ -1,5 +1,7 @@
 """Screening stages of chapter 4: drivability, mechanical point, mode shift."""
 
+from pathlib import Path
+
 import pandas as pd
 import pytest
 import sympy as sp
@@ -11,7 +13,9 @@ from splitsearch.screen import drivability, mechanical_point, mode_shift
 from splitsearch.screen.criteria import Range, load_criteria
 from splitsearch.screen.mode_shift import second_modes
 
-CRITERIA = load_criteria("configs/screening.toml")
+ROOT = Path(__file__).resolve().parents[2]  # the repository root: tests do not depend on the working folder
+
+CRITERIA = load_criteria(ROOT / "configs/screening.toml")
 
 
 def table(codes):
