@@ -302,9 +302,9 @@ class ModeMatrices:
     static: np.ndarray
 
     @classmethod
-    def build(cls, design: Design, inertias, ratios) -> "ModeMatrices":
-        """Numeric route: D at K, then Eq. (3.4) and Eq. (4.8) in numbers."""
-        D = D_at(design, ratios)
+    def build(cls, design: Design, inertias, ratios, D: np.ndarray | None = None) -> "ModeMatrices":
+        """Numeric route: D at K (or the given ``D``, already :func:`D_at`), then Eq. (3.4) and Eq. (4.8) in numbers."""
+        D = D_at(design, ratios) if D is None else D
         return cls._assemble(design, D, dynamics_matrix_numeric(D, inertias), mg_speed_matrix_numeric(D), inertias)
 
     @classmethod

@@ -48,7 +48,7 @@ class StepState:
     at mid-step speeds. Built by :meth:`StepModel.evaluate`."""
 
     model: "StepModel"
-    output: OutputMotion
+    output: OutputMotion | None  # None where the caller integrates the output node itself (the simulation)
     engine_start_radps: object
     engine_end_radps: object
     mg1_start_radps: object
@@ -64,11 +64,11 @@ class StepState:
     def engine_mid_radps(self):
         return 0.5 * (self.engine_start_radps + self.engine_end_radps)
 
-    @cached_property
+    @property
     def mg1_mid_radps(self):
         return 0.5 * (self.mg1_start_radps + self.mg1_end_radps)
 
-    @cached_property
+    @property
     def mg2_mid_radps(self):
         return 0.5 * (self.mg2_start_radps + self.mg2_end_radps)
 
@@ -151,7 +151,11 @@ class StepModel:
         """The output node at one instant (start = end) with an imposed acceleration (drivability)."""
         pt = self.powertrain
         w = float(pt.output_speed_radps(speed_mps))
-        return OutputMotion(w, w, float(pt.output_speed_radps(accel_mps2)), -float(pt.road_load_torque_nm(speed_mps)))
+        return OutputMotion(w, w, float(pt.output_speed_radps(accel_mps2)), self.output_torque_nm(speed_mps))
+
+    def output_torque_nm(self, speed_mps) -> float:
+        """The external torque on the output node at a vehicle speed: minus the road load."""
+        return -float(self.powertrain.road_load_torque_nm(speed_mps))
 
     # ---- 2. kinematics
     def mg_speeds(self, engine_speed_radps, output_speed_radps):

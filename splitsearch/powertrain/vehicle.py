@@ -171,7 +171,7 @@ class Powertrain:
     name: str = ""
     limits: dict = field(default_factory=dict)
 
-    @property
+    @cached_property
     def vehicle(self) -> VehicleSection:
         return self.config.vehicle
 
@@ -241,14 +241,16 @@ class Powertrain:
         return None if self.joining_row is None else self.joining_row - 2
 
     def speed_mps(self, output_speed_radps):
-        return np.asarray(output_speed_radps) * self.vehicle.wheel_radius_m / self.vehicle.final_drive_ratio
+        """Vehicle speed from the output node's speed: ω_out R_tire / K (floats stay floats)."""
+        return _numeric(output_speed_radps) * self.vehicle.wheel_radius_m / self.vehicle.final_drive_ratio
 
     def output_speed_radps(self, speed_mps):
-        return np.asarray(speed_mps) * self.vehicle.final_drive_ratio / self.vehicle.wheel_radius_m
+        """The output node's speed (before the final drive) from the vehicle speed: v K / R_tire."""
+        return _numeric(speed_mps) * self.vehicle.final_drive_ratio / self.vehicle.wheel_radius_m
 
     def output_torque_nm(self, wheel_force_n):
         """A force at the wheels as a torque at the output node (before the final drive): F R_tire / K."""
-        return np.asarray(wheel_force_n) * self.vehicle.wheel_radius_m / self.vehicle.final_drive_ratio
+        return _numeric(wheel_force_n) * self.vehicle.wheel_radius_m / self.vehicle.final_drive_ratio
 
     def road_load_torque_nm(self, speed_mps):
         """The road load (:meth:`road_load_force_n`) as a torque at the output node."""
@@ -291,6 +293,11 @@ class Powertrain:
             f"({self.battery.voc(0.5):.0f} V, {self.battery.capacity_ah:.1f} Ah)",
             "mechanical_points": [None if v is None else float(v) for v in (mp.mg1, mp.mg2)],
         }
+
+
+def _numeric(x):
+    """Numbers and arrays as they are (the scalar path stays cheap), sequences as arrays."""
+    return x if isinstance(x, (float, int, np.ndarray, np.generic)) else np.asarray(x, dtype=float)
 
 
 def build_powertrain(

@@ -121,7 +121,7 @@ def check_design(code: str, criteria: ScreeningCriteria) -> dict:
     scale = np.abs(D).max()
     if abs(np.linalg.det(D[:2])) < 1e-9 * scale**2 or abs(np.linalg.det(D[2:])) < 1e-9 * scale**2:
         return _result(False, f"kinematics singular at K = {criteria.gear_ratios}", 0.0, "kinematics", -np.inf, 0)
-    step = StepModel(pt, ModeMatrices.build(design, pt.inertias, criteria.gear_ratios))
+    step = StepModel(pt, ModeMatrices.build(design, pt.inertias, criteria.gear_ratios, D))
     M = step.M
     if abs(M[1, 3]) < 1e-12 * np.abs(M).max():
         return _result(False, "MG2 torque cannot act on the output (M[out, MG2] = 0)", 0.0, "mg2_torque", -np.inf, 0)

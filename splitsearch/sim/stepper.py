@@ -69,7 +69,7 @@ class SimState:
     fuel_g: float = 0.0
 
 
-@dataclass
+@dataclass(slots=True)
 class _Step:
     """One step's working values (the step's decisions and torques)."""
 
@@ -143,10 +143,10 @@ class Stepper:
         self._mg_torques(st)
         t_vec = self._brakes(st)
         w_new = self._integrate(st, t_vec)
-        result = StepState(self.steps[s.mode], None, s.engine_speed_radps, w_new[0], st.mg_speeds[0], 0.0, st.mg_speeds[1], 0.0,
-                           st.t_e, s.mg_torque_nm[0], s.mg_torque_nm[1], st.t_brake)
         w_mg_new = self._mg_speeds(s.mode, *w_new)
-        result.mg1_end_radps, result.mg2_end_radps = w_mg_new[0], w_mg_new[1]
+        # the step's speeds at both ends (MG speeds by Eq. 4.8 in matrix form), torques held over it
+        result = StepState(self.steps[s.mode], None, s.engine_speed_radps, w_new[0], st.mg_speeds[0], w_mg_new[0], st.mg_speeds[1], w_mg_new[1],
+                           st.t_e, s.mg_torque_nm[0], s.mg_torque_nm[1], st.t_brake)
         power = self._record(st, result, pedal, p_d)
         if k == self.n_steps:
             return False
@@ -225,7 +225,7 @@ class Stepper:
         w_mg = st.mg_speeds
         e_w = st.w_cmd - s.engine_speed_radps
         st.alpha = self.kp_w * e_w + self.ki_w * s.speed_integral
-        st.t_ext_out = self.steps[s.mode].output_at(st.speed_mps, 0.0).torque_nm  # minus the road load
+        st.t_ext_out = self.steps[s.mode].output_torque_nm(st.speed_mps)  # minus the road load
         A = np.array([[mm.M[0, 2], mm.M[0, 3]], [mm.drive[2], mm.drive[3]]])
         rhs = np.array([st.alpha - mm.M[0, 0] * st.t_e - mm.M[0, 1] * st.t_ext_out, st.t_drive_pt - mm.drive[0] * st.t_e - mm.drive[1] * st.t_ext_out])
         lo1, hi1 = pt.mg1.torque_limits(w_mg[0])
