@@ -341,6 +341,19 @@ class MotorGenerator:
             mass_kg=self.mass_kg * s,
         )
 
+    def speed_scaled(self, max_speed_radps: float) -> "MotorGenerator":
+        """The map stretched along its speed axis to a new top speed (ADVISOR ``mc_spd_scale``).
+
+        Speed axis and the torque curves' speed points scale by ``s = ω_new / ω_map``; the torque
+        axis, the torque curves' values and the efficiency map stay, so the efficiency map moves
+        with the speed axis and the power at each point scales by ``s``. Inertia and mass stay
+        (they follow the torque capacity; apply :meth:`scaled` after this for a power rating).
+        """
+        if not (np.isfinite(max_speed_radps) and max_speed_radps > 0):
+            raise ConfigError(f"motor/generator {self.name}: scaled top speed {max_speed_radps} rad/s must be finite and > 0")
+        s = max_speed_radps / self.max_speed_radps
+        return replace(self, name=f"{self.name}w{s:.4f}", speed_radps=self.speed_radps * s)
+
     def _curve(self, curve, speed_radps):
         return np.interp(np.abs(speed_radps) if self.speed_radps[0] >= 0 else speed_radps, self.speed_radps, curve)
 

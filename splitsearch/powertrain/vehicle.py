@@ -51,7 +51,10 @@ class EngineSection(Strict):
 class MachineSection(Strict):
     map: str
     rated_power_kw: Optional[float] = Field(None, gt=0, description="torque-scale the map to this power")
-    max_speed_rpm: Optional[float] = Field(None, gt=0, description="default: the map's top speed")
+    max_speed_rpm: Optional[float] = Field(None, gt=0, description="speed limit; default: the (scaled) map's top speed")
+    scaled_max_speed_rpm: Optional[float] = Field(
+        None, gt=0, description="stretch the map's speed axis to this top speed (ADVISOR mc_spd_scale), before rated_power_kw's torque scaling"
+    )
     time_constant_s: float = Field(0.05, gt=0, lt=5, description="first-order torque lag (simulation)")
 
 
@@ -293,6 +296,17 @@ class Powertrain:
         }
 
 
+def build_machine(section: MachineSection) -> MotorGenerator:
+    """A motor/generator from its vehicle-file section: the map, speed-scaled to
+    ``scaled_max_speed_rpm`` and then torque-scaled to ``rated_power_kw`` where given."""
+    machine = MotorGenerator.load(section.map)
+    if section.scaled_max_speed_rpm:
+        machine = machine.speed_scaled(section.scaled_max_speed_rpm * RADPS_PER_RPM)
+    if section.rated_power_kw:
+        machine = machine.scaled(section.rated_power_kw * 1e3)
+    return replace(machine, time_constant_s=section.time_constant_s)
+
+
 def build_powertrain(
     config: VehicleConfig,
     design: str | None = None,
@@ -316,12 +330,7 @@ def build_powertrain(
     engine = Engine.load(config.engine.map)
     if config.engine.rated_power_kw:
         engine = engine.scaled(config.engine.rated_power_kw * 1e3)
-    machines = []
-    for section in (config.mg1, config.mg2):
-        machine = MotorGenerator.load(section.map)
-        if section.rated_power_kw:
-            machine = machine.scaled(section.rated_power_kw * 1e3)
-        machines.append(replace(machine, time_constant_s=section.time_constant_s))
+    machines = [build_machine(section) for section in (config.mg1, config.mg2)]
     b = config.battery
     battery = Battery.load(b.map, b.modules, b.strings, b.temperature_c)
     return Powertrain(config, d, tuple(ratios[: d.n_pgs] if d2 is None else ratios), engine, machines[0], machines[1], battery, d2, config.vehicle.name)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 from pydantic import Field, model_validator
 
@@ -48,6 +48,26 @@ class MechanicalPointCriteria(Strict):
     cruise: Range = Range(low=0.5, high=1.0)
 
 
+class SizingCriteria(Strict):
+    """Section 4.2's sizing: the smallest common MG rating that passes the launch (screen/sizing.py)."""
+
+    enabled: bool = Field(True, description="report required_mg_kw for every design in the drivability stage")
+    cap_kw: float = Field(300.0, gt=0, le=10000, description="largest common MG rating tried")
+    resolution_kw: float = Field(1.0, gt=0, description="the rating is found to this step")
+    battery: Literal["carry", "fixed"] = Field(
+        "carry", description="carry: parallel strings so the pack carries MG1 + MG2 both ways over its SOC window; fixed: the vehicle file's pack"
+    )
+    mg_splits: list[tuple[float, float]] = Field(default_factory=list, description="unequal MG1/MG2 ratings (kW) to check, e.g. [[10, 50], [20, 40]]")
+
+    @model_validator(mode="after")
+    def _steps(self):
+        if self.cap_kw / self.resolution_kw > 100000:
+            raise ValueError(f"cap_kw / resolution_kw = {self.cap_kw / self.resolution_kw:g}: at most 100000 ratings")
+        if any(not (a > 0 and b > 0) for a, b in self.mg_splits):
+            raise ValueError(f"mg_splits {self.mg_splits}: every rating must be > 0")
+        return self
+
+
 class ScreeningCriteria(Strict):
     vehicle: str = Field("configs/hmmwv.toml", description="vehicle file (relative to the working folder)")
     gear_ratios: list[float] = Field(default_factory=lambda: [2.0, 2.0], min_length=2, max_length=2)
@@ -55,6 +75,7 @@ class ScreeningCriteria(Strict):
     mg2_power_kw: Optional[float] = Field(30.0, gt=0, description="MG2 size (overrides the vehicle file)")
     drivability: DrivabilityCriteria = DrivabilityCriteria()
     mechanical_point: MechanicalPointCriteria = MechanicalPointCriteria()
+    sizing: SizingCriteria = SizingCriteria()
 
     @model_validator(mode="after")
     def _ratios(self):

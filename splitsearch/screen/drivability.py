@@ -31,7 +31,9 @@ from splitsearch.powertrain.step import OutputMotion, StepModel, StepState
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 from splitsearch.parallel import Runner
 from splitsearch.screen.base import apply_checks
+from splitsearch.powertrain.sizing import with_mg_ratings
 from splitsearch.screen.criteria import ScreeningCriteria
+from splitsearch.screen.sizing import SIZING_COLUMNS, required_rating
 
 START_S = 0.01
 TOP_CANDIDATES = 2000  # closest inputs whose battery margin is evaluated when none meets the other limits
@@ -97,16 +99,10 @@ def launch_profile(criteria: ScreeningCriteria, powertrain) -> LaunchProfile:
     return LaunchProfile(samples, speed, acc, reached is not None, float(reached if reached is not None else end))
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=1024)
 def _setup(criteria_json: str):
     criteria = ScreeningCriteria.model_validate_json(criteria_json)
-    config = load_vehicle_config(criteria.vehicle)
-    updates = {}
-    if criteria.mg1_power_kw:
-        updates["mg1"] = config.mg1.model_copy(update={"rated_power_kw": criteria.mg1_power_kw})
-    if criteria.mg2_power_kw:
-        updates["mg2"] = config.mg2.model_copy(update={"rated_power_kw": criteria.mg2_power_kw})
-    config = config.model_copy(update=updates)
+    config = with_mg_ratings(load_vehicle_config(criteria.vehicle), criteria.mg1_power_kw, criteria.mg2_power_kw, criteria.sizing.battery)
     # any design will do to get the components; the kinematics are rebuilt per design
     powertrain = build_powertrain(config, "C0 0C S0 RS", None, criteria.gear_ratios)
     profile = launch_profile(criteria, powertrain)
@@ -176,7 +172,7 @@ def launch_sample(step: StepModel, out: OutputMotion, grids: dict) -> tuple[dict
     return margins, state
 
 
-@functools.lru_cache(maxsize=4)
+@functools.lru_cache(maxsize=1024)
 def _grids(criteria_json: str) -> dict:
     criteria, pt, _ = _setup(criteria_json)
     c = criteria.drivability
@@ -206,7 +202,16 @@ def _result(passed, reason, t, binding, margin, samples) -> dict:
 
 def drivability_stage(designs: pd.DataFrame, criteria: ScreeningCriteria, runner: Runner | None = None, chunks: int = 16) -> pd.DataFrame:
     """The drivability stage over a design table; adds :data:`COLUMNS`, keeps every row in order."""
-    return apply_checks(designs, check_design, COLUMNS, criteria, runner, chunks)
+    columns = COLUMNS + (SIZING_COLUMNS if criteria.sizing.enabled else ())
+    return apply_checks(designs, check_and_size, columns, criteria, runner, chunks)
+
+
+def check_and_size(code: str, criteria: ScreeningCriteria) -> dict:
+    """The verdict at the configured ratings and, with ``[sizing] enabled``, the required rating."""
+    verdict = check_design(code, criteria)
+    if criteria.sizing.enabled:
+        verdict.update(required_rating(code, criteria, check_design))
+    return verdict
 
 
 def launch_info(criteria: ScreeningCriteria) -> dict:
