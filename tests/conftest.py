@@ -30,10 +30,3 @@ def rank_table():
 def passing_codes(rank_table):
     return rank_table.loc[rank_table["passed"], "design"].tolist()
 
-
-@pytest.fixture(scope="session")
-def repo_root():
-    """The repository root (tests do not depend on the working folder)."""
-    from pathlib import Path
-
-    return Path(__file__).resolve().parents[1]
