@@ -10,7 +10,10 @@ kept per (source state, SOC), ties to the first row (Eq. 5.8), with the least vi
 Why compiled: with numpy this is ~45 whole-array passes over (rows × SOC) temporaries per step, and
 it was two thirds of the solve time (13.6 ms per step on the HMMWV two-mode at the Table 5.2 grid,
 25.5 s for FTP75 against the 20 s goal). Fused, each (row, SOC) pair is visited once, and pairs whose
-battery power is out of limits stop early: 10.0 s for the same solve. ``benchmarks/ddp_ftp75.py``
+battery power is out of limits stop early: 10.0 s for the same solve. In the backward pass the
+interior SOCs of a row whose SOC change stays under one grid cell are a branch-free loop that
+compiles to vector instructions (:func:`_interior_row`): 16.6 → 4.6 ns per (row, SOC) pair,
+bit-identical. ``benchmarks/ddp_ftp75.py``
 gives the figures; the nested-loop twins in ``tests/unit/test_ddp.py`` are the reference.
 
 Arithmetic is written once, in the scalar helpers :func:`next_soc`, :func:`soc_violation`,
@@ -87,9 +90,76 @@ def cell_interp(table, i0, i1, f, j0, h):
     return (1.0 - h) * lo + h * hi
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _consider(r, s, j, fuel, nxt, a0, a1, w, soc_grid, inv_dsoc, J_next, V_next, best_cost, best_row, best_next, least_v, least_v_cost):
+    """One (transition, SOC) pair of :func:`best_transitions`: its violation and cost at the next
+    state, kept where it is the least violation or the cheapest feasible pair so far."""
+    j0, h = soc_cell(nxt, soc_grid[0], inv_dsoc, soc_grid.shape[0])
+    v = max(soc_violation(nxt, soc_grid[0], soc_grid[-1]), cell_interp(V_next, a0, a1, w, j0, h))
+    if v > FEASIBLE_TOL and v >= least_v[s, j]:
+        return  # neither feasible nor less violating: its cost is not needed
+    c = fuel + cell_interp(J_next, a0, a1, w, j0, h)
+    if v < least_v[s, j]:
+        least_v[s, j] = v
+        least_v_cost[s, j] = c
+    if v <= FEASIBLE_TOL and c < best_cost[s, j]:
+        best_cost[s, j] = c
+        best_row[s, j] = r
+        best_next[s, j] = nxt
+
+
+@njit(cache=True, inline="always")
+def narrow_power_band(cols, soc_grid, dt_per_capacity):
+    """Battery powers (lo, hi) whose SOC change in one step is under one SOC cell at every interior
+    grid SOC (I* = 0.999 ΔSOC_grid / (Δt/Q), P = V_oc I* − I*² R on either side): for them the next
+    SOC of grid point j lies between grid points j − 1 and j + 1."""
+    i_star = 0.999 * (soc_grid[1] - soc_grid[0]) / dt_per_capacity
+    lo, hi = -np.inf, np.inf
+    for j in range(1, soc_grid.shape[0] - 1):
+        hi = min(hi, cols[VOC, j] * i_star - i_star * i_star * cols[R_DIS, j])
+        lo = max(lo, -(cols[VOC, j] * i_star + i_star * i_star * cols[R_CHG, j]))
+    return lo, hi
+
+
+@njit(cache=True, inline="always")
+def _interior_row(r, p, fuel, J0, J1, V0, V1, w, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, bc, br, bn, lv, lvc):
+    """:func:`_consider` for one transition of narrow battery power (:func:`narrow_power_band`) at
+    every interior grid SOC, written branch-free so that it compiles to vector instructions: the
+    next SOC's cell is j − 1 or j, so J and V are read at j − 1, j, j + 1 and selected. The
+    arithmetic is that of :func:`next_soc`, :func:`soc_cell` and :func:`cell_interp` term by term,
+    so the results are bit-identical (``tests/unit/test_ddp_kernel.py``)."""
+    rr = cols[R_DIS] if p >= 0.0 else cols[R_CHG]
+    voc_a, plo, phi = cols[VOC], cols[P_LO], cols[P_HI]
+    soc0, soc_lo, soc_hi = soc_grid[0], soc_grid[0], soc_grid[-1]
+    wf = 1.0 - w
+    for j in range(1, soc.shape[0] - 1):
+        voc, rj = voc_a[j], rr[j]
+        disc = voc * voc - 4.0 * p * rj
+        disc = disc if disc >= 0.0 else 0.0
+        nxt = soc[j] - (voc - math.sqrt(disc)) / (2.0 * rj) * dt_per_capacity
+        ok = (p >= plo[j] - POWER_TOL_W) & (p <= phi[j] + POWER_TOL_W)
+        b = (nxt - soc0) * inv_dsoc
+        up = b >= j
+        h = b - (j if up else j - 1)
+        ja, jb, jc = wf * J0[j - 1] + w * J1[j - 1], wf * J0[j] + w * J1[j], wf * J0[j + 1] + w * J1[j + 1]
+        va, vb, vc = wf * V0[j - 1] + w * V1[j - 1], wf * V0[j] + w * V1[j], wf * V0[j + 1] + w * V1[j + 1]
+        vi = (1.0 - h) * (vb if up else va) + h * (vc if up else vb)
+        sa, sb = nxt - soc_hi, soc_lo - nxt
+        sv = sb if sb > sa else sa
+        v = vi if vi > sv else sv
+        c = fuel + ((1.0 - h) * (jb if up else ja) + h * (jc if up else jb))
+        better_v = ok & (v < lv[j])
+        lvc[j] = c if better_v else lvc[j]
+        lv[j] = v if better_v else lv[j]
+        take = ok & (v <= FEASIBLE_TOL) & (c < bc[j])
+        bc[j] = c if take else bc[j]
+        br[j] = r if take else br[j]
+        bn[j] = nxt if take else bn[j]
+
+
+@njit(cache=True, error_model="numpy")
 def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, J_next, V_next, n_states,
-                     dead_cost, dead_violation, violation_cost):
+                     dead_cost, dead_violation, violation_cost, vector=True):
     """One step of the DP (Eq. 5.8) with a level-set feasibility test, for every (source state, SOC).
 
     A transition is feasible where its next SOC is within the grid's range and the interpolated
@@ -105,7 +175,11 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
       where none exists); the state is feasible where V_k ≤ ``FEASIBLE_TOL``.
 
     ``soc`` are the current SOC values (the grid in the backward pass, the actual SOC in the
-    forward pass); ``cols`` their battery columns; ``soc_grid`` the grid J and V live on.
+    forward pass); ``cols`` their battery columns; ``soc_grid`` the grid J and V live on. In the
+    backward pass, a transition whose battery power moves the SOC by less than a grid cell
+    (almost all) takes the vectorised :func:`_interior_row` at the interior SOCs (4x faster on the
+    HMMWV, bit-identical); every other pair goes through :func:`_consider` (``vector=False``: all
+    of them, the twin the tests compare against).
     """
     n_rows, n_soc = src.shape[0], soc.shape[0]
     best_cost = np.full((n_states, n_soc), np.inf)
@@ -113,26 +187,24 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
     best_next = np.zeros((n_states, n_soc))
     least_v = np.full((n_states, n_soc), np.inf)
     least_v_cost = np.full((n_states, n_soc), dead_cost)
-    soc_lo, soc_hi = soc_grid[0], soc_grid[-1]
-    soc0, inv_dsoc, n_grid = soc_grid[0], 1.0 / (soc_grid[1] - soc_grid[0]), soc_grid.shape[0]
+    inv_dsoc = 1.0 / (soc_grid[1] - soc_grid[0])
+    on_grid = vector and n_soc == soc_grid.shape[0] and n_soc >= 3
+    for j in range(n_soc):
+        if on_grid and soc[j] != soc_grid[j]:
+            on_grid = False
+    p_lo, p_hi = narrow_power_band(cols, soc_grid, dt_per_capacity) if on_grid else (np.inf, -np.inf)
     for r in range(n_rows):
-        s, a0, a1, w = src[r], i0[r], i1[r], f[r]
+        s, a0, a1, w, p, fuel = src[r], i0[r], i1[r], f[r], power_w[r], fuel_g[r]
+        fast = p_lo < p < p_hi
+        if fast:
+            _interior_row(r, p, fuel, J_next[a0], J_next[a1], V_next[a0], V_next[a1], w, soc, cols, dt_per_capacity, soc_grid, inv_dsoc,
+                          best_cost[s], best_row[s], best_next[s], least_v[s], least_v_cost[s])
         for j in range(n_soc):
-            nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
-            if not ok:
+            if fast and 0 < j < n_soc - 1:
                 continue
-            j0, h = soc_cell(nxt, soc0, inv_dsoc, n_grid)
-            v = max(soc_violation(nxt, soc_lo, soc_hi), cell_interp(V_next, a0, a1, w, j0, h))
-            if v > FEASIBLE_TOL and v >= least_v[s, j]:
-                continue  # neither feasible nor less violating: its cost is not needed
-            c = fuel_g[r] + cell_interp(J_next, a0, a1, w, j0, h)
-            if v < least_v[s, j]:
-                least_v[s, j] = v
-                least_v_cost[s, j] = c
-            if v <= FEASIBLE_TOL and c < best_cost[s, j]:
-                best_cost[s, j] = c
-                best_row[s, j] = r
-                best_next[s, j] = nxt
+            nxt, ok = next_soc(p, soc[j], cols, j, dt_per_capacity)
+            if ok:
+                _consider(r, s, j, fuel, nxt, a0, a1, w, soc_grid, inv_dsoc, J_next, V_next, best_cost, best_row, best_next, least_v, least_v_cost)
     for s in range(n_states):
         for j in range(n_soc):
             if best_row[s, j] < 0:

@@ -434,3 +434,37 @@ def test_feasible_soc_range_does_not_depend_on_the_soc_grid():
         ranges.append((problem.grids.soc[ok].min(), problem.grids.soc[ok].max()))
     np.testing.assert_allclose(ranges[0], ranges[1], atol=1e-9)
     assert ranges[0][1] - ranges[0][0] > 0.25  # and nearly the whole 0.4-0.7 window
+
+
+@pytest.mark.parametrize("control", ["torque_grid", "next_speed"])
+def test_vectorised_interior_path_is_bit_identical_to_the_scalar_path(control, repo_root):
+    """The kernel's branch-free interior-SOC loop (rows whose SOC moves under a grid cell) gives
+    exactly what the pair-by-pair path gives, on real HMMWV two-mode steps, with random J and V
+    (feasible and infeasible neighbours) so that every branch is taken."""
+    from splitsearch.dp import Grids, DPProblem
+    from splitsearch.dp.kernel import best_transitions, narrow_power_band
+    from splitsearch.dp.transitions import all_transitions
+    from splitsearch.dp.backward import speed_weights
+    from splitsearch.powertrain import cycles
+
+    config = load_vehicle_config(repo_root / "configs" / "hmmwv.toml")
+    section = config.ddp.model_copy(update={"mg1_control": control})
+    pt = build_powertrain(config, "C0 0C S0 RS", "C0 0C SR RS")
+    grids = Grids.from_config(section)
+    problem = DPProblem.build(pt, cycles.load("FTP75").truncated(60), grids)
+    n_states = grids.n_states * problem.n_modes
+    rng = np.random.default_rng(11)
+    lo, hi = narrow_power_band(problem.battery_cols, grids.soc, problem.dt_per_capacity)
+    fast_rows = 0
+    for k in (5, 25, 40):  # launch, cruise, braking
+        tr = all_transitions(problem, k)
+        fast_rows += int(((tr.battery_power_w > lo) & (tr.battery_power_w < hi)).sum())
+        J = np.cumsum(rng.uniform(0, 8, (n_states, len(grids.soc))), axis=1)[:, ::-1].copy()
+        V = rng.uniform(-0.01, 0.004, (n_states, len(grids.soc)))
+        i0, i1, f = speed_weights(problem, tr)
+        args = (np.ascontiguousarray(tr.src, dtype=np.int64), np.ascontiguousarray(tr.fuel_g), np.ascontiguousarray(tr.battery_power_w),
+                i0, i1, f, grids.soc, problem.battery_cols, problem.dt_per_capacity, grids.soc, J, V, n_states, BIG, DEAD_VIOLATION,
+                VIOLATION_COST_G)
+        for fast, slow in zip(best_transitions(*args, True), best_transitions(*args, False)):
+            assert np.array_equal(fast, slow)
+    assert fast_rows > 1000  # the fast path was taken
