@@ -16,13 +16,13 @@ from typing import Annotated, Optional
 import typer
 
 from splitsearch import __version__
-from splitsearch.config import load_model
 from splitsearch.design.codes import Design
 from splitsearch.errors import SplitsearchError
 from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS
-from splitsearch.study.jobs import DDPJob, MainConfig, SimulationJob
+from splitsearch.study.jobs import DDPJob, SimulationJob
 from splitsearch.study.pipeline import ddp_run, ddp_screen_run, describe_design, enumerate_run, screen_run, simulate_run
 from splitsearch.study.plots import plot_design, plot_funnel
+from splitsearch.study.main_job import main_run
 from splitsearch.study.report import prepare_run_dir, read_summary
 
 DEFAULT_RUN = Path("results/default")
@@ -328,31 +328,10 @@ def _with_progress(label: str, work):
 def run_cli(
     config: Annotated[Path, typer.Option("--config", help="Main-job config (TOML).")] = DEFAULT_CONFIG,
 ):
-    """The main job on a config: enumerate the design space, then every configured screening stage."""
-
-    cfg = load_model(config, MainConfig)
-    run = Path(cfg.run.dir)
-    _, summary = enumerate_run(run, cfg.search.pgs)
-    typer.echo(f"enumerate   {summary['total_found']:>5} designs (thesis Eq. 4.5: {summary['thesis_total']})")
-
-    stages = [s for s in STAGE_NAMES if s in cfg.search.stages]
-    previous = "enumerate"
-    for stage in stages:
-        table, info = screen_run(run, stage, cfg.run.jobs, Path(cfg.search.criteria), previous if previous != PREVIOUS[stage] else None)
-        typer.echo(f"{stage:<17} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)")
-        previous = stage
-    plot_funnel(read_summary(run).get("funnel", []), run / "funnel.png")
-    if cfg.ddp.enabled and "mode-shift" in stages:
-
-        b = cfg.ddp
-        job = DDPJob(Path(b.vehicle), b.cycle, run, charge=b.charge, engine_off=b.engine_off, end_s=b.end_s, grid_steps=dict(b.grid_steps))
-        table = ddp_screen_run(job, run, cfg.run.jobs)
-        if not len(table):
-            typer.echo("ddp               no screening survivors to benchmark")
-        for _, r in table.iterrows():
-            verdict = f"{r['soc_corrected_mpg']:.2f} mpg SOC-corrected ({r['solve_s']:.0f} s)" if r["feasible"] else _infeasible_text(r["infeasibility"])
-            typer.echo(f"ddp               {r['design']} / {r['mode2']}: {verdict}")
-    typer.echo(f"results in {run}/ (summary.json, funnel.png, *.parquet, *.csv)")
+    """The main job on a config: enumerate the design space, the configured screening stages in their
+    order, then the DDP benchmark of the finalists on each cycle at their own MG ratings, and
+    RUN/report.md (the study in one page), RUN/finalists.{csv,parquet}, RUN/finalists/<design_id>/ (plots)."""
+    main_run(config, typer.echo)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,14 +15,19 @@ R = TypeVar("R")
 
 
 class Runner(Protocol):
-    def map(self, fn: Callable[[T], R], items: Sequence[T]) -> list[R]: ...
+    def map(self, fn: Callable[[T], R], items: Sequence[T], progress: Callable[[int, int], None] | None = None) -> list[R]: ...
 
 
 class SequentialRunner:
-    """Runs everything in this process, in order."""
+    """Runs everything in this process, in order; ``progress(done, total)`` after each item."""
 
-    def map(self, fn, items):
-        return [fn(item) for item in items]
+    def map(self, fn, items, progress=None):
+        out = []
+        for item in items:
+            out.append(fn(item))
+            if progress is not None:
+                progress(len(out), len(items))
+        return out
 
 
 class JoblibRunner:
@@ -31,10 +36,16 @@ class JoblibRunner:
     def __init__(self, n_jobs: int = 1):
         self.n_jobs = n_jobs
 
-    def map(self, fn, items):
+    def map(self, fn, items, progress=None):
         from joblib import Parallel, delayed
 
-        return list(Parallel(n_jobs=self.n_jobs)(delayed(fn)(item) for item in items))
+        if progress is None:
+            return list(Parallel(n_jobs=self.n_jobs)(delayed(fn)(item) for item in items))
+        out = []
+        for result in Parallel(n_jobs=self.n_jobs, return_as="generator")(delayed(fn)(item) for item in items):
+            out.append(result)  # in input order
+            progress(len(out), len(items))
+        return out
 
 
 def make_runner(jobs: int) -> Runner:

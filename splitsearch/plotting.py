@@ -96,8 +96,9 @@ def plot_engine_map(engine, speed_radps, torque_nm, mask, path: Path, title: str
     return out
 
 
-def plot_ddp(bench, powertrain, folder) -> list[Path]:
-    """Fig. 5.2-style panels (speed, SOC, engine command, MG1 torque) and the engine points on BSFC."""
+def plot_ddp(bench, powertrain, folder, prefix: str = "ddp_") -> list[Path]:
+    """Fig. 5.2-style panels (speed, SOC, engine command, MG1 torque) and the engine points on BSFC
+    (``{prefix}fig52.png``, ``{prefix}engine_map.png``)."""
     plt = _pyplot()
     folder = Path(folder)
     f = bench.trajectory.frame
@@ -113,8 +114,8 @@ def plot_ddp(bench, powertrain, folder) -> list[Path]:
     axes[3].set_ylabel("MG1 torque [N·m]")
     axes[3].set_xlabel("time [s]")
     axes[0].set_title(f"DDP — {s['vehicle']} — {s['design']} — {s['cycle']} ({s['fuel_economy_mpg']:.1f} mpg)")
-    out = [_save(fig, folder / "ddp_fig52.png")]
+    out = [_save(fig, folder / f"{prefix}fig52.png")]
     plt.close(fig)
     on = f["fuel_g"] > 0
-    out.append(plot_engine_map(powertrain.engine, f["engine_speed_mid_radps"], f["engine_torque_nm"], on, folder / "ddp_engine_map.png", "DDP engine operating points"))
+    out.append(plot_engine_map(powertrain.engine, f["engine_speed_mid_radps"], f["engine_torque_nm"], on, folder / f"{prefix}engine_map.png", "DDP engine operating points"))
     return out

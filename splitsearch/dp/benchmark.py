@@ -48,9 +48,9 @@ class DDPResult:
         """The benchmark table's columns (:data:`TABLE_COLUMNS`)."""
         return {k: self.summary[k] for k in TABLE_COLUMNS}
 
-    def plot(self, folder) -> list[Path]:
-        """Fig. 5.2-style panels and the engine points on BSFC (``ddp_*.png`` in ``folder``)."""
-        return plot_ddp(self, self.powertrain, folder) if len(self.trajectory.frame) else []
+    def plot(self, folder, prefix: str = "ddp_") -> list[Path]:
+        """Fig. 5.2-style panels and the engine points on BSFC (``{prefix}*.png`` in ``folder``)."""
+        return plot_ddp(self, self.powertrain, folder, prefix) if len(self.trajectory.frame) else []
 
 
 DDPBenchmark = DDPResult  # the former name

@@ -82,6 +82,15 @@ class DPProblem:
         g = self.grids
         return self.powertrain.engine.torque_from_throttle(g.throttle[None, :], g.engine_speed_radps[:, None])
 
+    @cached_property
+    def landing_fuel_gps(self) -> np.ndarray:
+        """(engine-speed state, throttle, next engine-speed state): the fuel rate of an on -> on step
+        that lands on a grid speed (``mg1_control = next_speed``), at the mid-step engine speed. It does
+        not depend on the step, so it is evaluated once per problem."""
+        w = self.grids.engine_speed_radps
+        mid = 0.5 * (w[:, None, None] + w[None, None, :])
+        return self.powertrain.engine.fuel_rate(mid, self.grid_engine_torque_nm[:, :, None])
+
     @property
     def dt_per_capacity(self) -> float:
         """Δt / Q_max: SOC change per ampere over a step (Eq. 2.12)."""

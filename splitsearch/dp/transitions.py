@@ -54,34 +54,53 @@ class _Batches:
     def __init__(self, step, out):
         self.step, self.out, self.parts = step, out, []
 
-    def add(self, src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on):
+    def add(self, src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, fuel_gps=None):
+        """Queue candidates; ``fuel_gps`` (their fuel rates, when known) marks them as already checked
+        against every limit (:func:`limits_ok`), so :meth:`check` only costs them."""
         n = np.size(src)
-        self.parts.append((src, thr, mg1i, np.full(n, int(kind)), w_e0, w_e1, t_e, t1, t2, t_brake, np.full(n, bool(fuel_on))))
+        checked = fuel_gps is not None
+        fuel = fuel_gps if checked else np.full(n, np.nan)
+        self.parts.append((src, thr, mg1i, np.full(n, int(kind)), w_e0, w_e1, t_e, t1, t2, t_brake, np.full(n, bool(fuel_on)),
+                           np.full(n, checked), fuel))
 
     def check(self, dt: float) -> StepTransitions:
-        """Eq. (5.12) on every candidate: MG speeds at both ends and MG torques at mid-step speed within
-        their limits, a friction brake that only brakes; fuel and battery power of those kept."""
-        src, thr, mg1i, kinds, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on = (np.concatenate(c) for c in zip(*self.parts))
-        s = self.step.evaluate(self.out, w_e0, w_e1, t_e, t1, t2, t_brake)
-        w1_max, w2_max = self.step.mg_max_speed_radps
-        lo1, hi1 = s.mg1_limits_nm
-        lo2, hi2 = s.mg2_limits_nm
-        braking = t_brake < 0  # MG2 at its regeneration limit: judged at the speed mg2_with_brake used
-        ok = (
-            (s.mg1_peak_speed_radps <= w1_max)
-            & (s.mg2_peak_speed_radps <= w2_max)
-            & (t1 >= lo1 - 1e-9) & (t1 <= hi1 + 1e-9)
-            & ((t2 >= lo2 - 1e-9) | braking) & (t2 <= hi2 + 1e-9)
-            & (t_brake <= 1e-9)
-        )
+        """Eq. (5.12) on every candidate not checked yet (:func:`limits_ok`); fuel and battery power of
+        those kept."""
+        src, thr, mg1i, kinds, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, checked, fuel = (np.concatenate(c) for c in zip(*self.parts))
+        todo = np.flatnonzero(~checked)
+        ok = checked.copy()
+        if todo.size:
+            ok[todo] = limits_ok(self.step.evaluate(self.out, w_e0[todo], w_e1[todo], t_e[todo], t1[todo], t2[todo], t_brake[todo]))
         keep = np.flatnonzero(ok)
-        s = s.subset(keep)
+        s = self.step.evaluate(self.out, w_e0[keep], w_e1[keep], t_e[keep], t1[keep], t2[keep], t_brake[keep])
+        fuel = fuel[keep]
+        unknown = np.isnan(fuel)
+        if unknown.any():
+            fuel[unknown] = s.subset(np.flatnonzero(unknown)).fuel_rate_gps()
+        fuel = np.where(fuel_on[keep], fuel, 0.0)
         return StepTransitions(
             src=src[keep], throttle_idx=thr[keep], mg1_idx=mg1i[keep], kind=kinds[keep], dest_speed=w_e1[keep],
-            fuel_g=s.fuel_rate_gps(fuel_on[keep]) * dt, battery_power_w=s.battery_power_w(),
+            fuel_g=fuel * dt, battery_power_w=s.battery_power_w(),
             detail={"t_e": s.engine_torque_nm, "t1": s.mg1_torque_nm, "t2": s.mg2_torque_nm, "t_brake": s.brake_torque_nm,
                     "w_e_mid": s.engine_mid_radps, "w1_mid": s.mg1_mid_radps, "w2_mid": s.mg2_mid_radps},
         )
+
+
+def limits_ok(s) -> np.ndarray:
+    """Eq. (5.12) for a step state (any shape): MG speeds at both ends and MG torques at mid-step speed
+    within their limits, and a friction brake that only brakes."""
+    w1_max, w2_max = s.model.mg_max_speed_radps
+    lo1, hi1 = s.mg1_limits_nm
+    lo2, hi2 = s.mg2_limits_nm
+    braking = s.brake_torque_nm < 0  # MG2 at its regeneration limit: judged at the speed mg2_with_brake used
+    t1, t2 = s.mg1_torque_nm, s.mg2_torque_nm
+    return (
+        (s.mg1_peak_speed_radps <= w1_max)
+        & (s.mg2_peak_speed_radps <= w2_max)
+        & (t1 >= lo1 - 1e-9) & (t1 <= hi1 + 1e-9)
+        & ((t2 >= lo2 - 1e-9) | braking) & (t2 <= hi2 + 1e-9)
+        & (s.brake_torque_nm <= 1e-9)
+    )
 
 
 def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: bool | None = None, mode: int = 0) -> StepTransitions:
@@ -101,7 +120,7 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
                 else problem.powertrain.engine.torque_from_throttle(g.throttle[None, :], on_speeds[:, None]))
     batches = _Batches(step, out)
     if g.mg1_control == "next_speed":
-        _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches)
+        _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, source_speeds is None)
     else:
         _on_to_on_torque_grid(problem, step, out, on_speeds, t_e_grid, batches)
     if from_off:
@@ -111,19 +130,30 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
     return batches.check(dt)
 
 
-def _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches):
+def _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, grid_sources: bool):
     """On -> on, throttle x next grid engine speed from every on state; MG1 and MG2 torques from
     rows 0 and 1 of Ω̇ = M T (engine and output accelerations imposed), so the engine lands exactly
-    on the grid; MG1's torque is checked against its limits like any other."""
+    on the grid; MG1's torque is checked against its limits like any other.
+
+    The candidates are (source, throttle, next speed) with the speeds depending only on the
+    (source, next speed) pair: speeds, speed limits and torque limits are evaluated per pair and
+    broadcast over the throttle, and the fuel of grid sources comes from the problem's step-independent
+    table (:attr:`DPProblem.landing_fuel_gps`). Same arithmetic elementwise as one flat evaluation,
+    rows in the same (source, throttle, next speed) order."""
     g, dt = problem.grids, problem.dt_s
-    src, thr_i, nxt = (a.ravel() for a in np.meshgrid(np.arange(len(on_speeds)), np.arange(len(g.throttle)), np.arange(g.n_on), indexing="ij"))
-    w0, w1 = on_speeds[src], g.engine_speed_radps[nxt]
-    dw_e = (w1 - w0) / dt
-    sel = np.flatnonzero(np.abs(dw_e) <= g.engine_accel_limit_radps2)
-    src, thr_i, nxt, w0, w1, dw_e = src[sel], thr_i[sel], nxt[sel], w0[sel], w1[sel], dw_e[sel]
-    t_e = t_e_grid[src, thr_i]
-    t1, t2, t_brake = step.landing_torques(out, dw_e, t_e, w0)
-    batches.add(src, thr_i, nxt, TransitionKind.ON_ON, w0, w1, t_e, t1, t2, t_brake, True)
+    w0 = on_speeds[:, None, None]
+    w1 = g.engine_speed_radps[None, None, :]
+    dw_e = (w1 - w0) / dt  # (E, 1, n)
+    t_e = t_e_grid[:, :, None]  # (E, H, 1)
+    t1, t2, t_brake = step.landing_torques(out, dw_e, t_e, w0)  # (E, H, n)
+    state = step.evaluate(out, w0, w1, t_e, t1, t2, t_brake)
+    ok = limits_ok(state) & (np.abs(dw_e) <= g.engine_accel_limit_radps2)
+    src, thr_i, nxt = np.nonzero(ok)  # row-major: the (source, throttle, next speed) order
+    fuel = problem.landing_fuel_gps[src, thr_i, nxt] if grid_sources else None
+    w0f, w1f = on_speeds[src], g.engine_speed_radps[nxt]
+    t_ef = t_e_grid[src, thr_i]
+    batches.add(src, thr_i, nxt, TransitionKind.ON_ON, w0f, w1f, t_ef, t1[src, thr_i, nxt], t2[src, thr_i, nxt],
+                t_brake[src, thr_i, nxt], True, fuel)
 
 
 def _on_to_on_torque_grid(problem, step, out, on_speeds, t_e_grid, batches):

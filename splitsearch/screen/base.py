@@ -12,9 +12,9 @@ from splitsearch.screen.criteria import ScreeningCriteria
 
 
 def _run_chunk(item) -> list[dict]:
-    check, codes, criteria_json = item
+    check, keys, criteria_json = item
     criteria = ScreeningCriteria.model_validate_json(criteria_json) if criteria_json is not None else None
-    return [check(code, criteria) for code in codes]
+    return [check(key, criteria) if not isinstance(key, tuple) else check(key[0], criteria, key[1]) for key in keys]
 
 
 def apply_checks(
@@ -24,13 +24,17 @@ def apply_checks(
     criteria: ScreeningCriteria | None = None,
     runner: Runner | None = None,
     chunks: int = 8,
+    with_mode2: bool = False,
 ) -> pd.DataFrame:
-    """``designs`` plus ``columns`` from ``check(code, criteria)`` for each row's ``design``.
+    """``designs`` plus ``columns`` from ``check(code, criteria)`` for each row's ``design``
+    (``with_mode2``: ``check(code, criteria, mode2)``, mode2 None where the row has none).
 
     ``check`` must be a module-level function (it is sent to worker processes).
     """
     runner = runner or SequentialRunner()
     codes = designs["design"].tolist()
+    if with_mode2:
+        codes = [(c, m if isinstance(m, str) and m else None) for c, m in zip(codes, designs["mode2"].tolist())]
     payload = criteria.model_dump_json() if criteria is not None else None
     results = flatten(runner.map(_run_chunk, [(check, c, payload) for c in chunked(codes, chunks)])) if codes else []
     out = designs.reset_index(drop=True).copy()

@@ -19,7 +19,7 @@ the limit's scale).
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pandas as pd
@@ -38,7 +38,7 @@ from splitsearch.screen.sizing import SIZING_COLUMNS, required_rating
 START_S = 0.01
 TOP_CANDIDATES = 2000  # closest inputs whose battery margin is evaluated when none meets the other limits
 CONSTRAINTS = ("engine_accel", "mg1_speed", "mg1_torque", "mg2_speed", "mg2_torque", "battery_power")
-COLUMNS = ("passed", "reason", "first_fail_time_s", "binding_constraint", "smallest_margin", "launch_samples")
+COLUMNS = ("passed", "reason", "first_fail_time_s", "binding_constraint", "smallest_margin", "launch_samples", "launch_shift_s")
 
 
 @dataclass(frozen=True)
@@ -109,21 +109,58 @@ def _setup(criteria_json: str):
     return criteria, powertrain, profile
 
 
-def check_design(code: str, criteria: ScreeningCriteria) -> dict:
-    """Drivability of one design (module docstring)."""
+def check_design(code: str, criteria: ScreeningCriteria, mode2: str | None = None) -> dict:
+    """Drivability of one design (module docstring); with ``mode2``, the dual-mode launch that may
+    shift synchronously to the second mode (:func:`shift_schedule`)."""
     criteria, pt, profile = _setup(criteria.model_dump_json())
-    design = Design.parse(code)
-    D = D_at(design, criteria.gear_ratios)
-    scale = np.abs(D).max()
-    if abs(np.linalg.det(D[:2])) < 1e-9 * scale**2 or abs(np.linalg.det(D[2:])) < 1e-9 * scale**2:
-        return _result(False, f"kinematics singular at K = {criteria.gear_ratios}", 0.0, "kinematics", -np.inf, 0)
-    step = StepModel(pt, ModeMatrices.build(design, pt.inertias, criteria.gear_ratios))
-    M = step.M
-    if abs(M[1, 3]) < 1e-12 * np.abs(M).max():
-        return _result(False, "MG2 torque cannot act on the output (M[out, MG2] = 0)", 0.0, "mg2_torque", -np.inf, 0)
+    steps = []
+    for item in [code] + ([mode2] if mode2 else []):
+        design = Design.parse(item)
+        D = D_at(design, criteria.gear_ratios)
+        scale = np.abs(D).max()
+        if abs(np.linalg.det(D[:2])) < 1e-9 * scale**2 or abs(np.linalg.det(D[2:])) < 1e-9 * scale**2:
+            return _result(False, f"kinematics of {item!r} singular at K = {criteria.gear_ratios}", 0.0, "kinematics", -np.inf, 0)
+        step = StepModel(pt, ModeMatrices.build(design, pt.inertias, criteria.gear_ratios))
+        if abs(step.M[1, 3]) < 1e-12 * np.abs(step.M).max():
+            return _result(False, f"MG2 torque cannot act on the output in {item!r} (M[out, MG2] = 0)", 0.0, "mg2_torque", -np.inf, 0)
+        steps.append(step)
     g = _grids(criteria.model_dump_json())
-    smallest = np.inf
-    for k, (v, a) in enumerate(zip(profile.speed_mps, profile.accel_mps2)):
+    if mode2 is None:
+        verdicts = launch_verdicts(steps[0], profile, g, stop_at_failure=True)
+        fail = next((k for k, (m, _) in enumerate(verdicts) if m < 0), None)
+        smallest = min(m for m, _ in verdicts)
+        if fail is None:
+            return _result(True, "", np.nan, "", smallest, len(profile.time_s))
+        return _failure(profile, fail, verdicts[fail][1], smallest, "")
+    mode1, second = (launch_verdicts(st, profile, g, stop_at_failure=False) for st in steps)
+    join = replace(pt, design=Design.parse(code), mode2=Design.parse(mode2)).join_mg
+    sync = synchronous_samples(steps[0].mode, join, profile, pt, g["w_e"])
+    shift = shift_schedule([m >= 0 for m, _ in mode1], [m >= 0 for m, _ in second], sync)
+    used = [mode1[k] if shift is None or k < shift else second[k] for k in range(len(profile.time_s))]
+    smallest = min(m for m, _ in used)
+    fail = next((k for k, (m, _) in enumerate(used) if m < 0), None)
+    row = _result(fail is None, "", np.nan, "", smallest, len(profile.time_s)) if fail is None else None
+    if row is None:
+        note = " in mode 2 after the shift" if shift is not None and fail >= shift else ""
+        if shift is None and not any(sync):
+            note = " (no synchronous shift point within the engine-speed grid)"
+        row = _failure(profile, fail, used[fail][1], smallest, note)
+    row["launch_shift_s"] = float(profile.time_s[shift]) if shift is not None else float("nan")
+    return row
+
+
+def _failure(profile, k, binding, smallest, note) -> dict:
+    t, v = float(profile.time_s[k]), float(profile.speed_mps[k])
+    return _result(False, f"launch fails at t = {t:g} s ({v / MPS_PER_MPH:.1f} mph){note}: {binding} limit binds for every input",
+                   t, binding, smallest, k + 1)
+
+
+def launch_verdicts(step: StepModel, profile: "LaunchProfile", g: dict, stop_at_failure: bool) -> list[tuple[float, str]]:
+    """Per launch sample: the best input's smallest normalised margin (≥ 0: the sample can be
+    driven) and, where it is < 0, the limit that binds it; up to the first failing sample when
+    ``stop_at_failure``."""
+    verdicts = []
+    for v, a in zip(profile.speed_mps, profile.accel_mps2):
         margins, state = launch_sample(step, step.output_at(v, a), g)
         cheap = [margins[name] for name in CONSTRAINTS[:-1]]
         cheap_min = np.minimum.reduce(cheap).ravel()
@@ -138,16 +175,44 @@ def check_design(code: str, criteria: ScreeningCriteria) -> dict:
         battery = step.battery_margin(picked.battery_power_w(), (g["p_lo"], g["p_hi"]), g["p_scale"])
         total = np.minimum(cheap_min[pool], battery)
         best = int(np.argmax(total))
-        best_margin = float(total[best])
-        smallest = min(smallest, best_margin)
-        if best_margin < 0:
-            flat = pool[best]
-            values = [float(m.ravel()[flat]) for m in cheap] + [float(battery[best])]
+        margin = float(total[best])
+        binding = ""
+        if margin < 0:
+            values = [float(m.ravel()[pool[best]]) for m in cheap] + [float(battery[best])]
             binding = CONSTRAINTS[int(np.argmin(values))]
-            t = float(profile.time_s[k])
-            return _result(False, f"launch fails at t = {t:g} s ({v / MPS_PER_MPH:.1f} mph): {binding} limit binds for every input",
-                           t, binding, smallest, k + 1)
-    return _result(True, "", np.nan, "", smallest, len(profile.time_s))
+        verdicts.append((margin, binding))
+        if margin < 0 and stop_at_failure:
+            break
+    return verdicts
+
+
+def synchronous_samples(mode1: ModeMatrices, join_mg: int, profile: "LaunchProfile", pt, engine_speeds_radps) -> list[bool]:
+    """Per launch sample: whether a synchronous shift is possible there — the engine speed that puts
+    the joining MG at rest in mode 1 (Eq. 4.8, section 4.3) lies within the engine-speed grid."""
+    n_e, n_out = mode1.N[join_mg]
+    w_out = np.asarray(pt.output_speed_radps(profile.speed_mps), dtype=float)
+    if abs(n_e) < 1e-12:
+        return [False] * len(w_out)  # the joining MG's speed does not depend on the engine
+    w_sync = -n_out * w_out / n_e
+    return list((w_sync >= engine_speeds_radps[0]) & (w_sync <= engine_speeds_radps[-1]))
+
+
+def shift_schedule(mode1_ok: list[bool], mode2_ok: list[bool], sync: list[bool]) -> int | None:
+    """The sample at which a dual-mode launch shifts up (None: it stays in mode 1): the launch passes
+    where mode 1 drives every sample before the shift, mode 2 every sample from it, and the shift
+    sample is synchronous. Mode 1 alone is kept when it drives the whole launch; else the earliest
+    such shift, or, when none exists, the latest synchronous sample mode 1 reaches (the report then
+    names the first sample that fails after it)."""
+    n = len(mode1_ok)
+    first_fail1 = next((k for k in range(n) if not mode1_ok[k]), n)
+    if first_fail1 == n:
+        return None
+    last_fail2 = max((k for k in range(n) if not mode2_ok[k]), default=-1)
+    for k in range(last_fail2 + 1, first_fail1 + 1):
+        if k < n and sync[k]:
+            return k
+    reachable = [k for k in range(first_fail1 + 1) if k < n and sync[k]]
+    return reachable[-1] if reachable else None
 
 
 def launch_sample(step: StepModel, out: OutputMotion, grids: dict) -> tuple[dict, StepState]:
@@ -197,21 +262,28 @@ def _result(passed, reason, t, binding, margin, samples) -> dict:
         "binding_constraint": binding,
         "smallest_margin": float(margin),
         "launch_samples": int(samples),
+        "launch_shift_s": float("nan"),
     }
 
 
 def drivability_stage(designs: pd.DataFrame, criteria: ScreeningCriteria, runner: Runner | None = None, chunks: int = 16) -> pd.DataFrame:
-    """The drivability stage over a design table; adds :data:`COLUMNS`, keeps every row in order."""
+    """The drivability stage over a design table; adds :data:`COLUMNS` (and, with ``[sizing]
+    enabled``, :data:`SIZING_COLUMNS`), keeps every row in order. A table with a ``mode2`` column
+    (after the mode-shift stage) is launched dual-mode."""
     columns = COLUMNS + (SIZING_COLUMNS if criteria.sizing.enabled else ())
-    return apply_checks(designs, check_and_size, columns, criteria, runner, chunks)
+    return apply_checks(designs, check_and_size, columns, criteria, runner, chunks, with_mode2="mode2" in designs.columns)
 
 
-def check_and_size(code: str, criteria: ScreeningCriteria) -> dict:
+def check_and_size(code: str, criteria: ScreeningCriteria, mode2: str | None = None) -> dict:
     """The verdict at the configured ratings and, with ``[sizing] enabled``, the required rating."""
-    verdict = check_design(code, criteria)
+    verdict = check_design(code, criteria, mode2)
     if criteria.sizing.enabled:
-        verdict.update(required_rating(code, criteria, check_design))
+        verdict.update(required_rating((code, mode2), criteria, _check_pair))
     return verdict
+
+
+def _check_pair(key: tuple, criteria: ScreeningCriteria) -> dict:
+    return check_design(key[0], criteria, key[1])
 
 
 def launch_info(criteria: ScreeningCriteria) -> dict:

@@ -29,11 +29,17 @@ SIZING_COLUMNS = ("required_mg_kw", "required_binding", "sizing_note", "passing_
 
 
 def at_rating(criteria: ScreeningCriteria, mg1_kw: float, mg2_kw: float) -> ScreeningCriteria:
-    """The criteria with the machines rated ``mg1_kw`` / ``mg2_kw``."""
-    return criteria.model_copy(update={"mg1_power_kw": float(mg1_kw), "mg2_power_kw": float(mg2_kw)})
+    """The criteria with the machines rated ``mg1_kw`` / ``mg2_kw``. MG1's torque is the launch
+    check's input grid: it is scaled with MG1's rating (torque scaling), so that a larger machine
+    is searched over its whole torque range with the same number of points."""
+    scale = mg1_kw / criteria.mg1_power_kw if criteria.mg1_power_kw else 1.0
+    grid = criteria.drivability.mg1_torque_nm
+    scaled = grid.model_copy(update={"start": grid.start * scale, "stop": grid.stop * scale, "step": grid.step * scale})
+    return criteria.model_copy(update={"mg1_power_kw": float(mg1_kw), "mg2_power_kw": float(mg2_kw),
+                                       "drivability": criteria.drivability.model_copy(update={"mg1_torque_nm": scaled})})
 
 
-def required_rating(key: str, criteria: ScreeningCriteria, check: Callable[[str, ScreeningCriteria], dict]) -> dict:
+def required_rating(key, criteria: ScreeningCriteria, check: Callable[[object, ScreeningCriteria], dict]) -> dict:
     """:data:`SIZING_COLUMNS` for one design (module docstring); ``check(key, criteria)`` is the
     launch verdict at the criteria's ratings (a dict with ``passed`` and ``binding_constraint``)."""
     s = criteria.sizing

@@ -28,8 +28,18 @@ class RunSection(Strict):
 
 class SearchSection(Strict):
     pgs: Literal[2] = Field(2, description="number of planetary gears (only 2 for now)")
-    stages: list[StageName] = Field(default_factory=lambda: list(STAGE_NAMES), min_length=1)
+    stages: list[StageName] = Field(
+        default_factory=lambda: list(STAGE_NAMES), min_length=1,
+        description="screening stages in the order they run; each reads the previous one's survivors",
+    )
     criteria: str = Field("configs/screening.toml", description="screening criteria file")
+
+    @field_validator("stages")
+    @classmethod
+    def _unique(cls, value: list[str]) -> list[str]:
+        if len(set(value)) != len(value):
+            raise ValueError(f"{value}: each stage at most once")
+        return value
 
 
 class BenchmarkSection(Strict):
@@ -37,7 +47,9 @@ class BenchmarkSection(Strict):
 
     enabled: bool = True
     vehicle: str = Field("configs/hmmwv.toml", description="vehicle file; its [ddp] section holds the grids")
-    cycle: str = "FTP75"
+    cycles: list[str] = Field(default_factory=lambda: ["FTP75", "HWFET"], min_length=1, description="every finalist on each")
+    rating_step_kw: float = Field(5.0, gt=0, description="a finalist's MGs: its required rating rounded up to this step")
+    mg1_control: Optional[Literal["torque_grid", "next_speed"]] = Field(None, description="the DDP's engine-on control; default the vehicle file's")
     end_s: Optional[float] = Field(None, gt=1, description="stop the cycle early (short CI runs)")
     charge: Literal[CHARGE_METHODS] = "interpolate"
     engine_off: bool = True
@@ -87,6 +99,10 @@ class DDPJob:
     mode_rule: str | None = None
     mg1_control: str | None = None
     grid_steps: dict = field(default_factory=dict)  # coarser grid steps than the vehicle file's
+    mg1_kw: float | None = None  # MG ratings (torque-scaled); None: the vehicle file's
+    mg2_kw: float | None = None
+    battery_rule: str = "carry"  # with mg1_kw/mg2_kw: powertrain.sizing's rule for the pack
+    plot_prefix: str = "ddp_"
 
     def for_design(self, design: str, mode2: str | None) -> "DDPJob":
         return replace(self, design=design, mode2=mode2)

@@ -20,6 +20,7 @@ from splitsearch.dp import TABLE_COLUMNS as DDP_COLUMNS
 from splitsearch.dp import DDPResult, Grids, solve
 from splitsearch.errors import ConfigError, SingularDesignError
 from splitsearch.parallel import make_runner
+from splitsearch.powertrain.sizing import with_mg_ratings
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import DPGridSection, build_powertrain, load_vehicle_config
 from splitsearch.screen.criteria import load_criteria
@@ -32,6 +33,9 @@ from splitsearch.study.plots import plot_funnel
 
 STAGES = STAGE_NAMES  # the registry's names, in pipeline order
 BASE_COLUMNS = ("design_id", "design", "kind", "mirror")
+# what a stage passes on besides the design: a second mode and its mechanical points (after the
+# mode-shift stage), so a later drivability stage launches dual-mode and the finalists keep them
+CARRIED_COLUMNS = ("mode2", "mp_mode1", "mp_mode2", "published")
 CONTROLLERS = {"rule-based": RuleBasedController}
 
 
@@ -89,16 +93,17 @@ def screen_run(
     stages = [get_stage(name) for name in (STAGE_NAMES if stage == "all" else [stage])]
     first = stages[0].name
     source = from_stage or PREVIOUS[first]
-    if source not in STEPS or STEPS.index(source) >= STEPS.index(first):
-        allowed = ", ".join(STEPS[: STEPS.index(first)])
-        raise ConfigError(f"--from {source!r}: must be a step before {first} ({allowed})")
+    if source not in STEPS or source == first:
+        allowed = ", ".join(s for s in STEPS if s != first)
+        raise ConfigError(f"--from {source!r}: must be another step than {first} ({allowed})")
     criteria = load_criteria(config) if any(s.needs_criteria for s in stages) else None
     table_in = report.read_table(run_dir, source, hint=f"run `splitsearch {'enumerate' if source == 'enumerate' else 'screen --stage ' + source} --run {run_dir}` first")
     run_dir = report.prepare_run_dir(run_dir)
     info = {}
     for spec in stages:
         designs = table_in if source == "enumerate" else table_in[table_in["passed"]]
-        designs = designs[[c for c in BASE_COLUMNS if c in designs.columns]].reset_index(drop=True)
+        keep = BASE_COLUMNS + (CARRIED_COLUMNS if spec.name != "mode-shift" else ())
+        designs = designs[[c for c in keep if c in designs.columns]].reset_index(drop=True)
         start = time.perf_counter()
         table = spec.run(designs, criteria, runner)
         info = _stage_info(table, time.perf_counter() - start, jobs, source)
@@ -132,14 +137,24 @@ def _stage_info(table: pd.DataFrame, seconds: float, jobs: int, source: str) -> 
 
 
 def funnel(run_dir: Path) -> list[dict]:
-    """Designs in and out of each step run so far, in pipeline order (from summary.json)."""
+    """Designs in and out of each step run so far (from summary.json), in the order they ran: each
+    stage follows the step it read (``from``), so a run in another order than the thesis's (the main
+    job runs drivability last) reads top to bottom as it ran; stages not on that chain follow in
+    pipeline order."""
     summary = report.read_summary(run_dir)
     rows = []
     if "enumerate" in summary:
         rows.append({"stage": "enumerate", "in": summary["enumerate"]["total_found"], "passed": summary["enumerate"]["total_found"]})
-    for name in STAGE_NAMES:
-        if name in summary:
-            rows.append({"stage": name, "in": summary[name]["in"], "passed": summary[name]["passed"], "from": summary[name].get("from", "")})
+    present = [name for name in STAGE_NAMES if name in summary]
+    ordered, current = [], "enumerate"
+    while True:
+        nxt = next((n for n in present if n not in ordered and summary[n].get("from") == current), None)
+        if nxt is None:
+            break
+        ordered.append(nxt)
+        current = nxt
+    for name in ordered + [n for n in present if n not in ordered]:
+        rows.append({"stage": name, "in": summary[name]["in"], "passed": summary[name]["passed"], "from": summary[name].get("from", "")})
     return rows
 
 
@@ -263,6 +278,8 @@ def _ddp_solve(job: DDPJob, progress=None, validate_only: bool = False, before_w
 
 def _ddp_setup(job: DDPJob):
     config = load_vehicle_config(job.vehicle) if not hasattr(job.vehicle, "ddp") else job.vehicle
+    if job.mg1_kw is not None or job.mg2_kw is not None:
+        config = with_mg_ratings(config, job.mg1_kw, job.mg2_kw, job.battery_rule)
     updates = {k: v for k, v in (("mode_rule", job.mode_rule), ("mg1_control", job.mg1_control)) if v is not None}
     for key, value in updates.items():
         allowed = get_args(DPGridSection.model_fields[key].annotation)  # the [ddp] field's Literal choices

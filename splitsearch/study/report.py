@@ -93,6 +93,14 @@ def write_json(data: dict, run_dir: Path, name: str) -> Path:
     return path
 
 
+def write_text(text: str, path: Path) -> Path:
+    """Write a text file (a report) atomically."""
+    path = Path(path)
+    prepare_run_dir(path.parent)
+    _atomic_write(path, lambda p: p.write_text(text))
+    return path
+
+
 def write_frame(frame: pd.DataFrame, run_dir: Path, name: str) -> Path:
     """Write one Parquet file atomically (time series)."""
     run_dir = prepare_run_dir(run_dir)

@@ -1,0 +1,106 @@
+"""The main job (``splitsearch run --config``): enumerate, the configured screening stages in their
+order, then the DDP benchmark of the finalists at their own ratings and the one-page report."""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from dataclasses import replace
+from pathlib import Path
+from typing import Callable
+
+from splitsearch.config import load_model
+from splitsearch.powertrain.vehicle import load_vehicle_config
+from splitsearch.screen.criteria import load_criteria
+from splitsearch.study import report
+from splitsearch.study.finalists import benchmark_finalists, select_finalists, write_study_report
+from splitsearch.study.jobs import DDPJob, MainConfig
+from splitsearch.study.pipeline import _ddp_solve, enumerate_run, screen_run
+from splitsearch.study.plots import plot_funnel
+
+
+def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
+    """Run the main job of ``config_path``; ``echo`` gets one progress line per stage and per DDP.
+    Every input (the config, the criteria, the vehicle, the cycles) is checked before the first stage."""
+    start = time.perf_counter()
+    cfg = load_model(Path(config_path), MainConfig)
+    run = Path(cfg.run.dir)
+    criteria = load_criteria(Path(cfg.search.criteria))
+    b = cfg.ddp
+    template = DDPJob(Path(b.vehicle), b.cycles[0], run, charge=b.charge, engine_off=b.engine_off, end_s=b.end_s,
+                      grid_steps=dict(b.grid_steps), mg1_control=b.mg1_control)
+    if b.enabled:
+        for cycle in b.cycles:  # the vehicle, grids and cycles are checked before any work
+            _ddp_solve(replace(template, cycle=cycle, design="C0 0C S0 RS"), validate_only=True)
+    _, summary = enumerate_run(run, cfg.search.pgs)
+    echo(f"enumerate         {summary['total_found']:>5} designs (thesis Eq. 4.5: {summary['thesis_total']})")
+    previous = "enumerate"
+    table = None
+    for stage in cfg.search.stages:
+        result = screen_run(run, stage, cfg.run.jobs, Path(cfg.search.criteria), previous)
+        table, info = result.table, result.info
+        echo(f"{stage:<17} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)")
+        previous = stage
+    plot_funnel(report.read_summary(run).get("funnel", []), run / "funnel.png")
+    out = {"run_dir": str(run), "finalists": None}
+    if not b.enabled or table is None:
+        return out
+    if not {"mode-shift", "drivability"} & set(cfg.search.stages):
+        echo("ddp               skipped: the finalists come from the mode-shift or drivability stage, and neither ran")
+        return out
+    finalists = select_finalists(table)
+    if "required_mg_kw" not in table.columns:  # no sizing: the vehicle file's machines
+        finalists["required_mg_kw"] = float("nan")
+    n = len(finalists) * len(b.cycles)
+    echo(f"finalists         {len(finalists)} designs x {len(b.cycles)} cycles: DDP at each design's own rating")
+
+    def progress(done: int, total: int) -> None:
+        echo(f"ddp               {done}/{total} done ({time.perf_counter() - start:.0f} s)")
+
+    frame = benchmark_finalists(finalists, template, list(b.cycles), b.rating_step_kw, cfg.run.jobs, run, progress if n else None)
+    for _, r in frame.iterrows():
+        cells = [f"{c}: " + (f"{r[f'{c.lower()}_mpg']:.2f} mpg" if r[f"{c.lower()}_feasible"] else "cannot follow") for c in b.cycles]
+        echo(f"finalist          {r['design']} / {r['mode2']} at {r['mg_kw_used']:g} kW: " + ", ".join(cells))
+    drv = table if "required_mg_kw" in table.columns else None
+    context = {
+        "vehicle": _vehicle_name(template),
+        "criteria": _criteria_lines(criteria, cfg),
+        "rating_text": f"MG1 {criteria.mg1_power_kw:g} kW, MG2 {criteria.mg2_power_kw:g} kW",
+        "most_binding": _most_binding(drv),
+    }
+    path = write_study_report(run, frame, list(b.cycles), context)
+    report.update_summary(run, "finalists", {"designs": int(len(frame)), "cycles": list(b.cycles),
+                                             "feasible_on_every_cycle": int(frame[[f"{c.lower()}_feasible" for c in b.cycles]].all(axis=1).sum()) if len(frame) else 0,
+                                             "seconds": round(time.perf_counter() - start, 1)})
+    echo(f"report            {path} ({time.perf_counter() - start:.0f} s in all)")
+    out["finalists"] = frame
+    return out
+
+
+def _vehicle_name(job: DDPJob) -> str:
+    return load_vehicle_config(job.vehicle).vehicle.name
+
+
+def _most_binding(table) -> str:
+    if table is None or not len(table):
+        return ""
+    counts = Counter(b for b, p in zip(table["binding_constraint"], table["passed"]) if not p and b)
+    return ", ".join(f"{name} ({n})" for name, n in counts.most_common(3))
+
+
+def _criteria_lines(criteria, cfg: MainConfig) -> dict:
+    d = criteria.drivability
+    s = criteria.sizing
+    return {
+        "vehicle file": criteria.vehicle,
+        "gear ratios K": ", ".join(f"{k:g}" for k in criteria.gear_ratios),
+        "machines (screening)": f"MG1 {criteria.mg1_power_kw:g} kW, MG2 {criteria.mg2_power_kw:g} kW",
+        "launch (Fig. 4.6)": f"{d.power_kw:g} kW at the wheels, 0-{d.final_speed_mph:g} mph in {d.duration_s:g} s",
+        "mechanical points": f"launch {criteria.mechanical_point.launch.low:g}-{criteria.mechanical_point.launch.high:g}, "
+                             f"cruise {criteria.mechanical_point.cruise.low:g}-{criteria.mechanical_point.cruise.high:g}",
+        "sizing": (f"MG1 = MG2 up to {s.cap_kw:g} kW in {s.resolution_kw:g} kW steps, battery rule '{s.battery}'" if s.enabled else "off"),
+        "stages": " -> ".join(cfg.search.stages),
+        "DDP": f"{cfg.ddp.charge} charge sustaining, engine-off state {'on' if cfg.ddp.engine_off else 'off'}"
+               + (f", first {cfg.ddp.end_s:g} s of each cycle" if cfg.ddp.end_s else "")
+               + (f", coarser grid steps {cfg.ddp.grid_steps}" if cfg.ddp.grid_steps else ""),
+    }
