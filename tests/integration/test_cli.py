@@ -184,7 +184,7 @@ def test_console_script_exit_codes():
 def test_screen_all_stages_and_from(screened_run, tmp_path, capsys):
     run = tmp_path / "run"
     shutil.copytree(screened_run, run)  # the module's run folder stays as the fixture made it
-    code, out, err = run_cli(capsys, "screen", "--stage", "all", "--run", str(run), "--config", str(ROOT / "configs/screening.toml"), "--jobs", "2")
+    code, out, err = run_cli(capsys, "screen", "--stage", "all", "--run", str(run), "--config", str(ROOT / "configs/screening_thesis.toml"), "--jobs", "2")
     assert code == 0, err
     for name in ("drivability", "mechanical-point", "mode-shift"):
         assert (run / f"{name}.parquet").is_file() and (run / f"{name}.csv").is_file()
@@ -226,9 +226,9 @@ def test_bad_screening_criteria(screened_run, tmp_path, capsys, text, fragment):
 
 
 def test_from_must_come_before_the_stage(screened_run, capsys):
-    code, _, err = run_cli(capsys, "screen", "--stage", "rank", "--from", "drivability", "--run", str(screened_run))
+    code, _, err = run_cli(capsys, "screen", "--stage", "rank", "--from", "rank", "--run", str(screened_run))
     _one_line_error(code, err)
-    assert "must be a step before rank" in err
+    assert "must be another step than rank" in err
 
 
 def test_show_plot_writes_a_png(tmp_path, capsys):

@@ -83,3 +83,18 @@ def test_a_design_no_rating_helps_reports_inf_and_why(criteria):
     assert row["required_binding"] == "mg1_speed"
     assert "cap" in row["sizing_note"]
     assert not check_design(code, at_rating(criteria, 1000, 1000))["passed"]
+
+
+def test_sizing_columns_do_not_depend_on_jobs(criteria):
+    import pandas as pd
+
+    from splitsearch.parallel import make_runner
+    from splitsearch.screen.drivability import drivability_stage
+
+    designs = pd.DataFrame({"design": ["C0 0C S0 RS", "R0 CC S0 0S", "R0 0C S0 CS", "S0 0C C0 RS"],
+                            "mode2": ["C0 0C SR RS", "R0 CC SR 0S", "", ""]})
+    one = drivability_stage(designs, criteria, make_runner(1))
+    two = drivability_stage(designs, criteria, make_runner(2), chunks=4)
+    pd.testing.assert_frame_equal(one, two)
+    assert {"required_mg_kw", "required_binding", "launch_shift_s"} <= set(one.columns)
+    assert one["required_mg_kw"].iloc[2] == float("inf") and np.isfinite(one["required_mg_kw"].iloc[:2]).all()
