@@ -15,7 +15,7 @@ from splitsearch.screen.mode_shift import second_modes
 
 ROOT = Path(__file__).resolve().parents[2]  # the repository root: tests do not depend on the working folder
 
-CRITERIA = load_criteria(ROOT / "configs/screening_thesis.toml")  # the thesis\'s case: no sizing (tests/unit/test_sizing.py has it)
+CRITERIA = load_criteria(ROOT / "configs/screening_thesis.toml")  # the thesis's case: no sizing (tests/unit/test_sizing.py has it)
 
 
 def table(codes):
