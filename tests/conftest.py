@@ -29,3 +29,4 @@ def rank_table():
 @pytest.fixture
 def passing_codes(rank_table):
     return rank_table.loc[rank_table["passed"], "design"].tolist()
+
