@@ -38,6 +38,7 @@ import pandas as pd
 from splitsearch.powertrain.cycles import M_PER_MILE, MPS_PER_MPH, Cycle
 from splitsearch.design.codes import Design
 from splitsearch.errors import ConfigError
+from splitsearch.sim import soc_correction
 from splitsearch.powertrain.vehicle import Powertrain
 
 LITERS_PER_GALLON = 3.785411784
@@ -560,11 +561,9 @@ def summarize(pt: Powertrain, cycle: Cycle, frame: pd.DataFrame, e: dict, fuel_g
     miles = distance_m / M_PER_MILE
     liters = fuel_g / pt.engine.fuel_density_g_per_l
     mpg = miles / (liters / LITERS_PER_GALLON) if liters > 0 else float("inf")
-    # SOC correction: battery chemical energy used (> 0) is charged to the fuel at this run's mean
-    # engine efficiency and generating-path efficiency (energy-equivalent correction).
-    eta_engine = e["engine_shaft_j"] / e["fuel_j"] if e["fuel_j"] > 0 else 0.3
-    eta_gen = e["gen_elec_out_j"] / e["gen_mech_in_j"] if e["gen_mech_in_j"] > 0 else 0.85
-    fuel_corr_g = fuel_g + e["battery_chem_j"] / (eta_engine * eta_gen * pt.engine.fuel_lhv_j_per_g)
+    # SOC correction: the one rule of splitsearch.sim.soc_correction (energy-equivalent)
+    fuel_corr_g, eta_engine, eta_gen = soc_correction.corrected_fuel_g(
+        fuel_g, e["battery_chem_j"], e["engine_shaft_j"], e["fuel_j"], e["gen_elec_out_j"], e["gen_mech_in_j"], pt.engine.fuel_lhv_j_per_g)
     liters_corr = fuel_corr_g / pt.engine.fuel_density_g_per_l
     mpg_corr = miles / (liters_corr / LITERS_PER_GALLON) if liters_corr > 0 else float("inf")
     # speed error at each whole second of the cycle
@@ -615,10 +614,7 @@ def summarize(pt: Powertrain, cycle: Cycle, frame: pd.DataFrame, e: dict, fuel_g
         "soc_end": float(frame["soc"].iloc[-1]),
         "soc_corrected_fuel_g": fuel_corr_g,
         "soc_corrected_mpg": mpg_corr,
-        "soc_correction": (
-            f"battery chemical energy {e['battery_chem_j'] / 1e6:+.3f} MJ charged to fuel at mean engine "
-            f"efficiency {eta_engine:.3f} x generating-path efficiency {eta_gen:.3f}"
-        ),
+        "soc_correction": soc_correction.describe(e["battery_chem_j"], eta_engine, eta_gen),
         "max_speed_error_mph": float(err_s.max()),
         "max_speed_error_time_s": float(seconds[worst]),
         "follows_cycle_within_2mph": follows,
