@@ -87,7 +87,7 @@ class DesignSection(Strict):
 
 
 class ControllerSection(Strict):
-    type: Literal["rule-based"] = "rule-based"
+    type: Literal["rule-based", "ecms", "sdp"] = Field("rule-based", description="system controller (simulate --controller overrides)")
     ev_power_kw: float = Field(12.0, ge=0, description="P_ev of Table 2.1: electric drive below it")
     ev_off_power_fraction: float = Field(0.5, gt=0, le=1, description="hysteresis: a running engine stops below this fraction of P_ev")
     ev_speed_limit_mps: float = Field(12.5, ge=0, description="engine on above this speed")
@@ -140,6 +140,45 @@ class DPGridSection(Strict):
     mode_rule_power_kw: float = Field(60.0, ge=0, description="... unless the wheel power demand exceeds this")
 
 
+class SDPSection(Strict):
+    """Stochastic DP controller (section 6.2). Defaults: the thesis's spirit (README: Real-time controllers)."""
+
+    training_cycles: list[str] = Field(default_factory=lambda: ["WVUCITY", "WVUSUB", "WVUINTER", "UDDSHDV"], min_length=1,
+                                       description="cycles the Markov chain of P_d is estimated from (Eq. 6.5)")
+    speed_mps: Grid = Field(default_factory=lambda: Grid(start=0.0, stop=32.0, step=2.0), description="vehicle-speed states")
+    power_demand_kw: Optional[Grid] = Field(None, description="P_d states; default: power_demand_points over the training demand's range")
+    power_demand_points: int = Field(31, ge=3, le=200)
+    soc_step: float = Field(0.01, gt=0, le=0.1, description="SOC states from [battery] soc_min to soc_max")
+    engine_power_points: int = Field(42, ge=4, le=400, description="controls: engine off, idling, and this many − 2 powers up to the rated power")
+    soc_target: Optional[float] = Field(None, ge=0, le=1, description="SOC_d of Eq. (6.6); default [battery] soc_initial")
+    soc_weight: float = Field(1000.0, ge=0, description="α of Eq. (6.6), g per unit SOC² per step")
+    discount: float = Field(0.99, gt=0, lt=1, description="γ of Eq. (6.6)")
+    penalty_g: float = Field(1000.0, gt=0, description="cost of a control that violates Eq. (6.7) or the battery window")
+    tolerance_g: float = Field(1e-3, gt=0, description="policy evaluation converged when no cost changes by more than this")
+    max_iterations: int = Field(50, ge=1, description="policy-improvement iterations at most")
+    smoothing_cells: float = Field(1.5, gt=0, description="width (grid cells) of the smoothing of unvisited Markov rows")
+    step_s: float = Field(1.0, gt=0, le=5, description="time step of the Markov chain and the SDP model")
+
+
+class ECMSSection(Strict):
+    """ECMS controller (section 6.3, Eqs. 6.10-6.13)."""
+
+    equivalence_factor: float = Field(1.0, gt=0, description="s: multiplies the average conversion factor FC/η_trans (1 = the thesis's average factor)")
+    fuel_factor_g_per_kwh: Optional[float] = Field(None, gt=0, description="FC of Eq. (6.11); default: mean BSFC of the optimal line from 20 % to 100 % of rated power")
+    battery_efficiency: float = Field(0.95, gt=0, le=1, description="η_batt of Eq. (6.11)")
+    inverter_efficiency: float = Field(1.0, gt=0, le=1, description="η_i (1: the ADVISOR MG maps include the inverter)")
+    mg_efficiency: float = Field(0.9, gt=0, le=1, description="η_MG of Eq. (6.11)")
+    soc_target: Optional[float] = Field(None, ge=0, le=1, description="centre of f(SOC) (Fig. 6.8); default [battery] soc_initial")
+    speed_mps: Grid = Field(default_factory=lambda: Grid(start=0.0, stop=40.0, step=1.0))
+    power_demand_points: int = Field(61, ge=3, le=400, description="P_d axis from −(MG2 rated) to engine + MG2 rated power")
+    soc_points: int = Field(21, ge=3, le=400, description="SOC axis over [battery] soc_min..soc_max")
+    engine_power_points: int = Field(82, ge=4, le=1000, description="candidates: engine off, idling, and this many − 2 powers up to rated")
+    tune_tolerance: float = Field(0.003, gt=0, description="bisection stops when |SOC_end − SOC_start| is below this")
+    tune_max_iterations: int = Field(10, ge=1, description="bisection steps after the two bracket ends")
+    tune_bracket: list[float] = Field(default_factory=lambda: [0.5, 2.0], min_length=2, max_length=2,
+                                      description="equivalence factors the bisection starts between")
+
+
 class VehicleConfig(Strict):
     vehicle: VehicleSection
     engine: EngineSection
@@ -151,6 +190,8 @@ class VehicleConfig(Strict):
     driver: DriverSection = DriverSection()
     simulation: SimulationSection = SimulationSection()
     ddp: DPGridSection = DPGridSection()
+    sdp: SDPSection = SDPSection()
+    ecms: ECMSSection = ECMSSection()
 
 
 def load_vehicle_config(path: Path) -> VehicleConfig:
