@@ -201,28 +201,37 @@ def simulate_run(
     run_dir: Path,
     design: str | None = None,
     mode2: str | None = None,
-    controller: str = "rule-based",
+    controller: str | None = None,
     step_s: float | None = None,
     plots: bool = True,
     progress=None,
     end_s: float | None = None,
+    policy: Path | None = None,
+    equivalence_factor: float | None = None,
+    tune_equivalence: str | None = None,
 ) -> dict:
-    """Forward-looking simulation (chapter 2): validates every input before anything is written,
-    then writes ``simulate.parquet`` (time series), ``simulate.json`` (summary, energy audit,
-    powertrain) and the ``simulate_*.png`` plots into ``run_dir``."""
-    from splitsearch.sim.simulate import RuleBasedController, simulate
+    """Forward-looking simulation (chapter 2) with the rule-based, ECMS or SDP controller (chapter 6;
+    default: the vehicle file's ``[controller] type``): validates every input before anything is
+    written, then writes ``simulate.parquet`` (time series), ``simulate.json`` (summary, energy
+    audit, powertrain, controller record) and the ``simulate_*.png`` plots into ``run_dir``."""
+    from splitsearch.sim.simulate import simulate
     from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+    from splitsearch.study.compare import check_controller_options, make_controller
 
-    if controller != "rule-based":
-        raise ConfigError(f"--controller {controller!r}: allowed: rule-based")
     config = load_vehicle_config(vehicle)
+    controller = controller or config.controller.type
     powertrain = build_powertrain(config, design, mode2)
     trace = _load_cycle(cycle, end_s)
+    tune_trace = _load_cycle(tune_equivalence, None) if tune_equivalence else None
     if step_s is not None and not 0 < step_s <= 1:
         raise ConfigError(f"--step {step_s}: must be in (0, 1] s")
+    if policy is not None and not Path(policy).is_file():
+        raise ConfigError(f"--policy {policy}: no such file")
+    check_controller_options(controller, policy, equivalence_factor, tune_trace)
     run_dir = report.prepare_run_dir(run_dir)
+    system, record = make_controller(powertrain, controller, run_dir, policy, equivalence_factor, tune_trace, step_s)
     start = time.perf_counter()
-    result = simulate(powertrain, trace, RuleBasedController(powertrain), step_s, progress)
+    result = simulate(powertrain, trace, system, step_s, progress)
     seconds = time.perf_counter() - start
     info = {
         "summary": result.summary,
@@ -230,6 +239,7 @@ def simulate_run(
         "powertrain": powertrain.describe(),
         "vehicle_file": str(vehicle),
         "controller": controller,
+        "controller_record": record,
         "seconds": round(seconds, 2),
     }
     report.write_frame(result.frame, run_dir, "simulate")
@@ -237,6 +247,13 @@ def simulate_run(
     if plots:
         info["plots"] = [str(p) for p in result.plot(run_dir)]
     return info
+
+
+def compare_run(*args, **kwargs) -> dict:
+    """Table 6.1 (section 6.4): see :func:`splitsearch.study.compare.compare_run`."""
+    from splitsearch.study.compare import compare_run as run
+
+    return run(*args, **kwargs)
 
 
 DDP_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "engine_off", "charge_sustaining", "feasible",
