@@ -217,7 +217,12 @@ def simulate_cli(
     cycle: CycleOption,
     design: DesignOption = None,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design.")] = None,
-    controller: Annotated[str, typer.Option("--controller", help="Supervisory controller: rule-based (Table 2.1).")] = "rule-based",
+    controller: Annotated[Optional[str], typer.Option("--controller", help=(
+        "System controller: rule-based (Table 2.1), ecms (section 6.3, offline map) or sdp (section 6.2, policy iteration); "
+        "default: the vehicle file's \\[controller] type."))] = None,
+    policy: Annotated[Optional[Path], typer.Option("--policy", help="sdp: reuse this saved policy (RUN/sdp_policy.npz of an earlier run) instead of solving.")] = None,
+    equivalence_factor: Annotated[Optional[float], typer.Option("--equivalence-factor", help="ecms: the factor s on FC/eta_trans (default \\[ecms] equivalence_factor).")] = None,
+    tune_equivalence: Annotated[Optional[str], typer.Option("--tune-equivalence", help="ecms: bisect the factor that makes this cycle charge-sustaining, then simulate with it.")] = None,
     step: Annotated[Optional[float], typer.Option("--step", help="Integration step in s (default: the vehicle file's).")] = None,
     end: EndOption = None,
     run: RunOption = DEFAULT_RUN,
@@ -232,10 +237,20 @@ def simulate_cli(
 
     info = _with_progress(
         "simulating",
-        lambda progress: simulate_run(vehicle, cycle, run, design, mode2, controller, step, not no_plots, progress, end),
+        lambda progress: simulate_run(vehicle, cycle, run, design, mode2, controller, step, not no_plots, progress, end,
+                                      policy, equivalence_factor, tune_equivalence),
     )
     s, a = info["summary"], info["energy_audit"]
-    typer.echo(f"{s['vehicle']} | {s['design']}" + (f" / {s['mode2']}" if s["mode2"] else "") + f" | {s['cycle']}")
+    typer.echo(f"{s['vehicle']} | {s['design']}" + (f" / {s['mode2']}" if s["mode2"] else "") + f" | {s['cycle']} | {info['controller']}")
+    rec = info.get("controller_record") or {}
+    if info["controller"] == "sdp":
+        typer.echo(f"SDP policy: {rec.get('grid', '')}; " + ("loaded from " + rec["policy_file"] if rec.get("loaded") else
+                   f"{rec['iterations']} policy iterations, {rec['solve_s']:.1f} s ({rec['seconds_per_iteration']:.2f} s each), saved to {rec.get('policy_file')}"))
+    if info["controller"] == "ecms":
+        tuning = rec.get("tuning")
+        typer.echo(f"ECMS equivalence factor {rec['equivalence_factor']:.4f}" + (
+            f" (tuned on {tuning['cycle']} in {len(tuning['iterations'])} simulations: SOC change {tuning['soc_change']:+.4f}"
+            + ("" if tuning["converged"] else ", NOT within tolerance") + ")" if tuning else ""))
     typer.echo(
         f"fuel {s['fuel_g']:.1f} g, {s['fuel_l_per_100km']:.2f} L/100 km, {s['fuel_economy_mpg']:.1f} mpg; "
         f"SOC {s['soc_start']:.3f} -> {s['soc_end']:.3f}; SOC-corrected {s['soc_corrected_mpg']:.1f} mpg"
@@ -246,6 +261,42 @@ def simulate_cli(
         + ("ok" if a["balanced"] else "NOT BALANCED")
     )
     typer.echo(f"wrote {run / 'simulate.parquet'}, simulate.json and plots ({info['seconds']:.1f} s)")
+
+
+@app.command("compare")
+def compare_cli(
+    vehicle: VehicleOption,
+    cycles: Annotated[str, typer.Option("--cycles", help="Comma-separated cycles, e.g. FTP75,HWFET.")] = "FTP75,HWFET",
+    design: DesignOption = None,
+    mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design.")] = None,
+    tune_equivalence: Annotated[Optional[str], typer.Option("--tune-equivalence", help="ECMS: tune the equivalence factor on this cycle (bisection) and use it on every cycle.")] = None,
+    mg1_control: Annotated[Optional[str], typer.Option("--mg1-control", help="DDP engine-on control: torque_grid or next_speed (see `ddp --help`).")] = None,
+    step: Annotated[Optional[float], typer.Option("--step", help="Simulation step in s (default: the vehicle file's).")] = None,
+    end: EndOption = None,
+    run: RunOption = DEFAULT_RUN,
+    no_plots: NoPlotsOption = False,
+):
+    """Table 6.1: rule-based, SDP and ECMS in the forward simulation against the DDP benchmark (thesis section 6.4).
+
+    Solves the SDP policy once (RUN/sdp_policy.npz) and the ECMS map once, simulates each causal
+    controller and solves the DDP on every cycle, and writes RUN/compare.csv and .parquet (controller,
+    cycle, fuel_g, mpg, soc_start, soc_end, soc_corrected_mpg, follows_cycle, solve_s, ...), RUN/compare.md
+    (Table 6.1 layout), RUN/compare.json, RUN/compare_mpg.png and RUN/compare_engine_power.png (Fig. 6.13 style).
+    Every SOC-corrected figure uses one energy-equivalent correction (stated in compare.json).
+    """
+    from splitsearch.study.pipeline import compare_run
+
+    names = [c.strip() for c in cycles.split(",") if c.strip()]
+    info = _with_progress(
+        "comparing controllers",
+        lambda progress: compare_run(vehicle, names, run, design, mode2, tune_equivalence, mg1_control, step, end, not no_plots, progress),
+    )
+    typer.echo((run / "compare.md").read_text().split("\n\n")[0])
+    e = info["ecms"]
+    tuned = f", tuned on {e['tuning']['cycle']} in {len(e['tuning']['iterations'])} simulations" if e["tuning"] else ""
+    typer.echo(f"SDP: {info['sdp']['iterations']} policy iterations, {info['sdp_solve_s']:.1f} s; ECMS factor {e['equivalence_factor']:.4f}{tuned}")
+    typer.echo(f"SOC correction: {info['soc_correction']}")
+    typer.echo(f"wrote {run / 'compare.csv'}, compare.parquet, compare.md, compare.json and plots")
 
 
 @app.command("ddp")

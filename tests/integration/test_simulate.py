@@ -127,7 +127,7 @@ def test_simulate_command_writes_series_summary_and_plots(tmp_path, capsys):
         (["--vehicle", PRIUS, "--cycle", "FTP57"], "closest: FTP75"),
         (["--vehicle", HMMWV, "--cycle", "UDDS", "--design", "CR 0C S0 R0"], "fails the rank check"),
         (["--vehicle", HMMWV, "--cycle", "UDDS"], "no design"),
-        (["--vehicle", PRIUS, "--cycle", "UDDS", "--controller", "ecms"], "allowed: rule-based"),
+        (["--vehicle", PRIUS, "--cycle", "UDDS", "--controller", "mpc"], "allowed: rule-based, ecms, sdp"),
         (["--vehicle", "configs/nope.toml", "--cycle", "UDDS"], "not found"),
     ],
 )
