@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+import splitsearch.sim.soc_correction as soc_correction
 from splitsearch.powertrain.cycles import Cycle
 from splitsearch.powertrain.vehicle import Powertrain
 from splitsearch.units import MPS_PER_MPH, fuel_economy_mpg
@@ -61,11 +62,9 @@ def summarize(pt: Powertrain, cycle: Cycle, frame: pd.DataFrame, e: dict, fuel_g
     distance_m = float(np.trapezoid(frame["speed_mps"], frame["time_s"]))
     liters = fuel_g / pt.engine.fuel_density_g_per_l
     mpg = fuel_economy_mpg(distance_m, fuel_g, pt.engine.fuel_density_g_per_l)
-    # SOC correction: battery chemical energy used (> 0) is charged to the fuel at this run's mean
-    # engine efficiency and generating-path efficiency (energy-equivalent correction).
-    eta_engine = e["engine_shaft_j"] / e["fuel_j"] if e["fuel_j"] > 0 else 0.3
-    eta_gen = e["gen_elec_out_j"] / e["gen_mech_in_j"] if e["gen_mech_in_j"] > 0 else 0.85
-    fuel_corr_g = fuel_g + e["battery_chem_j"] / (eta_engine * eta_gen * pt.engine.fuel_lhv_j_per_g)
+    # SOC correction: the one rule of splitsearch.sim.soc_correction (energy-equivalent)
+    fuel_corr_g, eta_engine, eta_gen = soc_correction.corrected_fuel_g(
+        fuel_g, e["battery_chem_j"], e["engine_shaft_j"], e["fuel_j"], e["gen_elec_out_j"], e["gen_mech_in_j"], pt.engine.fuel_lhv_j_per_g)
     mpg_corr = fuel_economy_mpg(distance_m, fuel_corr_g, pt.engine.fuel_density_g_per_l)
     # speed error at each whole second of the cycle
     seconds = frame["time_s"].to_numpy()
@@ -115,10 +114,7 @@ def summarize(pt: Powertrain, cycle: Cycle, frame: pd.DataFrame, e: dict, fuel_g
         "soc_end": float(frame["soc"].iloc[-1]),
         "soc_corrected_fuel_g": fuel_corr_g,
         "soc_corrected_mpg": mpg_corr,
-        "soc_correction": (
-            f"battery chemical energy {e['battery_chem_j'] / 1e6:+.3f} MJ charged to fuel at mean engine "
-            f"efficiency {eta_engine:.3f} x generating-path efficiency {eta_gen:.3f}"
-        ),
+        "soc_correction": soc_correction.describe(e["battery_chem_j"], eta_engine, eta_gen),
         "max_speed_error_mph": float(err_s.max()),
         "max_speed_error_time_s": float(seconds[worst]),
         "follows_cycle_within_2mph": follows,

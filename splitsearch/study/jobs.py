@@ -75,10 +75,13 @@ class SimulationJob:
     run_dir: Path
     design: str | None = None
     mode2: str | None = None
-    controller: str = "rule-based"
+    controller: str | None = None  # rule-based, ecms or sdp; None: the vehicle file's [controller] type
     step_s: float | None = None
     end_s: float | None = None
     plots: bool = True
+    policy: Path | None = None  # sdp: a saved policy (RUN/sdp_policy.npz of an earlier run)
+    equivalence_factor: float | None = None  # ecms: the factor (default [ecms] equivalence_factor)
+    tune_equivalence: str | None = None  # ecms: tune the factor on this cycle by bisection
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,8 @@ from splitsearch.powertrain.vehicle import DPGridSection, build_powertrain, load
 from splitsearch.screen.criteria import load_criteria
 from splitsearch.screen.drivability import launch_info
 from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS, get_stage
-from splitsearch.sim import RuleBasedController, SimulationResult, simulate
+from splitsearch.sim import SimulationResult, simulate
+from splitsearch.sim.factory import check_controller_options, make_controller
 from splitsearch.study import report
 from splitsearch.study.jobs import DDPJob, SimulationJob
 from splitsearch.study.plots import plot_funnel
@@ -36,7 +37,6 @@ BASE_COLUMNS = ("design_id", "design", "kind", "mirror")
 # what a stage passes on besides the design: a second mode and its mechanical points (after the
 # mode-shift stage), so a later drivability stage launches dual-mode and the finalists keep them
 CARRIED_COLUMNS = ("mode2", "mp_mode1", "mp_mode2", "published")
-CONTROLLERS = {"rule-based": RuleBasedController}
 
 
 def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
@@ -226,22 +226,27 @@ def simulate_run(job: SimulationJob, progress=None) -> dict:
     """Forward-looking simulation (chapter 2): validates every input before anything is written,
     then writes ``simulate.parquet`` (time series), ``simulate.json`` (summary, energy audit,
     powertrain) and the ``simulate_*.png`` plots into ``job.run_dir``."""
-    if job.controller not in CONTROLLERS:
-        raise ConfigError(f"--controller {job.controller!r}: allowed: {', '.join(CONTROLLERS)}")
     config = load_vehicle_config(job.vehicle)
+    controller = job.controller or config.controller.type
     powertrain = build_powertrain(config, job.design, job.mode2)
     trace = _load_cycle(job.cycle, job.end_s)
+    tune_trace = _load_cycle(job.tune_equivalence, None) if job.tune_equivalence else None
     if job.step_s is not None and not 0 < job.step_s <= 1:
         raise ConfigError(f"--step {job.step_s}: must be in (0, 1] s")
+    if job.policy is not None and not Path(job.policy).is_file():
+        raise ConfigError(f"--policy {job.policy}: no such file")
+    check_controller_options(controller, job.policy, job.equivalence_factor, tune_trace)
     run_dir = report.prepare_run_dir(job.run_dir)
+    system, record = make_controller(powertrain, controller, run_dir, job.policy, job.equivalence_factor, tune_trace, job.step_s)
     start = time.perf_counter()
-    result: SimulationResult = simulate(powertrain, trace, CONTROLLERS[job.controller](powertrain), job.step_s, progress)
+    result: SimulationResult = simulate(powertrain, trace, system, job.step_s, progress)
     info = {
         "summary": result.summary,
         "energy_audit": result.audit,
         "powertrain": powertrain.describe(),
         "vehicle_file": str(job.vehicle),
-        "controller": job.controller,
+        "controller": controller,
+        "controller_record": record,
         "seconds": round(time.perf_counter() - start, 2),
     }
     report.write_frame(result.to_pandas(), run_dir, "simulate")
