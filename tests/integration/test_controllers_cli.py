@@ -29,7 +29,7 @@ engine_power_points = 22
 
 
 def coarse_prius(tmp_path):
-    text = ROOT / "configs/prius_ths.toml".read_text()
+    text = (ROOT / "configs/prius_ths.toml").read_text()
     text = text[: text.index("[ddp]")] + text[text.index("[simulation]"):]
     path = tmp_path / "prius_coarse.toml"
     path.write_text(text + COARSE)
