@@ -1,0 +1,681 @@
+"""Sizing and gear-ratio sweep (thesis section 5.2, Appendix C): many DDP runs, content-addressed.
+
+A sweep config names a vehicle file, designs (name, design, mode2), MG ratings (pairs, or a
+grid of MG1 with a fixed total, or two grids), PG ratios K1 and K2 (Eq. 5.13, K = R/S), cycles
+and the DDP settings. Every point (design x cycle x rating x K1 x K2) is one DDP benchmark
+(section 5.1, charge-sustained as the thesis's Figs. 5.3-5.4 by default).
+
+* **Overrides** (:func:`apply_overrides`): the point's ratings and ratios are written into the
+  vehicle config (a new frozen pydantic model), with the battery rule below; `splitsearch ddp
+  --k1 --k2 --mg1-kw --mg2-kw` uses the same function, so every point can be rerun by hand.
+* **Battery rule** ``carry-mg-power`` (default): the pack keeps the vehicle file's modules in
+  series and gets the fewest parallel strings with which it carries the machines' summed rated
+  power MG1 + MG2 both ways, discharge and charge power limits at least that sum everywhere on
+  the battery's SOC window [soc_min, soc_max] and on the DP's SOC grid. The pack mass follows
+  (module mass x modules x strings) and is added to the vehicle mass as ``vehicle.py`` does when
+  ``mass_includes_components = false``; torque-scaled machines carry their scaled mass too.
+  ``fixed`` keeps the vehicle file's pack.
+* **Content keys** (:func:`point_key`): sha256 of a canonical JSON of everything that determines
+  a point's result: the vehicle config after overrides (component maps replaced by the sha256 of
+  their file contents), the design codes, the cycle's name and samples, the DDP grids and options
+  (in the config's [ddp]), the charge-sustaining mode and SOC target, the solver constants and
+  the package version. One small JSON file per point under ``DIR/points/KEY.json`` (atomic);
+  rerunning skips points already there (an error record is retried), ``force`` recomputes.
+* **Engines**: in this process (``jobs=1``), a local process pool (``jobs=N``), or
+  dask.distributed (``scheduler="tcp://HOST:PORT"`` or ``"local:N"`` for a ``LocalCluster``).
+  Points go out in batches; the driver writes each record as its batch completes; a raising point
+  is recorded (``status = error``, ``reason``) and the sweep goes on; a batch whose worker died is
+  run again (dask ``retries``, a fresh process pool).
+* **Merge**: ``DIR/sweep.parquet`` and ``.csv`` hold the config's points in config order (design,
+  cycle, rating, K1, K2), read back from the point files, so the table does not depend on the
+  engine, the number of workers or on resumption.
+
+The DDP is called through one adapter, :func:`ddp_point`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+import uuid
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Callable, Literal, Optional, Sequence, Union
+
+import numpy as np
+import pandas as pd
+from pydantic import Field, model_validator
+
+from splitsearch import __version__
+from splitsearch.config import Strict, load_model
+from splitsearch.errors import ConfigError
+from splitsearch.screen.criteria import Grid
+from splitsearch.study import report
+
+KEY_SCHEMA = 1  # bump when what goes into a key, or a point record's fields, change
+SOC_SPREAD = 0.03  # interpolate: initial SOCs soc_target ± SOC_SPREAD ...
+N_TRACES = 5  # ... in this many forward traces (the solver's defaults, stated so they enter the key)
+MAX_STRINGS = 200  # the battery rule gives up beyond this many parallel strings
+BATTERY_RULES = ("carry-mg-power", "fixed")
+
+COLUMNS = (
+    "design_name", "design", "mode2", "mg1_kw", "mg2_kw", "k1", "k2", "cycle", "feasible", "soc_corrected_mpg",
+    "fuel_economy_mpg", "fuel_g", "soc_start", "soc_end", "engine_on_share", "solve_s", "reason", "key",
+    "status", "battery_strings", "mass_kg", "infeasible_step", "infeasible_time_s", "binding_constraint", "command",
+)
+
+Values = Union[list[float], Grid]
+
+
+def _values(spec: Values) -> list[float]:
+    """A list as given, or an inclusive grid; values rounded to 12 significant digits (1.6 + 0.2 is 1.8)."""
+    raw = spec.values() if isinstance(spec, Grid) else spec
+    return [float(f"{float(v):.12g}") for v in raw]
+
+
+# ----------------------------------------------------------------------------------- config
+class SweepDesign(Strict):
+    name: str = Field(min_length=1, description="short name used in tables and plots, e.g. PT1")
+    design: str = Field(description="mode-1 design code")
+    mode2: Optional[str] = Field(None, description="second-mode code of a dual-mode design")
+
+
+class RatingsSection(Strict):
+    """MG ratings in kW: ``pairs = [[mg1, mg2], ...]``, or ``mg1_kw`` with ``total_kw``
+    (MG2 = total - MG1, the thesis's MG1 + MG2 = 60 kW), or ``mg1_kw`` x ``mg2_kw`` (every pair)."""
+
+    pairs: Optional[list[tuple[float, float]]] = None
+    mg1_kw: Optional[Values] = None
+    mg2_kw: Optional[Values] = None
+    total_kw: Optional[float] = Field(None, gt=0)
+
+    @model_validator(mode="after")
+    def _one_form(self):
+        forms = [self.pairs is not None, self.mg1_kw is not None and self.total_kw is not None,
+                 self.mg1_kw is not None and self.mg2_kw is not None]
+        if sum(forms) != 1 or (self.pairs is not None and (self.mg1_kw or self.mg2_kw or self.total_kw)):
+            raise ValueError("give exactly one of: pairs; mg1_kw with total_kw; mg1_kw with mg2_kw")
+        for mg1, mg2 in self.values():
+            if not (mg1 > 0 and mg2 > 0):
+                raise ValueError(f"MG ratings ({mg1:g}, {mg2:g}) kW: both must be > 0")
+        return self
+
+    def values(self) -> list[tuple[float, float]]:
+        if self.pairs is not None:
+            return [(float(f"{a:.12g}"), float(f"{b:.12g}")) for a, b in self.pairs]
+        mg1 = _values(self.mg1_kw)
+        if self.total_kw is not None:
+            return [(a, float(f"{self.total_kw - a:.12g}")) for a in mg1]
+        return [(a, b) for a in mg1 for b in _values(self.mg2_kw)]
+
+
+class RatiosSection(Strict):
+    """PG ratios K = R/S (Eq. 5.13) of PG1 and PG2: lists or ``{start, stop, step}`` grids."""
+
+    k1: Values
+    k2: Values
+
+    @model_validator(mode="after")
+    def _positive(self):
+        for name in ("k1", "k2"):
+            bad = [v for v in _values(getattr(self, name)) if not v > 1]
+            if bad:
+                raise ValueError(f"{name} {bad[0]:g}: must be > 1 (K = R/S, the ring is larger than the sun)")
+        return self
+
+
+class SweepSection(Strict):
+    vehicle: str = Field(description="vehicle file; its [ddp] section holds the DP grids")
+    cycles: list[str] = Field(default_factory=lambda: ["FTP75"], min_length=1)
+    end_s: Optional[float] = Field(None, gt=1, description="stop every cycle at this time (short CI runs)")
+    charge: Literal["interpolate", "hard", "penalty"] = "interpolate"
+    soc_target: Optional[float] = Field(None, gt=0, lt=1, description="default: [ddp] soc_final, else the battery's initial SOC")
+    engine_off: Optional[bool] = Field(None, description="default: the vehicle file's [ddp] engine_off")
+    mg1_control: Optional[Literal["torque_grid", "next_speed"]] = Field(None, description="default: the vehicle file's")
+    battery: Literal["carry-mg-power", "fixed"] = Field("carry-mg-power", description="how the battery scales with the machines")
+    batch_size: int = Field(0, ge=0, description="points per task; 0: automatic (a few batches per worker)")
+
+
+class SweepConfig(Strict):
+    sweep: SweepSection
+    designs: list[SweepDesign] = Field(min_length=1)
+    ratings: RatingsSection
+    ratios: RatiosSection
+
+    @model_validator(mode="after")
+    def _unique_names(self):
+        names = [d.name for d in self.designs]
+        dup = next((n for n in names if names.count(n) > 1), None)
+        if dup:
+            raise ValueError(f"design name {dup!r} is used twice; names must be unique")
+        return self
+
+
+def load_sweep_config(path: Path) -> SweepConfig:
+    return load_model(Path(path), SweepConfig)
+
+
+# ----------------------------------------------------------------------------------- overrides
+def _rated_kw(section) -> float:
+    if section.rated_power_kw:
+        return float(section.rated_power_kw)
+    from splitsearch.powertrain.components import MotorGenerator
+
+    return MotorGenerator.load(section.map).rated_power_w / 1e3
+
+
+def battery_strings_for(config, power_w: float) -> int:
+    """The battery rule: fewest parallel strings with discharge and charge limits ≥ ``power_w``
+    over the battery's SOC window and the DP's SOC grid (module docstring)."""
+    from splitsearch.powertrain.components import Battery
+
+    b = config.battery
+    socs = np.union1d(np.linspace(b.soc_min, b.soc_max, 61), config.ddp.soc.values())
+    socs = socs[(socs >= 0) & (socs <= 1)]
+    one = Battery.load(b.map, b.modules, 1, b.temperature_c)
+    lo, hi = one.power_limits(socs)
+    # limits scale exactly with the number of strings (R / strings at the same voltages)
+    per_string = float(min(np.min(hi), np.min(-lo)))
+    if not per_string > 0:
+        raise ConfigError(f"[battery] {b.map} x {b.modules} modules: no power at some SOC in [{socs[0]:g}, {socs[-1]:g}]")
+    strings = max(1, math.ceil(power_w / per_string - 1e-9))
+    if strings > MAX_STRINGS:
+        raise ConfigError(f"battery rule: {power_w / 1e3:g} kW needs {strings} strings of {b.modules} {b.map} modules (> {MAX_STRINGS})")
+    return strings
+
+
+def apply_overrides(config, k1: float | None = None, k2: float | None = None, mg1_kw: float | None = None,
+                    mg2_kw: float | None = None, battery: str = "carry-mg-power"):
+    """A new VehicleConfig with PG ratios K1, K2 (Eq. 5.13) and MG ratings set (pure: ``model_copy``).
+
+    When an MG rating is given and ``battery == "carry-mg-power"``, the pack's parallel strings
+    follow the battery rule (:func:`battery_strings_for` with MG1 + MG2 rated power). Raises
+    :class:`ConfigError` naming the option, the value and what is allowed.
+    """
+    for name, value, low in (("--k1", k1, 1.0), ("--k2", k2, 1.0), ("--mg1-kw", mg1_kw, 0.0), ("--mg2-kw", mg2_kw, 0.0)):
+        if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > low):
+            what = "> 1 (K = R/S, the ring is larger than the sun)" if low else "> 0 kW"
+            raise ConfigError(f"{name} {value!r}: must be {what}")
+    if battery not in BATTERY_RULES:
+        raise ConfigError(f"--battery-rule {battery!r}: allowed: {', '.join(BATTERY_RULES)}")
+    update = {}
+    if k1 is not None or k2 is not None:
+        ratios = list(config.design.gear_ratios) + [2.0] * max(0, 2 - len(config.design.gear_ratios))
+        if k1 is not None:
+            ratios[0] = float(k1)
+        if k2 is not None:
+            ratios[1] = float(k2)
+        update["design"] = config.design.model_copy(update={"gear_ratios": ratios})
+    if mg1_kw is not None:
+        update["mg1"] = config.mg1.model_copy(update={"rated_power_kw": float(mg1_kw)})
+    if mg2_kw is not None:
+        update["mg2"] = config.mg2.model_copy(update={"rated_power_kw": float(mg2_kw)})
+    out = config.model_copy(update=update)
+    if (mg1_kw is not None or mg2_kw is not None) and battery == "carry-mg-power":
+        power_w = (_rated_kw(out.mg1) + _rated_kw(out.mg2)) * 1e3
+        out = out.model_copy(update={"battery": out.battery.model_copy(update={"strings": battery_strings_for(out, power_w)})})
+    return out
+
+
+# ----------------------------------------------------------------------------------- points and keys
+@dataclass(frozen=True)
+class SweepPoint:
+    design_name: str
+    design: str
+    mode2: Optional[str]
+    mg1_kw: float
+    mg2_kw: float
+    k1: float
+    k2: float
+    cycle: str  # as named in the config (shipped name or CSV path)
+
+
+@dataclass(frozen=True)
+class PointTask:
+    """Everything a worker needs for one point (no file names but the component maps')."""
+
+    point: SweepPoint
+    key: str
+    vehicle: object  # VehicleConfig after overrides
+    trace: object  # the Cycle (samples travel with the task)
+    charge: str
+    soc_target: Optional[float]
+    command: str
+
+
+def _component_file_sha256(name_or_path: str, choices: tuple[str, ...]) -> str:
+    by_upper = {c.upper(): c for c in choices}
+    if str(name_or_path).upper() in by_upper:
+        data = resources.files("splitsearch.data").joinpath("components").joinpath(f"{by_upper[str(name_or_path).upper()]}.json").read_bytes()
+    else:
+        path = Path(name_or_path)
+        if not path.is_file():
+            raise ConfigError(f"component file {str(path)!r} not found")
+        data = path.read_bytes()
+    return hashlib.sha256(data).hexdigest()
+
+
+def _trace_sha256(trace) -> str:
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(trace.time_s, dtype="<f8").tobytes())
+    h.update(np.ascontiguousarray(trace.speed_mps, dtype="<f8").tobytes())
+    return h.hexdigest()
+
+
+def key_document(vehicle, trace, charge: str, soc_target: float | None) -> dict:
+    """The canonical inputs of one point (what :func:`point_key` hashes)."""
+    from splitsearch.powertrain.components import BATTERIES, ENGINES, MACHINES
+
+    doc = vehicle.model_dump(mode="json")
+    for section, choices in (("engine", ENGINES), ("mg1", MACHINES), ("mg2", MACHINES), ("battery", BATTERIES)):
+        doc[section]["map"] = {"sha256": _component_file_sha256(doc[section]["map"], choices)}
+    return {
+        "schema": KEY_SCHEMA,
+        "splitsearch": __version__,
+        "vehicle": doc,
+        "cycle": {"name": trace.name, "samples_sha256": _trace_sha256(trace)},
+        "charge": charge,
+        "soc_target": soc_target,
+        "solver": {"soc_spread": SOC_SPREAD, "n_traces": N_TRACES},
+    }
+
+
+def point_key(vehicle, trace, charge: str, soc_target: float | None) -> str:
+    """sha256 of the canonical JSON (sorted keys, no spaces) of :func:`key_document`."""
+    text = json.dumps(key_document(vehicle, trace, charge, soc_target), sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _quote(text: str) -> str:
+    import shlex
+
+    return shlex.quote(str(text))
+
+
+def rerun_command(sweep: SweepSection, point: SweepPoint) -> str:
+    """The ``splitsearch ddp`` command that computes this point alone."""
+    parts = ["splitsearch ddp", f"--vehicle {_quote(sweep.vehicle)}", f"--cycle {_quote(point.cycle)}",
+             f"--design {_quote(point.design)}"]
+    if point.mode2:
+        parts.append(f"--mode2 {_quote(point.mode2)}")
+    parts += [f"--mg1-kw {point.mg1_kw:g}", f"--mg2-kw {point.mg2_kw:g}", f"--k1 {point.k1:g}", f"--k2 {point.k2:g}"]
+    if sweep.battery != "carry-mg-power":
+        parts.append(f"--battery-rule {sweep.battery}")
+    if sweep.end_s is not None:
+        parts.append(f"--end {sweep.end_s:g}")
+    if sweep.charge != "interpolate":
+        parts.append(f"--charge {sweep.charge}")
+    if sweep.soc_target is not None:
+        parts.append(f"--soc-target {sweep.soc_target:g}")
+    if sweep.engine_off is False:
+        parts.append("--no-engine-off")
+    if sweep.mg1_control is not None:
+        parts.append(f"--mg1-control {sweep.mg1_control}")
+    return " ".join(parts)
+
+
+def _base_vehicle(sweep: SweepSection):
+    from splitsearch.powertrain.vehicle import load_vehicle_config
+
+    config = load_vehicle_config(Path(sweep.vehicle))
+    ddp_update = {k: v for k, v in (("engine_off", sweep.engine_off), ("mg1_control", sweep.mg1_control)) if v is not None}
+    if ddp_update:
+        config = config.model_copy(update={"ddp": config.ddp.model_copy(update=ddp_update)})
+    return config
+
+
+def plan_sweep(config: SweepConfig) -> list[PointTask]:
+    """Every point of the sweep in config order (design, cycle, rating, K1, K2), validated and keyed.
+
+    Validates everything before any work: design codes (and their rank check), cycles, overrides,
+    the battery rule, the SOC target against the DP's SOC grid.
+    """
+    from splitsearch.design.codes import Design
+    from splitsearch.powertrain import cycles as cycle_registry
+    from splitsearch.powertrain.vehicle import build_powertrain
+
+    sweep = config.sweep
+    base = _base_vehicle(sweep)
+    soc_grid = base.ddp.soc.values()
+    target = sweep.soc_target if sweep.soc_target is not None else (base.ddp.soc_final or base.battery.soc_initial)
+    if not soc_grid[0] < target < soc_grid[-1]:
+        raise ConfigError(f"[sweep.soc_target] {target:g}: must lie inside the SOC grid ({soc_grid[0]:g}, {soc_grid[-1]:g})")
+    traces = {}
+    for name in sweep.cycles:
+        trace = cycle_registry.load(name)
+        traces[name] = trace.truncated(sweep.end_s) if sweep.end_s is not None else trace
+    ratings, k1s, k2s = config.ratings.values(), _values(config.ratios.k1), _values(config.ratios.k2)
+    tasks, seen = [], {}
+    for entry in config.designs:
+        code = Design.parse(entry.design).code
+        mode2 = Design.parse(entry.mode2).code if entry.mode2 else None
+        with_design = base.model_copy(update={"design": base.design.model_copy(update={"code": code, "mode2": mode2})})
+        build_powertrain(with_design)  # design codes, rank check and maps, once per design
+        for cycle_name in sweep.cycles:
+            for mg1_kw, mg2_kw in ratings:
+                sized = apply_overrides(with_design, mg1_kw=mg1_kw, mg2_kw=mg2_kw, battery=sweep.battery)
+                for k1 in k1s:
+                    for k2 in k2s:
+                        vehicle = apply_overrides(sized, k1=k1, k2=k2)
+                        point = SweepPoint(entry.name, code, mode2, mg1_kw, mg2_kw, k1, k2, cycle_name)
+                        key = point_key(vehicle, traces[cycle_name], sweep.charge, target)
+                        if key in seen:
+                            raise ConfigError(f"sweep point {point} repeats {seen[key]}: every point must be different")
+                        seen[key] = point
+                        tasks.append(PointTask(point, key, vehicle, traces[cycle_name], sweep.charge, target, rerun_command(sweep, point)))
+    return tasks
+
+
+# ----------------------------------------------------------------------------------- the DDP adapter
+def ddp_point(vehicle, trace, charge: str, soc_target: float) -> dict:
+    """One DDP benchmark (section 5.1) of a vehicle config with its design: the one call into the DP.
+
+    Returns the per-point result fields of the sweep table (SI and mpg; ``reason`` empty when feasible).
+    """
+    from splitsearch.dp.ddp import Grids, solve
+    from splitsearch.powertrain.vehicle import build_powertrain
+
+    powertrain = build_powertrain(vehicle)
+    grids = Grids.from_config(vehicle.ddp)
+    bench = solve(powertrain, trace, grids, charge, soc_target, soc_spread=SOC_SPREAD, n_traces=N_TRACES, weight=vehicle.ddp.soc_weight)
+    s, frame = bench.summary, bench.trajectory.frame
+    feasible = bool(s["feasible"])
+    d = s["infeasibility"] or {}
+    reason = "" if feasible else (
+        f"{d.get('cause', 'infeasible')} at step {d.get('step')} (t = {d.get('time_s', float('nan')):g} s, "
+        f"{d['speed_mps'][0]:.2f} -> {d['speed_mps'][1]:.2f} m/s); binding: {d.get('binding_constraint')}"
+        if d else "infeasible")
+    return {
+        "feasible": feasible,
+        "soc_corrected_mpg": float(s["soc_corrected_mpg"]) if feasible else float("nan"),
+        "fuel_economy_mpg": float(s["fuel_economy_mpg"]),
+        "fuel_g": float(s["fuel_g"]) if feasible else float("nan"),
+        "soc_start": float(s["soc_start"]),
+        "soc_end": float(s["soc_end"]) if feasible else float("nan"),
+        "engine_on_share": float(frame["engine_on"].mean()) if feasible and len(frame) else float("nan"),
+        "solve_s": float(s["solve_s"]),
+        "reason": reason,
+        "mass_kg": float(powertrain.mass_kg),
+        "infeasible_step": None if feasible else d.get("step"),
+        "infeasible_time_s": None if feasible else d.get("time_s"),
+        "binding_constraint": "" if feasible else str(d.get("binding_constraint", "")),
+    }
+
+
+Compute = Callable[[object, object, str, float], dict]
+
+
+def run_point(task: PointTask, compute: Compute | None = None) -> dict:
+    """One point's record; an exception inside the computation becomes ``status = error``."""
+    start = time.perf_counter()
+    p = task.point
+    record = {
+        "design_name": p.design_name, "design": p.design, "mode2": p.mode2 or "", "mg1_kw": p.mg1_kw, "mg2_kw": p.mg2_kw,
+        "k1": p.k1, "k2": p.k2, "cycle": task.trace.name, "key": task.key,
+        "battery_strings": int(task.vehicle.battery.strings), "command": task.command,
+    }
+    try:
+        values = (compute or ddp_point)(task.vehicle, task.trace, task.charge, task.soc_target)
+        status = "ok" if values["feasible"] else "infeasible"
+    except Exception as exc:  # recorded, the sweep goes on
+        values = {"feasible": False, "reason": f"error: {type(exc).__name__}: {exc}", "solve_s": round(time.perf_counter() - start, 2)}
+        status = "error"
+    record.update(values)
+    record["status"] = status
+    return {c: record.get(c) for c in COLUMNS}
+
+
+def run_batch(tasks: Sequence[PointTask], compute: Compute | None = None) -> list[dict]:
+    """A batch of points (one task of an engine), in order."""
+    return [run_point(task, compute) for task in tasks]
+
+
+# ----------------------------------------------------------------------------------- engines
+OnBatch = Callable[[list[PointTask], list[dict]], None]
+
+
+class SerialEngine:
+    """In this process, in order (``--jobs 1``)."""
+
+    workers = 1
+
+    def run(self, batches, compute, on_batch: OnBatch) -> None:
+        for batch in batches:
+            on_batch(batch, run_batch(batch, compute))
+
+    def describe(self) -> str:
+        return "in process"
+
+
+class PoolEngine:
+    """A local process pool (``--jobs N``); a pool broken by a dead worker is replaced and the
+    unfinished batches are run again (at most ``restarts`` times)."""
+
+    def __init__(self, workers: int, restarts: int = 2):
+        self.workers, self.restarts = workers, restarts
+
+    def describe(self) -> str:
+        return f"process pool, {self.workers} workers"
+
+    def run(self, batches, compute, on_batch: OnBatch) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+        from concurrent.futures.process import BrokenProcessPool
+
+        pending = list(batches)
+        for attempt in range(self.restarts + 1):
+            if not pending:
+                return
+            broken = []
+            with ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+                futures = {pool.submit(run_batch, batch, compute): batch for batch in pending}
+                for future in as_completed(futures):
+                    batch = futures[future]
+                    try:
+                        results = future.result()
+                    except BrokenProcessPool:
+                        broken.append(batch)
+                        continue
+                    on_batch(batch, results)
+            pending = broken
+        for batch in pending:
+            on_batch(batch, [_lost(task, f"the worker process died {self.restarts + 1} times") for task in batch])
+
+
+class DaskEngine:
+    """dask.distributed: an existing scheduler (``tcp://HOST:PORT``) or a ``LocalCluster`` of
+    ``local_workers`` single-threaded worker processes on loopback. Each batch is one task with
+    ``retries``; a task whose worker dies is rescheduled by the scheduler (up to its
+    ``allowed-failures``); what still fails is recorded as errors."""
+
+    def __init__(self, address: str | None = None, local_workers: int | None = None, retries: int = 2,
+                 memory_limit: str | int = "4GiB"):
+        self.address, self.local_workers, self.retries, self.memory_limit = address, local_workers, retries, memory_limit
+        self.workers = local_workers or 1
+
+    def describe(self) -> str:
+        return f"dask LocalCluster, {self.local_workers} workers" if self.local_workers else f"dask scheduler {self.address}"
+
+    def _client(self):
+        from distributed import Client, LocalCluster
+
+        if self.local_workers:
+            cluster = LocalCluster(n_workers=self.local_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                   dashboard_address=None, memory_limit=self.memory_limit, silence_logs=50)
+            return Client(cluster), cluster
+        try:
+            return Client(self.address, timeout=30), None
+        except OSError as exc:
+            raise ConfigError(f"--scheduler {self.address}: cannot connect: {exc}") from None
+
+    def run(self, batches, compute, on_batch: OnBatch) -> None:
+        from distributed import as_completed
+
+        client, cluster = self._client()
+        try:
+            if not self.local_workers:
+                self.workers = max(1, len(client.scheduler_info().get("workers", {})))
+            futures, token = {}, uuid.uuid4().hex[:8]  # a fresh key per run: a shared cluster never hands back an old result
+            for batch in batches:
+                future = client.submit(run_batch, batch, compute, retries=self.retries, pure=False,
+                                       key=f"splitsearch-sweep-{token}-{batch[0].key[:16]}-{len(batch)}")
+                futures[future.key] = (future, batch)
+            for future in as_completed([f for f, _ in futures.values()]):
+                batch = futures[future.key][1]
+                if future.status == "finished":
+                    on_batch(batch, future.result())
+                else:
+                    exc = future.exception()
+                    on_batch(batch, [_lost(task, f"{type(exc).__name__}: {exc}") for task in batch])
+                future.release()
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def _lost(task: PointTask, why: str) -> dict:
+    p = task.point
+    record = {"design_name": p.design_name, "design": p.design, "mode2": p.mode2 or "", "mg1_kw": p.mg1_kw, "mg2_kw": p.mg2_kw,
+              "k1": p.k1, "k2": p.k2, "cycle": task.trace.name, "key": task.key, "feasible": False, "status": "error",
+              "reason": f"error: {why}", "battery_strings": int(task.vehicle.battery.strings), "command": task.command}
+    return {c: record.get(c) for c in COLUMNS}
+
+
+def make_engine(jobs: int | None = None, scheduler: str | None = None, memory_limit: str | int = "4GiB"):
+    """``jobs`` (1: this process; N: a process pool; None: all cores) or ``scheduler``
+    (``tcp://HOST:PORT``, or ``local:N`` for a dask LocalCluster with N workers)."""
+    if scheduler is not None and jobs is not None:
+        raise ConfigError("give either --jobs or --scheduler, not both")
+    if scheduler is not None:
+        if scheduler.startswith("local:"):
+            n = scheduler.split(":", 1)[1]
+            if not (n.isdigit() and int(n) >= 1):
+                raise ConfigError(f"--scheduler {scheduler!r}: local:N needs a worker count N >= 1")
+            return DaskEngine(local_workers=int(n), memory_limit=memory_limit)
+        if "://" not in scheduler:
+            raise ConfigError(f"--scheduler {scheduler!r}: allowed: tcp://HOST:PORT (a running dask scheduler) or local:N")
+        return DaskEngine(address=scheduler, memory_limit=memory_limit)
+    jobs = (os.cpu_count() or 1) if jobs is None else jobs
+    if not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError(f"--jobs {jobs!r}: must be >= 1")
+    return SerialEngine() if jobs == 1 else PoolEngine(jobs)
+
+
+def batches_of(tasks: list[PointTask], batch_size: int, workers: int) -> list[list[PointTask]]:
+    """Contiguous batches; ``batch_size`` 0 picks about four batches per worker, at most 4 points each."""
+    if not tasks:
+        return []
+    size = batch_size or max(1, min(4, len(tasks) // (4 * max(1, workers))))
+    return [tasks[i : i + size] for i in range(0, len(tasks), size)]
+
+
+# ----------------------------------------------------------------------------------- the driver
+POINTS = "points"
+Progress = Callable[[int, int, int], None]  # (done, failed, total)
+
+
+@dataclass
+class SweepResult:
+    table: pd.DataFrame
+    run_dir: Path
+    computed: int
+    skipped: int
+    failed: int
+    seconds: float
+    engine: str
+    files: list = field(default_factory=list)
+
+    def to_pandas(self) -> pd.DataFrame:
+        return self.table
+
+
+def read_point(run_dir: Path, key: str) -> dict | None:
+    path = Path(run_dir) / POINTS / f"{key}.json"
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None  # unreadable: computed again
+
+
+def merge(tasks: list[PointTask], run_dir: Path) -> pd.DataFrame:
+    """The sweep table: one row per configured point, in config order, from the point files."""
+    rows = []
+    for task in tasks:
+        record = read_point(run_dir, task.key)
+        if record is None:
+            record = _lost(task, "not computed")
+            record["status"] = "missing"
+        rows.append({c: record.get(c) for c in COLUMNS})
+    table = pd.DataFrame(rows, columns=list(COLUMNS))
+    for column in ("mg1_kw", "mg2_kw", "k1", "k2", "soc_corrected_mpg", "fuel_economy_mpg", "fuel_g", "soc_start", "soc_end",
+                   "engine_on_share", "solve_s", "mass_kg", "infeasible_time_s"):
+        table[column] = pd.to_numeric(table[column], errors="coerce").astype(float)
+    table["feasible"] = table["feasible"].astype(bool)
+    table["infeasible_step"] = pd.array(table["infeasible_step"], dtype="Int64")
+    table["battery_strings"] = pd.array(table["battery_strings"], dtype="Int64")
+    for column in ("design_name", "design", "mode2", "cycle", "reason", "key", "status", "binding_constraint", "command"):
+        table[column] = table[column].fillna("").astype(str)
+    return table
+
+
+def run_sweep(config: SweepConfig | Path, run_dir: Path, jobs: int | None = None, scheduler: str | None = None,
+              force: bool = False, progress: Progress | None = None, compute: Compute | None = None,
+              engine=None, reports: bool = True) -> SweepResult:
+    """Run (or resume) a sweep into ``run_dir``: point files, ``sweep.{parquet,csv}``, reports.
+
+    Everything is validated before any file is written. ``compute`` replaces the DDP adapter
+    (tests inject faults through it); ``engine`` replaces the one chosen by ``jobs``/``scheduler``.
+    """
+    start = time.perf_counter()
+    cfg = load_sweep_config(config) if not isinstance(config, SweepConfig) else config
+    engine = engine or make_engine(jobs, scheduler)
+    tasks = plan_sweep(cfg)
+    run_dir = report.prepare_run_dir(run_dir)
+    points_dir = report.prepare_run_dir(run_dir / POINTS)
+    pending, done = [], 0
+    for task in tasks:
+        record = None if force else read_point(run_dir, task.key)
+        if record is not None and record.get("status") in ("ok", "infeasible"):
+            done += 1
+        else:
+            pending.append(task)
+    skipped, failed, total = done, 0, len(tasks)
+    if progress:
+        progress(done, failed, total)
+
+    def on_batch(batch, records):
+        nonlocal done, failed
+        for record in records:
+            report.write_json(record, points_dir, record["key"])
+            done += 1
+            failed += record["status"] == "error"
+        if progress:
+            progress(done, failed, total)
+
+    if pending:
+        engine.run(batches_of(pending, cfg.sweep.batch_size, engine.workers), compute, on_batch)
+    table = merge(tasks, run_dir)
+    files = report.write_table(table, run_dir, "sweep")
+    seconds = time.perf_counter() - start
+    summary = {
+        "points": total, "computed": total - skipped, "skipped_existing": skipped,
+        "feasible": int(table["feasible"].sum()), "infeasible": int((table["status"] == "infeasible").sum()),
+        "errors": int((table["status"] == "error").sum()), "engine": engine.describe(), "seconds": round(seconds, 1),
+        "point_solve_s_mean": round(float(table.loc[table["status"] != "error", "solve_s"].mean()), 2) if len(table) else None,
+        "vehicle": cfg.sweep.vehicle, "cycles": cfg.sweep.cycles, "charge": cfg.sweep.charge, "battery_rule": cfg.sweep.battery,
+        "splitsearch": __version__,
+    }
+    report.update_summary(run_dir, "sweep", summary)
+    result = SweepResult(table, run_dir, total - skipped, skipped, summary["errors"], seconds, engine.describe(), list(files))
+    if reports:
+        from splitsearch.study.sweep_report import write_reports
+
+        result.files += write_reports(table, run_dir)
+    return result

@@ -1,0 +1,176 @@
+"""Reports of a sweep (thesis section 5.2, Fig. 5.6, Appendix C) from its merged table.
+
+* ``appendix_c.{csv,parquet}`` and ``appendix_c.md``: SOC-corrected mpg in Appendix C's layout,
+  rows MG split x K2, columns K1, one block per design and cycle; N/A where infeasible.
+* ``best.csv``: the best feasible point per design and cycle, with its ratings, ratios and the
+  command that reruns it.
+* ``infeasible.csv``: every point that is not feasible, with the first blocking step, its time,
+  the binding limit (the DDP's diagnosis) or the error.
+* ``contour_DESIGN_CYCLE.png``: one panel per MG split, SOC-corrected mpg over (K1, K2),
+  infeasible points marked x (Fig. 5.6 style).
+* ``sweep_report.md``: the above in one page.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from splitsearch.study import report
+
+
+def _write_text(text: str, path: Path) -> Path:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9]+", "_", str(text)).strip("_") or "x"
+
+
+def _cell(row) -> str:
+    if row["status"] == "ok":
+        return f"{row['soc_corrected_mpg']:.2f}"
+    return {"infeasible": "N/A", "error": "error"}.get(row["status"], "—")
+
+
+def appendix_c(table: pd.DataFrame) -> pd.DataFrame:
+    """Appendix C's layout: one row per (design, cycle, MG split, K2), one column per K1 (mpg, NaN = N/A)."""
+    if not len(table):
+        return pd.DataFrame()
+    wide = table.pivot_table(index=["design_name", "cycle", "mg1_kw", "mg2_kw", "k2"], columns="k1", values="soc_corrected_mpg",
+                             aggfunc="first", dropna=False, sort=False)
+    wide.columns = [f"K1={k:g}" for k in wide.columns]
+    return wide.reset_index()
+
+
+def best_points(table: pd.DataFrame) -> pd.DataFrame:
+    """The feasible point with the highest SOC-corrected mpg per design and cycle (first in config order on ties)."""
+    ok = table[table["status"] == "ok"]
+    cols = ["design_name", "design", "mode2", "cycle", "mg1_kw", "mg2_kw", "k1", "k2", "soc_corrected_mpg", "fuel_economy_mpg",
+            "engine_on_share", "battery_strings", "command"]
+    if not len(ok):
+        return pd.DataFrame(columns=cols)
+    idx = ok.groupby(["design_name", "cycle"], sort=False)["soc_corrected_mpg"].idxmax()
+    return ok.loc[idx, cols].reset_index(drop=True)
+
+
+def infeasible_points(table: pd.DataFrame) -> pd.DataFrame:
+    cols = ["design_name", "cycle", "mg1_kw", "mg2_kw", "k1", "k2", "status", "infeasible_step", "infeasible_time_s",
+            "binding_constraint", "reason", "command"]
+    return table.loc[table["status"] != "ok", cols].reset_index(drop=True)
+
+
+def _blocks(table: pd.DataFrame):
+    for (name, cycle), group in table.groupby(["design_name", "cycle"], sort=False):
+        yield name, cycle, group
+
+
+def markdown(table: pd.DataFrame) -> str:
+    lines = ["# Sweep report", ""]
+    best = best_points(table)
+    lines += ["## Best point per design (SOC-corrected mpg)", "", "| design | cycle | MG1 kW | MG2 kW | K1 | K2 | mpg |", "|---|---|---|---|---|---|---|"]
+    for _, b in best.iterrows():
+        lines.append(f"| {b['design_name']} | {b['cycle']} | {b['mg1_kw']:g} | {b['mg2_kw']:g} | {b['k1']:g} | {b['k2']:g} | {b['soc_corrected_mpg']:.2f} |")
+    if not len(best):
+        lines.append("| (no feasible point) | | | | | | |")
+    lines.append("")
+    for name, cycle, group in _blocks(table):
+        first = group.iloc[0]
+        k1s = list(dict.fromkeys(group["k1"]))
+        title = f"{first['design']}" + (f" / {first['mode2']}" if first["mode2"] else "")
+        lines += [f"## {name} ({title}), {cycle}: SOC-corrected mpg (Appendix C layout)", "",
+                  "| MG1/MG2 kW | K2 | " + " | ".join(f"K1={k:g}" for k in k1s) + " |",
+                  "|---|---|" + "---|" * len(k1s)]
+        for (mg1, mg2, k2), rows in group.groupby(["mg1_kw", "mg2_kw", "k2"], sort=False):
+            by_k1 = {r["k1"]: _cell(r) for _, r in rows.iterrows()}
+            lines.append(f"| {mg1:g}/{mg2:g} | {k2:g} | " + " | ".join(by_k1.get(k, "") for k in k1s) + " |")
+        counts = group["status"].value_counts()
+        lines += ["", f"{counts.get('ok', 0)} feasible, {counts.get('infeasible', 0)} infeasible (N/A), {counts.get('error', 0)} errors.", ""]
+    bad = infeasible_points(table)
+    if len(bad):
+        lines += ["## Infeasible points: binding limit at the first blocking step", "",
+                  "| design | cycle | binding limit | points | blocking steps (t in s) |", "|---|---|---|---|---|"]
+        for (name, cycle, binding), rows in bad.groupby(["design_name", "cycle", "binding_constraint"], sort=False):
+            times = sorted({int(t) for t in rows["infeasible_time_s"].dropna()})
+            shown = ", ".join(str(t) for t in times[:8]) + (" ..." if len(times) > 8 else "")
+            lines.append(f"| {name} | {cycle} | {binding or rows['reason'].iloc[0]} | {len(rows)} | {shown} |")
+        lines.append("")
+    lines += ["Rerun any point alone with the `command` column of sweep.csv.", ""]
+    return "\n".join(lines)
+
+
+def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
+    """Fig. 5.6 style: per design and cycle one figure, one panel per MG split, mpg over (K1, K2)."""
+    from splitsearch.study.plots import _pyplot
+
+    plt = _pyplot()
+    out = []
+    for name, cycle, group in _blocks(table):
+        splits = list(dict.fromkeys(zip(group["mg1_kw"], group["mg2_kw"])))
+        values = group.loc[group["status"] == "ok", "soc_corrected_mpg"]
+        vmin, vmax = (float(values.min()), float(values.max())) if len(values) else (0.0, 1.0)
+        if vmax - vmin < 1e-9:
+            vmin, vmax = vmin - 0.5, vmax + 0.5
+        fig, axes = plt.subplots(1, len(splits), figsize=(3.6 * len(splits) + 1.2, 3.6), squeeze=False, constrained_layout=True)
+        mappable = None
+        for ax, (mg1, mg2) in zip(axes[0], splits):
+            rows = group[(group["mg1_kw"] == mg1) & (group["mg2_kw"] == mg2)]
+            k1s, k2s = sorted(set(rows["k1"])), sorted(set(rows["k2"]))
+            grid = np.full((len(k2s), len(k1s)), np.nan)
+            for _, r in rows.iterrows():
+                if r["status"] == "ok":
+                    grid[k2s.index(r["k2"]), k1s.index(r["k1"])] = r["soc_corrected_mpg"]
+            if len(k1s) >= 2 and len(k2s) >= 2 and np.isfinite(grid).sum() >= 3:
+                mappable = ax.contourf(k1s, k2s, np.ma.masked_invalid(grid), levels=np.linspace(vmin, vmax, 12), cmap="viridis")
+                lines = ax.contour(k1s, k2s, np.ma.masked_invalid(grid), levels=np.linspace(vmin, vmax, 12)[1:-1:2], colors="k", linewidths=0.5)
+                ax.clabel(lines, fmt="%.1f", fontsize=7)
+            ok = rows[rows["status"] == "ok"]
+            sc = ax.scatter(ok["k1"], ok["k2"], c=ok["soc_corrected_mpg"], vmin=vmin, vmax=vmax, cmap="viridis", edgecolors="k", s=22, zorder=3)
+            mappable = mappable or sc
+            bad = rows[rows["status"] != "ok"]
+            ax.scatter(bad["k1"], bad["k2"], marker="x", color="red", s=40, zorder=4, label="infeasible" if len(bad) else None)
+            ax.set_title(f"MG1 {mg1:g} kW, MG2 {mg2:g} kW", fontsize=9)
+            ax.set_xlabel("K1 = R1/S1")
+            ax.set_ylabel("K2 = R2/S2")
+            if len(bad):
+                ax.legend(fontsize=7, loc="upper right")
+        fig.colorbar(mappable, ax=axes[0].tolist(), label="SOC-corrected fuel economy [mpg]")
+        first = group.iloc[0]
+        fig.suptitle(f"{name} ({first['design']}" + (f" / {first['mode2']}" if first["mode2"] else "") + f"), {cycle}: DDP fuel economy", fontsize=10)
+        path = Path(run_dir) / f"contour_{_slug(name)}_{_slug(cycle)}.png"
+        tmp = path.with_name(f".{path.name}.tmp.png")
+        fig.savefig(tmp, dpi=110)
+        tmp.replace(path)
+        plt.close(fig)
+        out.append(path)
+    return out
+
+
+def write_reports(table: pd.DataFrame, run_dir: Path, plots: bool = True) -> list[Path]:
+    """Write every report file of a sweep into ``run_dir``; return their paths."""
+    run_dir = report.prepare_run_dir(run_dir)
+    files = report.write_table(appendix_c(table), run_dir, "appendix_c")
+    best, bad = best_points(table), infeasible_points(table)
+    files.append(_write_text(best.to_csv(index=False), run_dir / "best.csv"))
+    files.append(_write_text(bad.to_csv(index=False), run_dir / "infeasible.csv"))
+    text = markdown(table)
+    files.append(_write_text(text, run_dir / "sweep_report.md"))
+    blocks = [line for line in text.splitlines()]
+    start = next((i for i, line in enumerate(blocks) if "Appendix C layout" in line), None)
+    files.append(_write_text("\n".join(blocks[start:]) + "\n" if start is not None else "", run_dir / "appendix_c.md"))
+    if plots and len(table):
+        files += plot_contours(table, run_dir)
+    return files
