@@ -50,10 +50,13 @@ def appendix_c(table: pd.DataFrame) -> pd.DataFrame:
     """Appendix C's layout: one row per (design, cycle, MG split, K2), one column per K1 (mpg, NaN = N/A)."""
     if not len(table):
         return pd.DataFrame()
-    wide = table.pivot_table(index=["design_name", "cycle", "mg1_kw", "mg2_kw", "k2"], columns="k1", values="soc_corrected_mpg",
-                             aggfunc="first", dropna=False, sort=False)
-    wide.columns = [f"K1={k:g}" for k in wide.columns]
-    return wide.reset_index()
+    index = ["design_name", "cycle", "mg1_kw", "mg2_kw", "k2"]
+    k1s = list(dict.fromkeys(table["k1"]))
+    rows = []
+    for keys, group in table.groupby(index, sort=False):  # config order
+        by_k1 = dict(zip(group["k1"], group["soc_corrected_mpg"]))
+        rows.append({**dict(zip(index, keys)), **{f"K1={k:g}": by_k1.get(k, np.nan) for k in k1s}})
+    return pd.DataFrame(rows)
 
 
 def best_points(table: pd.DataFrame) -> pd.DataFrame:

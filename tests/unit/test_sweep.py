@@ -1,0 +1,213 @@
+"""The sweep's library pieces: overrides and the battery rule, content keys, resume, a raising point,
+the Appendix C layout (thesis section 5.2). Serial engine only; the parallel engines are in
+tests/integration/test_sweep_engines.py."""
+
+import functools
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import sweep_helpers
+from splitsearch.errors import ConfigError, SplitsearchError
+from splitsearch.powertrain.components import Battery
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.study import sweep
+from splitsearch.study.sweep import apply_overrides, battery_strings_for, load_sweep_config, plan_sweep, run_sweep
+from splitsearch.study.sweep_report import appendix_c, best_points
+
+HMMWV = "configs/hmmwv.toml"
+
+
+def test_apply_overrides_sets_ratios_and_ratings_and_is_pure():
+    config = load_vehicle_config(HMMWV)
+    new = apply_overrides(config, k1=1.6, k2=2.4, mg1_kw=10, mg2_kw=50)
+    assert config.design.gear_ratios == [2.0, 2.0] and config.mg1.rated_power_kw == 30  # unchanged
+    pt = build_powertrain(new, "C0 0C S0 RS")
+    assert pt.gear_ratios == (1.6, 2.4)
+    assert pt.mg1.rated_power_w == pytest.approx(10e3) and pt.mg2.rated_power_w == pytest.approx(50e3)
+    assert new.battery.strings == 3  # 60 kW in total, as the vehicle file's pack
+    only_k = apply_overrides(config, k2=1.8)
+    assert only_k.design.gear_ratios == [2.0, 1.8] and only_k.mg1 == config.mg1 and only_k.battery == config.battery
+
+
+@pytest.mark.parametrize("kwargs, fragment", [
+    ({"k1": 1.0}, "--k1 1.0: must be > 1"),
+    ({"k2": float("nan")}, "--k2 nan: must be > 1"),
+    ({"mg1_kw": 0}, "--mg1-kw 0: must be > 0 kW"),
+    ({"mg2_kw": -5}, "--mg2-kw -5: must be > 0 kW"),
+    ({"mg1_kw": 10, "battery": "huge"}, "--battery-rule 'huge': allowed: carry-mg-power, fixed"),
+])
+def test_apply_overrides_rejects_bad_values(kwargs, fragment):
+    with pytest.raises(ConfigError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+        apply_overrides(load_vehicle_config(HMMWV), **kwargs)
+
+
+@pytest.mark.parametrize("total_kw", [20, 60, 100, 150])
+def test_battery_rule_gives_the_fewest_strings_that_carry_the_mgs(total_kw):
+    config = load_vehicle_config(HMMWV)
+    new = apply_overrides(config, mg1_kw=total_kw / 2, mg2_kw=total_kw / 2)
+    b = new.battery
+    socs = np.linspace(b.soc_min, b.soc_max, 31)
+
+    def carries(strings):
+        lo, hi = Battery.load(b.map, b.modules, strings, b.temperature_c).power_limits(socs)
+        return bool((hi >= total_kw * 1e3).all() and (-lo >= total_kw * 1e3).all())
+
+    assert carries(b.strings)
+    assert b.strings == 1 or not carries(b.strings - 1)
+    pt = build_powertrain(new, "C0 0C S0 RS")
+    # the pack mass is in the vehicle mass (Table 4.1's 5112 kg excludes MGs and battery)
+    assert pt.mass_kg == pytest.approx(5112 + pt.mg1.mass_kg + pt.mg2.mass_kg + b.modules * b.strings * pt.battery.module_mass_kg)
+    assert battery_strings_for(new, total_kw * 1e3) == b.strings
+    fixed = apply_overrides(config, mg1_kw=total_kw / 2, mg2_kw=total_kw / 2, battery="fixed")
+    assert fixed.battery.strings == config.battery.strings
+
+
+def _keys(path):
+    return [t.key for t in plan_sweep(load_sweep_config(path))]
+
+
+def test_keys_change_with_every_input_and_not_otherwise(tmp_path, monkeypatch):
+    base = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6,), k2=(1.8,), designs=("PT1",))
+    (key,) = _keys(base)
+    assert len(key) == 64 and _keys(base) == [key]
+    text = base.read_text()
+    vehicle_text = (tmp_path / "hmmwv_coarse.toml").read_text()
+
+    def variant(name, new_text=None, new_vehicle=None):
+        folder = tmp_path / name
+        folder.mkdir()
+        vehicle = folder / "vehicle.toml"
+        vehicle.write_text(new_vehicle if new_vehicle is not None else vehicle_text)
+        path = folder / "sweep.toml"
+        path.write_text((new_text if new_text is not None else text).replace(str(tmp_path / "hmmwv_coarse.toml"), str(vehicle)))
+        return _keys(path)[0]
+
+    # not otherwise: another folder, a map given by path to a byte-identical copy of the shipped file
+    assert variant("copy") == key
+    shipped = Path(sweep.__file__).parent.parent / "data" / "components" / "MC_PM49.json"
+    shutil.copy(shipped, tmp_path / "pm49.json")
+    same_map = vehicle_text.replace('map = "MC_PM49"', f'map = "{tmp_path / "pm49.json"}"', 1)
+    assert variant("same_map", new_vehicle=same_map) == key
+    # every input changes it
+    data = json.loads(shipped.read_text())
+    data["mass_kg"] = data["mass_kg"] + 1
+    (tmp_path / "pm49_heavier.json").write_text(json.dumps(data))
+    changed = {
+        "k1": variant("k1", text.replace("k1 = [1.6]", "k1 = [1.7]")),
+        "k2": variant("k2", text.replace("k2 = [1.8]", "k2 = [2.0]")),
+        "mg1": variant("mg1", text.replace("[[20, 40]]", "[[25, 40]]")),
+        "mg2": variant("mg2", text.replace("[[20, 40]]", "[[20, 35]]")),
+        "mode2": variant("mode2", text.replace('mode2 = "C0 0C SR RS"\n', "")),
+        "cycle": variant("cycle", text.replace("end_s = 30", "end_s = 31")),
+        "charge": variant("charge", text.replace("end_s = 30", 'end_s = 30\ncharge = "penalty"')),
+        "soc": variant("soc", text.replace("end_s = 30", "end_s = 30\nsoc_target = 0.6")),
+        "control": variant("control", text.replace("end_s = 30", 'end_s = 30\nmg1_control = "next_speed"')),
+        "engine_off": variant("engine_off", text.replace("end_s = 30", "end_s = 30\nengine_off = false")),
+        "grid": variant("grid", new_vehicle=vehicle_text.replace("step = 0.01 }", "step = 0.02 }")),
+        "vehicle": variant("vehicle", new_vehicle=vehicle_text.replace("mass_kg = 5112", "mass_kg = 5113")),
+        "map_contents": variant("map", new_vehicle=vehicle_text.replace('map = "MC_PM49"', f'map = "{tmp_path / "pm49_heavier.json"}"', 1)),
+    }
+    monkeypatch.setattr(sweep, "__version__", "999")
+    changed["version"] = _keys(base)[0]
+    assert key not in changed.values(), [name for name, k in changed.items() if k == key]
+    assert len(set(changed.values())) == len(changed)
+
+
+def test_point_order_and_count_follow_the_config(tmp_path):
+    path = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40), (40, 20)), k1=(1.6, 2.2), k2=(1.8, 2.0))
+    tasks = plan_sweep(load_sweep_config(path))
+    assert len(tasks) == 2 * 2 * 2 * 2
+    order = [(t.point.design_name, t.point.mg1_kw, t.point.k1, t.point.k2) for t in tasks]
+    assert order == [(d, m, a, b) for d in ("PT1", "PT2") for m in (20, 40) for a in (1.6, 2.2) for b in (1.8, 2.0)]
+    assert all(t.vehicle.battery.strings == 3 for t in tasks)
+    assert tasks[0].command.startswith("splitsearch ddp --vehicle ") and "--mg1-kw 20 --mg2-kw 40 --k1 1.6 --k2 1.8" in tasks[0].command
+
+
+def test_shipped_appendix_c_config_has_the_thesis_250_points():
+    tasks = plan_sweep(load_sweep_config(Path("configs/sweep_appendix_c.toml")))
+    assert len(tasks) == 250 and len({t.key for t in tasks}) == 250
+    assert {t.point.design_name for t in tasks} == {"PT1", "PT2"}
+    assert sorted({(t.point.mg1_kw, t.point.mg2_kw) for t in tasks}) == [(10, 50), (20, 40), (30, 30), (40, 20), (50, 10)]
+    assert sorted({t.point.k1 for t in tasks}) == [1.6, 1.8, 2.0, 2.2, 2.4] == sorted({t.point.k2 for t in tasks})
+    assert {t.point.cycle for t in tasks} == {"FTP75"}
+    assert len(plan_sweep(load_sweep_config(Path("configs/sweep_ci.toml")))) == 16
+
+
+@pytest.mark.parametrize("edit, fragment", [
+    (("pairs = [[20, 40]]", "pairs = [[20, 40]]\ntotal_kw = 60"), "give exactly one of"),
+    (("k1 = [1.6]", "k1 = [0.9]"), "k1 0.9: must be > 1"),
+    (("pairs = [[20, 40]]", "pairs = [[20, 40], [20, 40]]"), "every point must be different"),
+    (('name = "PT2"', 'name = "PT1"'), "design name 'PT1' is used twice"),
+    (("end_s = 30", "end_s = 30\nbattery = \"bigger\""), r"\[sweep.battery\]"),
+    (("end_s = 30", "end_s = 30\nsoc_target = 0.9"), "must lie inside the SOC grid"),
+    (('design = "C0 0C S0 RS"', 'design = "C0 0C"'), "design"),
+    (("cycles = [\"FTP75\"]", "cycles = [\"FTP76\"]"), "unknown cycle 'FTP76'"),
+])
+def test_bad_sweep_config_is_one_line_error_before_any_file(tmp_path, edit, fragment):
+    path = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6,))
+    path.write_text(path.read_text().replace(*edit))
+    with pytest.raises(SplitsearchError, match=fragment) as info:
+        run_sweep(path, tmp_path / "run", jobs=1)
+    assert "\n" not in str(info.value)
+    assert not (tmp_path / "run").exists()
+
+
+def _counting(calls, vehicle, trace, charge, soc_target):
+    calls.append(vehicle.design.gear_ratios[0])
+    return sweep.ddp_point(vehicle, trace, charge, soc_target)
+
+
+def test_resume_skips_done_points_force_recomputes_and_errors_are_recorded_then_retried(tmp_path):
+    path = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6, 2.2), k2=(1.8,), designs=("PT1",), end_s=20)
+    run = tmp_path / "run"
+    first = run_sweep(path, run, jobs=1, compute=functools.partial(sweep_helpers.raising_at, 2.2, 20.0))
+    t = first.table
+    assert list(t["status"]) == ["ok", "error"]
+    assert t["reason"].iloc[1] == "error: RuntimeError: injected failure at K1 = 2.2" and not t["feasible"].iloc[1]
+    assert t["reason"].iloc[0] == "" and np.isfinite(t["soc_corrected_mpg"].iloc[0])
+    calls = []
+    second = run_sweep(path, run, jobs=1, compute=functools.partial(_counting, calls))
+    assert calls == [2.2]  # only the failed point runs again
+    assert list(second.table["status"]) == ["ok", "ok"] and second.skipped == 1
+    calls.clear()
+    third = run_sweep(path, run, jobs=1, compute=functools.partial(_counting, calls))
+    assert calls == [] and third.computed == 0
+    pd.testing.assert_frame_equal(third.table, second.table)
+    calls.clear()
+    run_sweep(path, run, jobs=1, force=True, compute=functools.partial(_counting, calls))
+    assert calls == [1.6, 2.2]
+    # outputs
+    table = pd.read_parquet(run / "sweep.parquet")
+    assert list(table.columns[:18]) == list(sweep.COLUMNS[:18])
+    assert sorted(p.stem for p in (run / "points").glob("*.json")) == sorted(table["key"])
+    csv = pd.read_csv(run / "sweep.csv")
+    assert len(csv) == 2 and list(csv["key"]) == list(table["key"])
+    for name in ("appendix_c.csv", "appendix_c.md", "best.csv", "infeasible.csv", "sweep_report.md", "contour_PT1_FTP75_0_20s.png"):
+        assert (run / name).is_file(), name
+
+
+def test_appendix_c_layout_and_best_point():
+    rows = []
+    for mg1, mg2 in ((10, 50), (20, 40)):
+        for k1 in (1.6, 2.0):
+            for k2 in (1.6, 2.0):
+                mpg = 10 * mg1 + k1 + 10 * k2
+                status = "infeasible" if (mg1, k1, k2) == (10, 2.0, 2.0) else "ok"
+                rows.append({"design_name": "PT1", "design": "C0 0C S0 RS", "mode2": "C0 0C SR RS", "cycle": "FTP75",
+                             "mg1_kw": mg1, "mg2_kw": mg2, "k1": k1, "k2": k2, "status": status,
+                             "soc_corrected_mpg": mpg if status == "ok" else np.nan, "fuel_economy_mpg": mpg,
+                             "engine_on_share": 0.5, "battery_strings": 3, "command": "x"})
+    table = pd.DataFrame(rows)
+    wide = appendix_c(table)
+    assert list(wide.columns) == ["design_name", "cycle", "mg1_kw", "mg2_kw", "k2", "K1=1.6", "K1=2"]
+    assert len(wide) == 4
+    row = wide[(wide["mg1_kw"] == 20) & (wide["k2"] == 1.6)].iloc[0]
+    assert row["K1=1.6"] == 200 + 1.6 + 16 and row["K1=2"] == 200 + 2 + 16
+    assert np.isnan(wide[(wide["mg1_kw"] == 10) & (wide["k2"] == 2.0)].iloc[0]["K1=2"])
+    best = best_points(table)
+    assert best[["mg1_kw", "k1", "k2"]].iloc[0].tolist() == [20, 2.0, 2.0]
