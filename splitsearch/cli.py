@@ -57,6 +57,13 @@ CycleOption = Annotated[str, typer.Option("--cycle", help="Shipped cycle name (F
 DesignOption = Annotated[Optional[str], typer.Option("--design", help="Design code; default: the vehicle file's \\[design] code.")]
 EndOption = Annotated[Optional[float], typer.Option("--end", help="Stop the cycle at this time in s (e.g. the first 125 s).")]
 NoPlotsOption = Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")]
+K1Option = Annotated[Optional[float], typer.Option("--k1", help="Override PG1's ratio K = R/S (Eq. 5.13; > 1).")]
+K2Option = Annotated[Optional[float], typer.Option("--k2", help="Override PG2's ratio K = R/S (> 1).")]
+Mg1KwOption = Annotated[Optional[float], typer.Option("--mg1-kw", help="Override MG1's rated power in kW (the map is torque-scaled).")]
+Mg2KwOption = Annotated[Optional[float], typer.Option("--mg2-kw", help="Override MG2's rated power in kW.")]
+BatteryRuleOption = Annotated[str, typer.Option("--battery-rule", help=(
+    "With --mg1-kw/--mg2-kw: carry-mg-power (fewest parallel strings whose charge and discharge limits carry MG1 + MG2 "
+    "rated power over the SOC window; pack mass counted) or fixed (the vehicle file's pack)."))]
 JobsOption = Annotated[
     int,
     typer.Option("--jobs", "-j", min=-1, help="Parallel workers (1: sequential, -1: all cores). Results do not depend on it."),
@@ -220,6 +227,11 @@ def simulate_cli(
     controller: Annotated[str, typer.Option("--controller", help="Supervisory controller: rule-based (Table 2.1).")] = "rule-based",
     step: Annotated[Optional[float], typer.Option("--step", help="Integration step in s (default: the vehicle file's).")] = None,
     end: EndOption = None,
+    k1: K1Option = None,
+    k2: K2Option = None,
+    mg1_kw: Mg1KwOption = None,
+    mg2_kw: Mg2KwOption = None,
+    battery_rule: BatteryRuleOption = "carry-mg-power",
     run: RunOption = DEFAULT_RUN,
     no_plots: NoPlotsOption = False,
 ):
@@ -230,6 +242,7 @@ def simulate_cli(
     """
     from splitsearch.study.pipeline import simulate_run
 
+    vehicle = _overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule)
     info = _with_progress(
         "simulating",
         lambda progress: simulate_run(vehicle, cycle, run, design, mode2, controller, step, not no_plots, progress, end),
@@ -263,6 +276,11 @@ def ddp_cli(
     mg1_control: Annotated[Optional[str], typer.Option("--mg1-control", help=(
         "Engine-on control: torque_grid (MG1 torque from the \\[ddp] grid, Table 5.2) or next_speed (the MG1 torque "
         "that lands the engine exactly on each grid speed: no engine-speed interpolation, slower)."))] = None,
+    k1: K1Option = None,
+    k2: K2Option = None,
+    mg1_kw: Mg1KwOption = None,
+    mg2_kw: Mg2KwOption = None,
+    battery_rule: BatteryRuleOption = "carry-mg-power",
     jobs: JobsOption = 1,
     run: RunOption = DEFAULT_RUN,
     no_plots: NoPlotsOption = False,
@@ -277,6 +295,8 @@ def ddp_cli(
     if from_screen is not None:
         if design or mode2:
             raise typer.BadParameter("give either --from-screen or --design/--mode2", param_hint="--from-screen")
+        if any(v is not None for v in (k1, k2, mg1_kw, mg2_kw)):
+            raise typer.BadParameter("--k1/--k2/--mg1-kw/--mg2-kw apply to one design: not with --from-screen", param_hint="--from-screen")
         table = ddp_screen_run(vehicle, cycle, from_screen, run, jobs, charge, False if no_engine_off else None, soc_target, end,
                                mode_rule=mode_rule, mg1_control=mg1_control)
         if not len(table):
@@ -286,6 +306,7 @@ def ddp_cli(
             typer.echo(f"{r['design']:<12} {str(r['mode2'] or ''):<12} {verdict}")
         typer.echo(f"wrote {run / 'ddp.parquet'} and .csv")
         return
+    vehicle = _overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule)
     s = _with_progress(
         "dynamic programming",
         lambda progress: ddp_run(vehicle, cycle, run, design, mode2, charge, False if no_engine_off else None, soc_target, end, not no_plots, progress, mode_rule, mg1_control),
@@ -306,6 +327,79 @@ def ddp_cli(
     a = s["audit"]
     typer.echo(f"energy audit: mechanical imbalance {a['mechanical_imbalance_relative']:.1e} (tolerance {a['tolerance_relative']:.0e})")
     typer.echo(f"wrote {run / 'ddp.parquet'}, ddp_trajectory.parquet, ddp.json ({s['solve_s']:.1f} s)")
+
+
+def _overridden(vehicle: Path, k1, k2, mg1_kw, mg2_kw, battery_rule):
+    """The vehicle file, or its config with the --k1/--k2/--mg1-kw/--mg2-kw overrides (the sweep's rule)."""
+    if all(v is None for v in (k1, k2, mg1_kw, mg2_kw)):
+        return vehicle
+    from splitsearch.powertrain.vehicle import load_vehicle_config
+    from splitsearch.study.sweep import apply_overrides
+
+    return apply_overrides(load_vehicle_config(vehicle), k1, k2, mg1_kw, mg2_kw, battery_rule)
+
+
+@app.command("sweep")
+def sweep_cli(
+    config: Annotated[Path, typer.Option("--config", help="Sweep config (TOML), e.g. configs/sweep_appendix_c.toml.")],
+    run: Annotated[Path, typer.Option("--run", help="Run folder: points/, sweep.parquet/.csv, reports and plots go here.")],
+    jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Local worker processes (1: in this process; default: all cores).")] = None,
+    scheduler: Annotated[Optional[str], typer.Option("--scheduler", help=(
+        "tcp://HOST:PORT of a running dask scheduler (workers with splitsearch installed), or local:N for a "
+        "dask LocalCluster of N workers on this machine."))] = None,
+    force: Annotated[bool, typer.Option("--force", help="Recompute every point, even those already in RUN/points/.")] = False,
+):
+    """Sizing and gear-ratio sweep of DDP benchmarks (thesis section 5.2, Appendix C).
+
+    Every point (design x cycle x MG rating x K1 x K2) is one DDP run stored as RUN/points/KEY.json,
+    KEY the sha256 of everything that determines it; rerunning skips points already done (resume),
+    --force recomputes. Writes RUN/sweep.parquet and .csv (config order, independent of the engine),
+    RUN/appendix_c.{csv,md} (rows MG split x K2, columns K1), RUN/best.csv, RUN/infeasible.csv (first
+    blocking step and binding limit), RUN/contour_*.png (Fig. 5.6 style) and RUN/sweep_report.md.
+    The `command` column reruns any point alone with `splitsearch ddp`.
+    """
+    from splitsearch.study.sweep import run_sweep
+
+    if jobs is not None and jobs < 1:
+        raise typer.BadParameter(f"{jobs}: must be >= 1", param_hint="--jobs")
+    result = _with_sweep_progress(lambda progress: run_sweep(config, run, jobs, scheduler, force, progress))
+    t = result.table
+    counts = t["status"].value_counts()
+    typer.echo(f"{len(t)} points ({result.computed} computed, {result.skipped} already done) with {result.engine}: "
+               f"{counts.get('ok', 0)} feasible, {counts.get('infeasible', 0)} infeasible, {counts.get('error', 0)} errors "
+               f"({result.seconds:.1f} s)")
+    from splitsearch.study.sweep_report import best_points
+
+    for _, b in best_points(t).iterrows():
+        typer.echo(f"best {b['design_name']} on {b['cycle']}: {b['soc_corrected_mpg']:.2f} mpg SOC-corrected at MG1 {b['mg1_kw']:g} kW, "
+                   f"MG2 {b['mg2_kw']:g} kW, K1 {b['k1']:g}, K2 {b['k2']:g}")
+        typer.echo(f"  rerun: {b['command']}")
+    for name in t["design_name"].unique():
+        if not (t[(t["design_name"] == name)]["status"] == "ok").any():
+            typer.echo(f"{name}: no feasible point (see {run / 'infeasible.csv'})")
+    errors = t[t["status"] == "error"]
+    for _, e in errors.head(5).iterrows():
+        typer.echo(f"error at {e['design_name']} MG1 {e['mg1_kw']:g} MG2 {e['mg2_kw']:g} K1 {e['k1']:g} K2 {e['k2']:g}: {e['reason']}", err=True)
+    typer.echo(f"wrote {run / 'sweep.parquet'}, .csv, appendix_c.md, best.csv, infeasible.csv, contour_*.png, sweep_report.md")
+
+
+def _with_sweep_progress(work):
+    """A bar with points done, failed and the ETA on a terminal; silent otherwise."""
+    if not sys.stderr.isatty():
+        return work(None)
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    columns = (TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("failed {task.fields[failed]}"),
+               TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
+    with Progress(*columns, transient=True) as bar:
+        state = {}
+
+        def progress(done, failed, total):
+            if "task" not in state:  # points already done count as done, not as speed (ETA)
+                state["task"] = bar.add_task("sweep", total=total, completed=done, failed=failed)
+            bar.update(state["task"], completed=done, failed=failed)
+
+        return work(progress)
 
 
 def a_shifts(summary: dict) -> int:

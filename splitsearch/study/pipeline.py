@@ -215,7 +215,7 @@ def simulate_run(
 
     if controller != "rule-based":
         raise ConfigError(f"--controller {controller!r}: allowed: rule-based")
-    config = load_vehicle_config(vehicle)
+    config = load_vehicle_config(vehicle) if not hasattr(vehicle, "ddp") else vehicle  # a file, or a config (CLI overrides)
     powertrain = build_powertrain(config, design, mode2)
     trace = _load_cycle(cycle, end_s)
     if step_s is not None and not 0 < step_s <= 1:
@@ -228,7 +228,7 @@ def simulate_run(
         "summary": result.summary,
         "energy_audit": result.audit,
         "powertrain": powertrain.describe(),
-        "vehicle_file": str(vehicle),
+        "vehicle_file": str(vehicle) if not hasattr(vehicle, "ddp") else "(vehicle file with command-line overrides)",
         "controller": controller,
         "seconds": round(seconds, 2),
     }
