@@ -144,15 +144,16 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
             sc = ax.scatter(ok["k1"], ok["k2"], c=ok["soc_corrected_mpg"], vmin=vmin, vmax=vmax, cmap="viridis", edgecolors="k", s=22, zorder=3)
             mappable = mappable or sc
             bad = rows[rows["status"] != "ok"]
-            ax.scatter(bad["k1"], bad["k2"], marker="x", color="red", s=40, zorder=4, label="infeasible" if len(bad) else None)
+            ax.scatter(bad["k1"], bad["k2"], marker="x", color="red", s=50, zorder=4)
+            for axis, ks in ((ax.set_xlim, k1s), (ax.set_ylim, k2s)):
+                pad = 0.06 * ((ks[-1] - ks[0]) or 1.0)
+                axis(ks[0] - pad, ks[-1] + pad)
             ax.set_title(f"MG1 {mg1:g} kW, MG2 {mg2:g} kW", fontsize=9)
             ax.set_xlabel("K1 = R1/S1")
             ax.set_ylabel("K2 = R2/S2")
-            if len(bad):
-                ax.legend(fontsize=7, loc="upper right")
-        fig.colorbar(mappable, ax=axes[0].tolist(), label="SOC-corrected fuel economy [mpg]")
+        fig.colorbar(mappable, ax=axes[0].tolist(), label="SOC-corrected fuel economy [mpg]", format="%.1f")
         first = group.iloc[0]
-        fig.suptitle(f"{name} ({first['design']}" + (f" / {first['mode2']}" if first["mode2"] else "") + f"), {cycle}: DDP fuel economy", fontsize=10)
+        fig.suptitle(f"{name} ({first['design']}" + (f" / {first['mode2']}" if first["mode2"] else "") + f"), {cycle}: DDP fuel economy; red x: infeasible (N/A)", fontsize=10)
         path = Path(run_dir) / f"contour_{_slug(name)}_{_slug(cycle)}.png"
         tmp = path.with_name(f".{path.name}.tmp.png")
         fig.savefig(tmp, dpi=110)
