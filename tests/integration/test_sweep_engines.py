@@ -34,7 +34,7 @@ def _values(table):
     return table.drop(columns=TIMING).reset_index(drop=True)
 
 
-def test_parity_jobs_1_jobs_2_and_local_cluster(tmp_path):
+def test_parity_jobs_1_jobs_2_local_cluster_and_scheduler_address(tmp_path):
     path = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6, 2.2), k2=(1.8,), end_s=30)
     tables = {}
     for name, kwargs in (("jobs1", {"jobs": 1}), ("jobs2", {"jobs": 2}), ("local2", {"scheduler": "local:2"})):
@@ -45,7 +45,14 @@ def test_parity_jobs_1_jobs_2_and_local_cluster(tmp_path):
         assert list(pd.read_csv(tmp_path / name / "sweep.csv")["key"]) == list(on_disk["key"])
     reference = tables["jobs1"]
     assert len(reference) == 4 and (reference["status"] == "ok").all()
-    for name in ("jobs2", "local2"):
+    # an existing cluster by its address (what `dask scheduler` + `dask worker` give)
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                      memory_limit="1GiB", silence_logs=50) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        tables["address"] = run_sweep(path, tmp_path / "address", scheduler=cluster.scheduler_address, reports=False).table
+    for name in ("jobs2", "local2", "address"):
         pd.testing.assert_frame_equal(_values(tables[name]), _values(reference), check_exact=True)
 
 
