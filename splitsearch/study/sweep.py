@@ -480,6 +480,8 @@ class PoolEngine:
                     except BrokenProcessPool:
                         broken.append(batch)
                         continue
+                    except Exception as exc:  # e.g. a compute function that cannot be pickled
+                        results = [_lost(task, f"{type(exc).__name__}: {exc}") for task in batch]
                     on_batch(batch, results)
             pending = broken
         for batch in pending:

@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 
 import sweep_helpers
-from splitsearch.study.sweep import DaskEngine, load_sweep_config, plan_sweep, run_sweep
+from splitsearch.study.sweep import DaskEngine, PoolEngine, load_sweep_config, plan_sweep, run_sweep
 
 TIMING = ["solve_s"]  # wall time per point: the only column allowed to differ between runs
 
@@ -143,3 +143,15 @@ def test_worker_killed_during_a_task_and_a_raising_point_on_a_local_cluster(tmp_
     reference = run_sweep(path, tmp_path / "reference", jobs=1, reports=False).table
     ok = t["status"] == "ok"
     pd.testing.assert_frame_equal(_values(t[ok]), _values(reference[ok]), check_exact=True)
+
+
+def test_a_dead_pool_worker_is_replaced_and_its_points_rerun(tmp_path):
+    path = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6, 2.2), k2=(1.8,), designs=("PT1",), end_s=20,
+                                     extra="batch_size = 1")
+    marker = tmp_path / "killed.pid"
+    compute = functools.partial(sweep_helpers.killing_once, str(marker), 2.2, 20.0)
+    result = run_sweep(path, tmp_path / "run", engine=PoolEngine(2), compute=compute, reports=False)
+    assert marker.is_file() and int(marker.read_text()) != os.getpid()
+    assert list(result.table["status"]) == ["ok", "ok"]
+    reference = run_sweep(path, tmp_path / "reference", jobs=1, reports=False).table
+    pd.testing.assert_frame_equal(_values(result.table), _values(reference), check_exact=True)
