@@ -30,31 +30,31 @@ and the DDP settings. Every point (design x cycle x rating x K1 x K2) is one DDP
   cycle, rating, K1, K2), read back from the point files, so the table does not depend on the
   engine, the number of workers or on resumption.
 
-The DDP is called through one adapter, :func:`ddp_point`.
+The DDP is called through one adapter, :func:`ddp_point`. The config models live in
+:mod:`splitsearch.study.sweep_config`, the engines in :mod:`splitsearch.study.sweep_engines`, the
+reports in :mod:`splitsearch.study.sweep_report`.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
-import os
 import time
-import uuid
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
-from typing import Callable, Literal, Optional, Sequence, Union
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 import pandas as pd
-from pydantic import Field, model_validator
 
 from splitsearch import __version__
-from splitsearch.config import Strict, load_model
 from splitsearch.errors import ConfigError
-from splitsearch.screen.criteria import Grid
 from splitsearch.study import report
+from splitsearch.study.sweep_config import SweepConfig, SweepSection, grid_values, load_sweep_config
+from splitsearch.study.sweep_engines import make_engine
 
 KEY_SCHEMA = 1  # bump when what goes into a key, or a point record's fields, change
 SOC_SPREAD = 0.03  # interpolate: initial SOCs soc_target ± SOC_SPREAD ...
@@ -67,96 +67,6 @@ COLUMNS = (
     "fuel_economy_mpg", "fuel_g", "soc_start", "soc_end", "engine_on_share", "solve_s", "reason", "key",
     "status", "battery_strings", "mass_kg", "infeasible_step", "infeasible_time_s", "binding_constraint", "command",
 )
-
-Values = Union[list[float], Grid]
-
-
-def _values(spec: Values) -> list[float]:
-    """A list as given, or an inclusive grid; values rounded to 12 significant digits (1.6 + 0.2 is 1.8)."""
-    raw = spec.values() if isinstance(spec, Grid) else spec
-    return [float(f"{float(v):.12g}") for v in raw]
-
-
-# ----------------------------------------------------------------------------------- config
-class SweepDesign(Strict):
-    name: str = Field(min_length=1, description="short name used in tables and plots, e.g. PT1")
-    design: str = Field(description="mode-1 design code")
-    mode2: Optional[str] = Field(None, description="second-mode code of a dual-mode design")
-
-
-class RatingsSection(Strict):
-    """MG ratings in kW: ``pairs = [[mg1, mg2], ...]``, or ``mg1_kw`` with ``total_kw``
-    (MG2 = total - MG1, the thesis's MG1 + MG2 = 60 kW), or ``mg1_kw`` x ``mg2_kw`` (every pair)."""
-
-    pairs: Optional[list[tuple[float, float]]] = None
-    mg1_kw: Optional[Values] = None
-    mg2_kw: Optional[Values] = None
-    total_kw: Optional[float] = Field(None, gt=0)
-
-    @model_validator(mode="after")
-    def _one_form(self):
-        forms = [self.pairs is not None, self.mg1_kw is not None and self.total_kw is not None,
-                 self.mg1_kw is not None and self.mg2_kw is not None]
-        if sum(forms) != 1 or (self.pairs is not None and (self.mg1_kw or self.mg2_kw or self.total_kw)):
-            raise ValueError("give exactly one of: pairs; mg1_kw with total_kw; mg1_kw with mg2_kw")
-        for mg1, mg2 in self.values():
-            if not (mg1 > 0 and mg2 > 0):
-                raise ValueError(f"MG ratings ({mg1:g}, {mg2:g}) kW: both must be > 0")
-        return self
-
-    def values(self) -> list[tuple[float, float]]:
-        if self.pairs is not None:
-            return [(float(f"{a:.12g}"), float(f"{b:.12g}")) for a, b in self.pairs]
-        mg1 = _values(self.mg1_kw)
-        if self.total_kw is not None:
-            return [(a, float(f"{self.total_kw - a:.12g}")) for a in mg1]
-        return [(a, b) for a in mg1 for b in _values(self.mg2_kw)]
-
-
-class RatiosSection(Strict):
-    """PG ratios K = R/S (Eq. 5.13) of PG1 and PG2: lists or ``{start, stop, step}`` grids."""
-
-    k1: Values
-    k2: Values
-
-    @model_validator(mode="after")
-    def _positive(self):
-        for name in ("k1", "k2"):
-            bad = [v for v in _values(getattr(self, name)) if not v > 1]
-            if bad:
-                raise ValueError(f"{name} {bad[0]:g}: must be > 1 (K = R/S, the ring is larger than the sun)")
-        return self
-
-
-class SweepSection(Strict):
-    vehicle: str = Field(description="vehicle file; its [ddp] section holds the DP grids")
-    cycles: list[str] = Field(default_factory=lambda: ["FTP75"], min_length=1)
-    end_s: Optional[float] = Field(None, gt=1, description="stop every cycle at this time (short CI runs)")
-    charge: Literal["interpolate", "hard", "penalty"] = "interpolate"
-    soc_target: Optional[float] = Field(None, gt=0, lt=1, description="default: [ddp] soc_final, else the battery's initial SOC")
-    engine_off: Optional[bool] = Field(None, description="default: the vehicle file's [ddp] engine_off")
-    mg1_control: Optional[Literal["torque_grid", "next_speed"]] = Field(None, description="default: the vehicle file's")
-    battery: Literal["carry-mg-power", "fixed"] = Field("carry-mg-power", description="how the battery scales with the machines")
-    batch_size: int = Field(0, ge=0, description="points per task; 0: automatic (a few batches per worker)")
-
-
-class SweepConfig(Strict):
-    sweep: SweepSection
-    designs: list[SweepDesign] = Field(min_length=1)
-    ratings: RatingsSection
-    ratios: RatiosSection
-
-    @model_validator(mode="after")
-    def _unique_names(self):
-        names = [d.name for d in self.designs]
-        dup = next((n for n in names if names.count(n) > 1), None)
-        if dup:
-            raise ValueError(f"design name {dup!r} is used twice; names must be unique")
-        return self
-
-
-def load_sweep_config(path: Path) -> SweepConfig:
-    return load_model(Path(path), SweepConfig)
 
 
 # ----------------------------------------------------------------------------------- overrides
@@ -348,7 +258,7 @@ def plan_sweep(config: SweepConfig) -> list[PointTask]:
     for name in sweep.cycles:
         trace = cycle_registry.load(name)
         traces[name] = trace.truncated(sweep.end_s) if sweep.end_s is not None else trace
-    ratings, k1s, k2s = config.ratings.values(), _values(config.ratios.k1), _values(config.ratios.k2)
+    ratings, k1s, k2s = config.ratings.values(), grid_values(config.ratios.k1), grid_values(config.ratios.k2)
     tasks, seen = [], {}
     for entry in config.designs:
         code = Design.parse(entry.design).code
@@ -434,138 +344,12 @@ def run_batch(tasks: Sequence[PointTask], compute: Compute | None = None) -> lis
     return [run_point(task, compute) for task in tasks]
 
 
-# ----------------------------------------------------------------------------------- engines
-OnBatch = Callable[[list[PointTask], list[dict]], None]
-
-
-class SerialEngine:
-    """In this process, in order (``--jobs 1``)."""
-
-    workers = 1
-
-    def run(self, batches, compute, on_batch: OnBatch) -> None:
-        for batch in batches:
-            on_batch(batch, run_batch(batch, compute))
-
-    def describe(self) -> str:
-        return "in process"
-
-
-class PoolEngine:
-    """A local process pool (``--jobs N``); a pool broken by a dead worker is replaced and the
-    unfinished batches are run again (at most ``restarts`` times)."""
-
-    def __init__(self, workers: int, restarts: int = 2):
-        self.workers, self.restarts = workers, restarts
-
-    def describe(self) -> str:
-        return f"process pool, {self.workers} workers"
-
-    def run(self, batches, compute, on_batch: OnBatch) -> None:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-        from concurrent.futures.process import BrokenProcessPool
-
-        pending = list(batches)
-        for attempt in range(self.restarts + 1):
-            if not pending:
-                return
-            broken = []
-            with ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-                futures = {pool.submit(run_batch, batch, compute): batch for batch in pending}
-                for future in as_completed(futures):
-                    batch = futures[future]
-                    try:
-                        results = future.result()
-                    except BrokenProcessPool:
-                        broken.append(batch)
-                        continue
-                    except Exception as exc:  # e.g. a compute function that cannot be pickled
-                        results = [_lost(task, f"{type(exc).__name__}: {exc}") for task in batch]
-                    on_batch(batch, results)
-            pending = broken
-        for batch in pending:
-            on_batch(batch, [_lost(task, f"the worker process died {self.restarts + 1} times") for task in batch])
-
-
-class DaskEngine:
-    """dask.distributed: an existing scheduler (``tcp://HOST:PORT``) or a ``LocalCluster`` of
-    ``local_workers`` single-threaded worker processes on loopback. Each batch is one task with
-    ``retries``; a task whose worker dies is rescheduled by the scheduler (up to its
-    ``allowed-failures``); what still fails is recorded as errors."""
-
-    def __init__(self, address: str | None = None, local_workers: int | None = None, retries: int = 2,
-                 memory_limit: str | int = "4GiB"):
-        self.address, self.local_workers, self.retries, self.memory_limit = address, local_workers, retries, memory_limit
-        self.workers = local_workers or 1
-
-    def describe(self) -> str:
-        return f"dask LocalCluster, {self.local_workers} workers" if self.local_workers else f"dask scheduler {self.address}"
-
-    def _client(self):
-        from distributed import Client, LocalCluster
-
-        if self.local_workers:
-            cluster = LocalCluster(n_workers=self.local_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None, memory_limit=self.memory_limit, silence_logs=50)
-            return Client(cluster), cluster
-        try:
-            return Client(self.address, timeout=30), None
-        except OSError as exc:
-            raise ConfigError(f"--scheduler {self.address}: cannot connect: {exc}") from None
-
-    def run(self, batches, compute, on_batch: OnBatch) -> None:
-        from distributed import as_completed
-
-        client, cluster = self._client()
-        try:
-            if not self.local_workers:
-                self.workers = max(1, len(client.scheduler_info().get("workers", {})))
-            futures, token = {}, uuid.uuid4().hex[:8]  # a fresh key per run: a shared cluster never hands back an old result
-            for batch in batches:
-                future = client.submit(run_batch, batch, compute, retries=self.retries, pure=False,
-                                       key=f"splitsearch-sweep-{token}-{batch[0].key[:16]}-{len(batch)}")
-                futures[future.key] = (future, batch)
-            for future in as_completed([f for f, _ in futures.values()]):
-                batch = futures[future.key][1]
-                if future.status == "finished":
-                    on_batch(batch, future.result())
-                else:
-                    exc = future.exception()
-                    on_batch(batch, [_lost(task, f"{type(exc).__name__}: {exc}") for task in batch])
-                future.release()
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
-
-
 def _lost(task: PointTask, why: str) -> dict:
     p = task.point
     record = {"design_name": p.design_name, "design": p.design, "mode2": p.mode2 or "", "mg1_kw": p.mg1_kw, "mg2_kw": p.mg2_kw,
               "k1": p.k1, "k2": p.k2, "cycle": task.trace.name, "key": task.key, "feasible": False, "status": "error",
               "reason": f"error: {why}", "battery_strings": int(task.vehicle.battery.strings), "command": task.command}
     return {c: record.get(c) for c in COLUMNS}
-
-
-def make_engine(jobs: int | None = None, scheduler: str | None = None, memory_limit: str | int = "4GiB"):
-    """``jobs`` (1: this process; N: a process pool; None: all cores) or ``scheduler``
-    (``tcp://HOST:PORT``, or ``local:N`` for a dask LocalCluster with N workers)."""
-    if scheduler is not None and jobs is not None:
-        raise ConfigError("give either --jobs or --scheduler, not both")
-    if scheduler is not None:
-        if scheduler.startswith("local:"):
-            n = scheduler.split(":", 1)[1]
-            if not (n.isdigit() and int(n) >= 1):
-                raise ConfigError(f"--scheduler {scheduler!r}: local:N needs a worker count N >= 1")
-            return DaskEngine(local_workers=int(n), memory_limit=memory_limit)
-        if "://" not in scheduler:
-            raise ConfigError(f"--scheduler {scheduler!r}: allowed: tcp://HOST:PORT (a running dask scheduler) or local:N")
-        return DaskEngine(address=scheduler, memory_limit=memory_limit)
-    jobs = (os.cpu_count() or 1) if jobs is None else jobs
-    if not isinstance(jobs, int) or jobs < 1:
-        raise ConfigError(f"--jobs {jobs!r}: must be >= 1")
-    return SerialEngine() if jobs == 1 else PoolEngine(jobs)
 
 
 def batches_of(tasks: list[PointTask], batch_size: int, workers: int) -> list[list[PointTask]]:
@@ -662,7 +446,8 @@ def run_sweep(config: SweepConfig | Path, run_dir: Path, jobs: int | None = None
             progress(done, failed, total)
 
     if pending:
-        engine.run(batches_of(pending, cfg.sweep.batch_size, engine.workers), compute, on_batch)
+        engine.run(batches_of(pending, cfg.sweep.batch_size, engine.workers), functools.partial(run_batch, compute=compute),
+                   on_batch, lambda batch, why: on_batch(batch, [_lost(task, why) for task in batch]))
     table = merge(tasks, run_dir)
     files = report.write_table(table, run_dir, "sweep")
     seconds = time.perf_counter() - start

@@ -17,7 +17,8 @@ import pandas as pd
 import pytest
 
 import sweep_helpers
-from splitsearch.study.sweep import DaskEngine, PoolEngine, load_sweep_config, plan_sweep, run_sweep
+from splitsearch.study.sweep import load_sweep_config, plan_sweep, run_sweep
+from splitsearch.study.sweep_engines import DaskEngine, PoolEngine
 
 TIMING = ["solve_s"]  # wall time per point: the only column allowed to differ between runs
 

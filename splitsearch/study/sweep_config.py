@@ -1,0 +1,102 @@
+"""The sweep config (``splitsearch sweep --config FILE``, thesis section 5.2): vehicle, designs, MG
+ratings, PG ratios, cycles and DDP options, validated (unknown keys rejected, one-line errors)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal, Optional, Union
+
+from pydantic import Field, model_validator
+
+from splitsearch.config import Strict, load_model
+from splitsearch.screen.criteria import Grid
+
+Values = Union[list[float], Grid]
+
+
+def grid_values(spec: Values) -> list[float]:
+    """A list as given, or an inclusive grid; values rounded to 12 significant digits (1.6 + 0.2 is 1.8)."""
+    raw = spec.values() if isinstance(spec, Grid) else spec
+    return [float(f"{float(v):.12g}") for v in raw]
+
+
+# ----------------------------------------------------------------------------------- config
+class SweepDesign(Strict):
+    name: str = Field(min_length=1, description="short name used in tables and plots, e.g. PT1")
+    design: str = Field(description="mode-1 design code")
+    mode2: Optional[str] = Field(None, description="second-mode code of a dual-mode design")
+
+
+class RatingsSection(Strict):
+    """MG ratings in kW: ``pairs = [[mg1, mg2], ...]``, or ``mg1_kw`` with ``total_kw``
+    (MG2 = total - MG1, the thesis's MG1 + MG2 = 60 kW), or ``mg1_kw`` x ``mg2_kw`` (every pair)."""
+
+    pairs: Optional[list[tuple[float, float]]] = None
+    mg1_kw: Optional[Values] = None
+    mg2_kw: Optional[Values] = None
+    total_kw: Optional[float] = Field(None, gt=0)
+
+    @model_validator(mode="after")
+    def _one_form(self):
+        forms = [self.pairs is not None, self.mg1_kw is not None and self.total_kw is not None,
+                 self.mg1_kw is not None and self.mg2_kw is not None]
+        if sum(forms) != 1 or (self.pairs is not None and (self.mg1_kw or self.mg2_kw or self.total_kw)):
+            raise ValueError("give exactly one of: pairs; mg1_kw with total_kw; mg1_kw with mg2_kw")
+        for mg1, mg2 in self.values():
+            if not (mg1 > 0 and mg2 > 0):
+                raise ValueError(f"MG ratings ({mg1:g}, {mg2:g}) kW: both must be > 0")
+        return self
+
+    def values(self) -> list[tuple[float, float]]:
+        if self.pairs is not None:
+            return [(float(f"{a:.12g}"), float(f"{b:.12g}")) for a, b in self.pairs]
+        mg1 = grid_values(self.mg1_kw)
+        if self.total_kw is not None:
+            return [(a, float(f"{self.total_kw - a:.12g}")) for a in mg1]
+        return [(a, b) for a in mg1 for b in grid_values(self.mg2_kw)]
+
+
+class RatiosSection(Strict):
+    """PG ratios K = R/S (Eq. 5.13) of PG1 and PG2: lists or ``{start, stop, step}`` grids."""
+
+    k1: Values
+    k2: Values
+
+    @model_validator(mode="after")
+    def _positive(self):
+        for name in ("k1", "k2"):
+            bad = [v for v in grid_values(getattr(self, name)) if not v > 1]
+            if bad:
+                raise ValueError(f"{name} {bad[0]:g}: must be > 1 (K = R/S, the ring is larger than the sun)")
+        return self
+
+
+class SweepSection(Strict):
+    vehicle: str = Field(description="vehicle file; its [ddp] section holds the DP grids")
+    cycles: list[str] = Field(default_factory=lambda: ["FTP75"], min_length=1)
+    end_s: Optional[float] = Field(None, gt=1, description="stop every cycle at this time (short CI runs)")
+    charge: Literal["interpolate", "hard", "penalty"] = "interpolate"
+    soc_target: Optional[float] = Field(None, gt=0, lt=1, description="default: [ddp] soc_final, else the battery's initial SOC")
+    engine_off: Optional[bool] = Field(None, description="default: the vehicle file's [ddp] engine_off")
+    mg1_control: Optional[Literal["torque_grid", "next_speed"]] = Field(None, description="default: the vehicle file's")
+    battery: Literal["carry-mg-power", "fixed"] = Field("carry-mg-power", description="how the battery scales with the machines")
+    batch_size: int = Field(0, ge=0, description="points per task; 0: automatic (a few batches per worker)")
+
+
+class SweepConfig(Strict):
+    sweep: SweepSection
+    designs: list[SweepDesign] = Field(min_length=1)
+    ratings: RatingsSection
+    ratios: RatiosSection
+
+    @model_validator(mode="after")
+    def _unique_names(self):
+        names = [d.name for d in self.designs]
+        dup = next((n for n in names if names.count(n) > 1), None)
+        if dup:
+            raise ValueError(f"design name {dup!r} is used twice; names must be unique")
+        return self
+
+
+def load_sweep_config(path: Path) -> SweepConfig:
+    return load_model(Path(path), SweepConfig)
