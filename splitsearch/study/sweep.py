@@ -398,6 +398,9 @@ def merge(tasks: list[PointTask], run_dir: Path) -> pd.DataFrame:
         if record is None:
             record = _lost(task, "not computed")
             record["status"] = "missing"
+        # the result is the key's; the name and the rerun command are this config's (another
+        # sweep may have computed the same point under another name or vehicle path)
+        record.update({"design_name": task.point.design_name, "command": task.command})
         rows.append({c: record.get(c) for c in COLUMNS})
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     for column in ("mg1_kw", "mg2_kw", "k1", "k2", "soc_corrected_mpg", "fuel_economy_mpg", "fuel_g", "soc_start", "soc_end",
