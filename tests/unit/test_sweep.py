@@ -211,3 +211,16 @@ def test_appendix_c_layout_and_best_point():
     assert np.isnan(wide[(wide["mg1_kw"] == 10) & (wide["k2"] == 2.0)].iloc[0]["K1=2"])
     best = best_points(table)
     assert best[["mg1_kw", "k1", "k2"]].iloc[0].tolist() == [20, 2.0, 2.0]
+
+
+def test_a_point_shared_by_two_sweeps_is_computed_once_and_named_by_each(tmp_path):
+    first = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6,), k2=(1.8,), designs=("PT1",), end_s=20)
+    second = tmp_path / "renamed.toml"
+    second.write_text(first.read_text().replace('name = "PT1"', 'name = "GM"'))
+    run = tmp_path / "run"
+    a = run_sweep(first, run, jobs=1, reports=False)
+    calls = []
+    b = run_sweep(second, run, jobs=1, reports=False, compute=functools.partial(_counting, calls))
+    assert calls == [] and b.skipped == 1
+    assert list(b.table["design_name"]) == ["GM"] and list(a.table["design_name"]) == ["PT1"]
+    assert b.table["key"].iloc[0] == a.table["key"].iloc[0] and b.table["soc_corrected_mpg"].iloc[0] == a.table["soc_corrected_mpg"].iloc[0]
