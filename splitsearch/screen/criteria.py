@@ -54,8 +54,8 @@ class SizingCriteria(Strict):
     enabled: bool = Field(True, description="report required_mg_kw for every design in the drivability stage")
     cap_kw: float = Field(300.0, gt=0, le=10000, description="largest common MG rating tried")
     resolution_kw: float = Field(1.0, gt=0, description="the rating is found to this step")
-    battery: Literal["carry", "fixed"] = Field(
-        "carry", description="carry: parallel strings so the pack carries MG1 + MG2 both ways over its SOC window; fixed: the vehicle file's pack"
+    battery: Literal["carry-mg-power", "fixed"] = Field(
+        "carry-mg-power", description="carry-mg-power: parallel strings so the pack carries MG1 + MG2 both ways over its SOC window; fixed: the vehicle file's pack"
     )
     mg_splits: list[tuple[float, float]] = Field(default_factory=list, description="unequal MG1/MG2 ratings (kW) to check, e.g. [[10, 50], [20, 40]]")
 

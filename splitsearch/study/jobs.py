@@ -104,7 +104,7 @@ class DDPJob:
     grid_steps: dict = field(default_factory=dict)  # coarser grid steps than the vehicle file's
     mg1_kw: float | None = None  # MG ratings (torque-scaled); None: the vehicle file's
     mg2_kw: float | None = None
-    battery_rule: str = "carry"  # with mg1_kw/mg2_kw: powertrain.sizing's rule for the pack
+    battery_rule: str = "carry-mg-power"  # with mg1_kw/mg2_kw: powertrain.sizing's rule for the pack
     plot_prefix: str = "ddp_"
 
     def for_design(self, design: str, mode2: str | None) -> "DDPJob":

@@ -226,7 +226,7 @@ def simulate_run(job: SimulationJob, progress=None) -> dict:
     """Forward-looking simulation (chapter 2): validates every input before anything is written,
     then writes ``simulate.parquet`` (time series), ``simulate.json`` (summary, energy audit,
     powertrain) and the ``simulate_*.png`` plots into ``job.run_dir``."""
-    config = load_vehicle_config(job.vehicle)
+    config = load_vehicle_config(job.vehicle) if not hasattr(job.vehicle, "ddp") else job.vehicle  # a file, or a config (CLI overrides)
     controller = job.controller or config.controller.type
     powertrain = build_powertrain(config, job.design, job.mode2)
     trace = _load_cycle(job.cycle, job.end_s)
@@ -244,7 +244,7 @@ def simulate_run(job: SimulationJob, progress=None) -> dict:
         "summary": result.summary,
         "energy_audit": result.audit,
         "powertrain": powertrain.describe(),
-        "vehicle_file": str(job.vehicle),
+        "vehicle_file": str(job.vehicle) if not hasattr(job.vehicle, "ddp") else "(vehicle file with command-line overrides)",
         "controller": controller,
         "controller_record": record,
         "seconds": round(time.perf_counter() - start, 2),
