@@ -1,0 +1,140 @@
+"""The command line's Typer app, shared options and the small helpers every command uses (progress, overrides)."""
+
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sys
+from enum import Enum
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from splitsearch import __version__
+from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS
+from splitsearch.powertrain.vehicle import load_vehicle_config
+from splitsearch.study.sweep import apply_overrides
+
+DEFAULT_RUN = Path("results/default")
+DEFAULT_CONFIG = Path("configs/default.toml")
+
+app = typer.Typer(
+    name="splitsearch",
+    help=(
+        "Search the design space of planetary-gear power-split hybrid powertrains "
+        "(after J. Liu, 2007): enumerate every two-PG design, screen it in stages, inspect one design."
+    ),
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+
+# choices from the stage registry (splitsearch.screen.registry); "clutches" (the clutch-placement
+# search, issue 15) runs on its own, it is not part of "all"
+Stage = Enum("Stage", {name.replace("-", "_"): name for name in (*STAGE_NAMES, "all", "clutches")}, type=str)
+FromStep = Enum("FromStep", {name.replace("-", "_"): name for name in STEPS[:-1]}, type=str)
+
+
+RunOption = Annotated[
+    Path,
+    typer.Option("--run", help="Run folder: tables, summary.json and plots go here.", show_default=True),
+]
+VehicleOption = Annotated[Path, typer.Option("--vehicle", help="Vehicle config (TOML), e.g. configs/prius_ths.toml; its \\[ddp] section holds the DP grids.")]
+CycleOption = Annotated[str, typer.Option("--cycle", help="Shipped cycle name (FTP75, UDDS, HWFET, US06, ...) or a CSV time_s,speed_mps.")]
+DesignOption = Annotated[Optional[str], typer.Option("--design", help="Design code; default: the vehicle file's \\[design] code.")]
+EndOption = Annotated[Optional[float], typer.Option("--end", help="Stop the cycle at this time in s (e.g. the first 125 s).")]
+NoPlotsOption = Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")]
+K1Option = Annotated[Optional[float], typer.Option("--k1", help="Override PG1's ratio K = R/S (Eq. 5.13; > 1).")]
+K2Option = Annotated[Optional[float], typer.Option("--k2", help="Override PG2's ratio K = R/S (> 1).")]
+Mg1KwOption = Annotated[Optional[float], typer.Option("--mg1-kw", help="Override MG1's rated power in kW (the map is torque-scaled).")]
+Mg2KwOption = Annotated[Optional[float], typer.Option("--mg2-kw", help="Override MG2's rated power in kW.")]
+BatteryRuleOption = Annotated[str, typer.Option("--battery-rule", help=(
+    "With --mg1-kw/--mg2-kw: carry-mg-power (fewest parallel strings whose charge and discharge limits carry MG1 + MG2 "
+    "rated power over the SOC window; pack mass counted) or fixed (the vehicle file's pack)."))]
+JobsOption = Annotated[
+    int,
+    typer.Option("--jobs", "-j", min=-1, help="Parallel workers (1: sequential, -1: all cores). Results do not depend on it."),
+]
+
+
+def _version(value: bool):
+    if value:
+        typer.echo(f"splitsearch {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[
+        Optional[bool], typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+    ] = None,
+):
+    """splitsearch: power-split powertrain design-space search."""
+
+
+def _overridden(vehicle: Path, k1, k2, mg1_kw, mg2_kw, battery_rule):
+    """The vehicle file, or its config with the --k1/--k2/--mg1-kw/--mg2-kw overrides (the sweep's rule)."""
+    if all(v is None for v in (k1, k2, mg1_kw, mg2_kw)):
+        return vehicle
+    return apply_overrides(load_vehicle_config(vehicle), k1, k2, mg1_kw, mg2_kw, battery_rule)
+
+
+def _previous(stage: str) -> str:
+
+    return PREVIOUS.get(stage, "")
+
+
+def _with_sweep_progress(work):
+    """A bar with points done, failed and the ETA on a terminal; silent otherwise."""
+    if not sys.stderr.isatty():
+        return work(None)
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    columns = (TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("failed {task.fields[failed]}"),
+               TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn())
+    with Progress(*columns, transient=True) as bar:
+        state = {}
+
+        def progress(done, failed, total):
+            if "task" not in state:  # points already done count as done, not as speed (ETA)
+                state["task"] = bar.add_task("sweep", total=total, completed=done, failed=failed)
+            bar.update(state["task"], completed=done, failed=failed)
+
+        return work(progress)
+
+
+def a_shifts(summary: dict) -> int:
+    return int(summary.get("audit", {}).get("mode_shifts", 0))
+
+
+def _infeasible_text(diagnosis_json: str) -> str:
+    d = json.loads(diagnosis_json)
+    return (f"cannot follow the cycle: {d['cause']} at step {d['step']} (t = {d['time_s']:g} s, "
+            f"{d['speed_mps'][0]:.2f} -> {d['speed_mps'][1]:.2f} m/s), binding {d['binding_constraint']}")
+
+
+def _status(label: str):
+    """A spinner on a terminal (quiet when stderr is not a terminal, e.g. in CI)."""
+
+    if not sys.stderr.isatty():
+        return contextlib.nullcontext()
+    from rich.console import Console
+
+    return Console(stderr=True).status(label)
+
+
+def _with_progress(label: str, work):
+    """Run ``work(progress)`` with a progress bar on a terminal, silently otherwise."""
+    if not sys.stderr.isatty():
+        return work(None)
+    from rich.progress import Progress
+
+    with Progress(transient=True) as bar:
+        task = bar.add_task(label, total=1.0)
+        return work(lambda fraction: bar.update(task, completed=fraction))
+
+
