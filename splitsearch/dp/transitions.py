@@ -75,6 +75,7 @@ class _Batches:
             & (t_brake <= 1e-9)
         )
         keep = np.flatnonzero(ok)
+        s.engine_mid_radps  # noqa: B018 (computed once on every candidate, then carried over to those kept)
         s = s.subset(keep)
         return StepTransitions(
             src=src[keep], throttle_idx=thr[keep], mg1_idx=mg1i[keep], kind=kinds[keep], dest_speed=w_e1[keep],

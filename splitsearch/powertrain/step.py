@@ -60,15 +60,15 @@ class StepState:
     mg2_torque_nm: object
     brake_torque_nm: object
 
-    @property
+    @cached_property
     def engine_mid_radps(self):
         return 0.5 * (self.engine_start_radps + self.engine_end_radps)
 
-    @property
+    @cached_property
     def mg1_mid_radps(self):
         return 0.5 * (self.mg1_start_radps + self.mg1_end_radps)
 
-    @property
+    @cached_property
     def mg2_mid_radps(self):
         return 0.5 * (self.mg2_start_radps + self.mg2_end_radps)
 
@@ -122,9 +122,14 @@ class StepState:
     def subset(self, rows) -> "StepState":
         """The candidates ``rows`` (flat index) of an array step."""
         pick = lambda x: x[rows] if np.ndim(x) else x  # noqa: E731
-        return StepState(self.model, self.output, *(pick(getattr(self, f)) for f in _ARRAY_FIELDS))
+        out = StepState(self.model, self.output, *(pick(getattr(self, f)) for f in _ARRAY_FIELDS))
+        for name in _MID_SPEEDS:  # mid-step speeds already computed are carried over, not recomputed
+            if name in self.__dict__:
+                out.__dict__[name] = pick(self.__dict__[name])
+        return out
 
 
+_MID_SPEEDS = ("engine_mid_radps", "mg1_mid_radps", "mg2_mid_radps")
 _ARRAY_FIELDS = ("engine_start_radps", "engine_end_radps", "mg1_start_radps", "mg1_end_radps", "mg2_start_radps", "mg2_end_radps",
                  "engine_torque_nm", "mg1_torque_nm", "mg2_torque_nm", "brake_torque_nm")
 
