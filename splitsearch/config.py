@@ -21,7 +21,7 @@ M = TypeVar("M", bound=BaseModel)
 
 
 class Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class Grid(Strict):
@@ -35,11 +35,21 @@ class Grid(Strict):
     def _ordered(self):
         if not self.start <= self.stop:
             raise ValueError(f"empty grid: start {self.start} > stop {self.stop}")
+        if self.stop > self.start and self.step > (self.stop - self.start) * (1 + 1e-12):
+            raise ValueError(
+                f"step {self.step} exceeds the range {self.start}..{self.stop}: the grid would hold only its start "
+                f"(or overshoot stop); use a step <= {self.stop - self.start:g}"
+            )
         return self
 
+    @property
+    def count(self) -> int:
+        """Number of grid points (the last one never beyond ``stop``)."""
+        return int(np.floor((self.stop - self.start) / self.step + 1e-9)) + 1
+
     def values(self) -> np.ndarray:
-        n = int(round((self.stop - self.start) / self.step))
-        return self.start + self.step * np.arange(n + 1)
+        """start, start + step, ... up to ``stop`` (included when the range is a multiple of the step; never beyond it)."""
+        return self.start + self.step * np.arange(self.count)
 
 
 _BOUNDS = (
@@ -82,13 +92,27 @@ def _fields_at(model: type[BaseModel], loc: tuple) -> list[str]:
     return list(model.model_fields)
 
 
+def read_text(path: Path, kind: str = "file") -> str:
+    """A UTF-8 text file's contents; a missing, unreadable or non-UTF-8 file is a :class:`ConfigError`."""
+    path = Path(path)
+    if path.is_dir():
+        raise ConfigError(f"{kind} {str(path)!r} is a folder, not a file")
+    if not path.is_file():
+        raise ConfigError(f"{kind} {str(path)!r} not found")
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{kind} {str(path)!r} is not UTF-8 text (byte {exc.start}: {exc.reason})") from None
+    except OSError as exc:
+        raise ConfigError(f"{kind} {str(path)!r} cannot be read: {exc.strerror or exc}") from None
+
+
 def load_model(path: Path, model: type[M]) -> M:
     """Read a TOML file into ``model``; raise :class:`ConfigError` with one clear line."""
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(f"config file {str(path)!r} not found")
+    text = read_text(path, "config file")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     try:

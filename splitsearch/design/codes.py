@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import math
 from dataclasses import dataclass
 
 import sympy as sp
@@ -344,6 +345,8 @@ def gear_substitutions(design: Design, ratios: list | tuple) -> dict:
         raise DesignCodeError(f"{design.code!r} needs {design.n_pgs} gear ratios, got {len(ratios)}")
     subs: dict = {}
     for j, ((ring, sun), kind) in enumerate(zip(design.gear_symbols(), design.pg_kinds)):
+        if not math.isfinite(float(ratios[j])):
+            raise DesignCodeError(f"gear ratio K{j + 1} = {ratios[j]}: must be a finite number > 0")
         k = sp.nsimplify(ratios[j], rational=True)
         if not k.is_positive:
             raise DesignCodeError(f"gear ratio K{j + 1} = {ratios[j]} must be > 0")

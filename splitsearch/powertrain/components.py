@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from splitsearch.config import read_text
 from splitsearch.errors import ConfigError
 
 
@@ -49,12 +50,14 @@ def _read_json(name_or_path: str, kind: str, choices: tuple[str, ...]) -> tuple[
             return json.load(fh), name
     path = Path(name_or_path)
     if path.suffix.lower() == ".json":
-        if not path.is_file():
-            raise ConfigError(f"{kind} file {str(path)!r} not found")
+        text = read_text(path, f"{kind} file")
         try:
-            return json.loads(path.read_text()), str(path)
+            data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{kind} file {str(path)!r} is not valid JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise ConfigError(f"{kind} file {str(path)!r} must hold a JSON object, got {type(data).__name__} {text.strip()[:20]!r}")
+        return data, str(path)
     raise ConfigError(
         f"unknown {kind} {name_or_path!r}; shipped: {', '.join(choices)} "
         f"(closest: {_closest(str(name_or_path), choices)}), or give a .json path in the same layout"
@@ -89,6 +92,8 @@ def _scalar(data: dict, key: str, where: str, minimum: float | None = 0.0, stric
         value = float(data[key])
     except (TypeError, ValueError):
         raise ConfigError(f"{where}: [{key}] {data[key]!r} must be a number") from None
+    if not np.isfinite(value):
+        raise ConfigError(f"{where}: [{key}] {value}: must be a finite number")
     if minimum is not None and (value <= minimum if strict else value < minimum):
         raise ConfigError(f"{where}: [{key}] {value}: must be {'>' if strict else '>='} {minimum}")
     return value

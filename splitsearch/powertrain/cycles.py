@@ -14,8 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
+from splitsearch.config import read_text
 from splitsearch.errors import ConfigError
 
+
+MIN_DURATION_S = 1.0  # a shorter trace is not a drive cycle (ADVISOR's are sampled at 1 s)
 
 REGISTRY = {
     "FTP75": ("ftp75.csv", "EPA FTP-75 built from ADVISOR CYC_UDDS (bags 1-2 + bag 1), no soak"),
@@ -82,6 +85,10 @@ def validate_trace(time_s, speed_mps, name: str = "cycle") -> None:
     if (steps <= 0).any():
         i = int(np.argmax(steps <= 0))
         raise ConfigError(f"{name}: time_s must be strictly increasing; row {i + 2} ({t[i + 1]}) follows {t[i]}")
+    if t[-1] - t[0] < MIN_DURATION_S:
+        raise ConfigError(
+            f"{name}: lasts {t[-1] - t[0]:g} s, too short to judge fuel or cycle following (at least {MIN_DURATION_S:g} s)"
+        )
     if (v < 0).any():
         i = int(np.argmax(v < 0))
         raise ConfigError(f"{name}: speed_mps must be >= 0; row {i + 1} has {v[i]}")
@@ -106,9 +113,7 @@ def load(name_or_path: str | Path) -> Cycle:
             return _parse_csv(fh.read(), key, source)
     path = Path(text)
     if path.suffix.lower() == ".csv" or path.exists():
-        if not path.is_file():
-            raise ConfigError(f"cycle file {text!r} not found")
-        return _parse_csv(path.read_text(), path.stem, f"user file {path}")
+        return _parse_csv(read_text(path, "cycle file"), path.stem, f"user file {path}")
     raise ConfigError(
         f"unknown cycle {text!r}; shipped cycles are {', '.join(names())} "
         f"(closest: {closest(text, names())}), or give a CSV path with columns time_s,speed_mps"

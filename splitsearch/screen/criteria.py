@@ -11,6 +11,7 @@ from pydantic import Field, model_validator
 
 from splitsearch.config import Grid, Strict, load_model
 from splitsearch.errors import ConfigError
+from splitsearch.units import MPS_PER_MPH
 
 
 class Range(Strict):
@@ -39,6 +40,18 @@ class DrivabilityCriteria(Strict):
     mg1_torque_nm: Grid = Grid(start=-300, stop=300, step=15)
     engine_accel_limit_rpm_per_s: float = Field(3000.0, gt=0, description="|dω_e/dt| bound of Eq. (4.11)")
     soc: float = Field(0.55, ge=0, le=1, description="battery SOC for its power limits")
+
+    @model_validator(mode="after")
+    def _start_below_final(self):
+        final_mps = self.final_speed_mph * MPS_PER_MPH
+        if not self.start_speed_mps < final_mps:
+            raise ValueError(
+                f"start_speed_mps {self.start_speed_mps} must be below the launch's final speed "
+                f"{final_mps:.3f} m/s (final_speed_mph {self.final_speed_mph})"
+            )
+        if not self.step_s < self.duration_s:
+            raise ValueError(f"step_s {self.step_s} must be below duration_s {self.duration_s}")
+        return self
 
 
 class MechanicalPointCriteria(Strict):

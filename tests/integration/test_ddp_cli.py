@@ -56,7 +56,7 @@ def test_ddp_command_outputs(tmp_path, capsys):
     [
         (COARSE, ["--cycle-len", "1"], "shorter than two DP steps"),
         (COARSE.replace("stop = 2000", "stop = 500"), [], "empty grid"),
-        (COARSE.replace("step = 0.25", "step = 5"), [], "needs at least 2 grid points"),
+        (COARSE.replace("step = 0.25", "step = 5"), [], "step 5.0 exceeds the range 0.0..1.0"),
         (COARSE, ["--charge", "magic"], "allowed: interpolate, hard, penalty"),
         (COARSE, ["--soc-target", "0.9"], "must lie inside the SOC grid"),
         (COARSE, ["--mg1-control", "speedy"], "--mg1-control 'speedy': allowed: torque_grid, next_speed"),
