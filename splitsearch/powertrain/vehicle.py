@@ -19,9 +19,9 @@ from pydantic import Field, model_validator
 from splitsearch.powertrain.components import Battery, Engine, MotorGenerator
 from splitsearch.config import Grid, Strict, load_model
 from splitsearch.design.codes import Design
-from splitsearch.errors import ConfigError, DesignCodeError
+from splitsearch.errors import ConfigError, DesignCodeError, SingularDesignError
 from splitsearch.units import RADPS_PER_RPM
-from splitsearch.design.model import ModeMatrices, UniversalModel, mechanical_points
+from splitsearch.design.model import D_at, ModeMatrices, UniversalModel, mechanical_points
 from splitsearch.design.rank import check_design
 
 
@@ -293,6 +293,19 @@ class Powertrain:
         }
 
 
+def _check_regular_at(design: Design, ratios: list[float], singular_when: str) -> None:
+    """Eqs. (4.8)-(4.9) need D_EV and D_MG regular at the vehicle's gear ratios, not only for generic
+    ones (section 4.1): raise :class:`SingularDesignError` naming the block and the ratios."""
+    D = D_at(design, ratios)
+    for name, block in (("D_EV (engine, output rows)", D[0:2]), ("D_MG (MG1, MG2 rows)", D[2:4])):
+        if abs(np.linalg.det(block)) <= 1e-9 * max(1.0, float(np.abs(block).max()) ** 2):
+            when = f" (singular when {singular_when})" if singular_when else ""
+            raise SingularDesignError(
+                f"design {design.code!r} is singular at [design.gear_ratios] {list(ratios)}: {name} has no inverse{when}; "
+                "choose other gear ratios or another design"
+            )
+
+
 def build_powertrain(
     config: VehicleConfig,
     design: str | None = None,
@@ -313,6 +326,7 @@ def build_powertrain(
         verdict = check_design(item)
         if not verdict["passed"]:
             raise DesignCodeError(f"design {item.code!r} fails the rank check: {verdict['reason']}")
+        _check_regular_at(item, ratios[: item.n_pgs], verdict["singular_when"])
     engine = Engine.load(config.engine.map)
     if config.engine.rated_power_kw:
         engine = engine.scaled(config.engine.rated_power_kw * 1e3)
