@@ -6,6 +6,7 @@ stage's table does not depend on the runner or on the number of jobs.
 
 from __future__ import annotations
 
+import os
 from typing import Callable, Iterable, Protocol, Sequence, TypeVar
 
 from splitsearch.errors import ConfigError
@@ -37,10 +38,21 @@ class JoblibRunner:
         return list(Parallel(n_jobs=self.n_jobs)(delayed(fn)(item) for item in items))
 
 
+def max_jobs() -> int:
+    """The most workers allowed: four per core (more only adds processes and semaphores)."""
+    return 4 * (os.cpu_count() or 1)
+
+
+def check_jobs(jobs: int) -> int:
+    """``jobs`` if it is -1 or in 1..:func:`max_jobs`; else :class:`ConfigError`."""
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or not (jobs == -1 or 1 <= jobs <= max_jobs()):
+        raise ConfigError(f"--jobs {jobs}: must be >= 1 and <= {max_jobs()} (4 per core on this machine), or -1 for all cores")
+    return jobs
+
+
 def make_runner(jobs: int) -> Runner:
     """``jobs == 1``: sequential; otherwise joblib with that many workers (-1: all cores)."""
-    if not isinstance(jobs, int) or jobs == 0 or jobs < -1:
-        raise ConfigError(f"jobs = {jobs}: must be >= 1, or -1 for all cores")
+    check_jobs(jobs)
     return SequentialRunner() if jobs == 1 else JoblibRunner(jobs)
 
 

@@ -31,6 +31,22 @@ POWER_TOL_W = 1e-9
 FEASIBLE_TOL = 1e-12  # a violation (SOC units) up to this counts as feasible
 
 
+def _njit(**options):
+    """``numba.njit`` with its on-disk cache where numba finds a writable place (the package's
+    ``__pycache__``, the user cache folder, ``NUMBA_CACHE_DIR``); where it finds none (a read-only
+    install and home) the kernel is compiled in memory instead of failing at import."""
+
+    def decorate(fn):
+        try:
+            return njit(cache=True, **options)(fn)
+        except RuntimeError as exc:  # "cannot cache function ...: no locator available for file ..."
+            if "no locator available" not in str(exc):
+                raise
+            return njit(cache=False, **options)(fn)
+
+    return decorate
+
+
 def battery_columns(battery, soc) -> np.ndarray:
     """(5, S): open-circuit voltage, discharge and charge resistance, min and max power at each SOC."""
     soc = np.atleast_1d(np.asarray(soc, dtype=float))
@@ -41,7 +57,7 @@ def battery_columns(battery, soc) -> np.ndarray:
     ]).astype(float))
 
 
-@njit(cache=True, inline="always")
+@_njit(inline="always")
 def next_soc(power_w, soc, cols, j, dt_per_capacity):
     """(next SOC, power feasible) for battery power ``power_w`` (W, > 0 discharging) from SOC ``soc``
     (column ``j`` of ``cols``): I = (V_oc − sqrt(V_oc² − 4PR)) / 2R (Eq. 2.13), SOC' = SOC − I·Δt/Q
@@ -56,13 +72,13 @@ def next_soc(power_w, soc, cols, j, dt_per_capacity):
     return soc - (voc - math.sqrt(disc)) / (2.0 * r) * dt_per_capacity, True
 
 
-@njit(cache=True, inline="always")
+@_njit(inline="always")
 def soc_violation(soc_next, soc_lo, soc_hi):
     """How far a next SOC lies outside [soc_lo, soc_hi] (≤ 0 inside): the state constraint of Eq. (5.12)."""
     return max(soc_next - soc_hi, soc_lo - soc_next)
 
 
-@njit(cache=True, inline="always")
+@_njit(inline="always")
 def soc_cell(soc_next, soc0, inv_dsoc, n_soc):
     """The SOC grid cell (lower index j0, weight h on j0 + 1) holding ``soc_next``, clamped to the grid."""
     b = (soc_next - soc0) * inv_dsoc
@@ -76,7 +92,7 @@ def soc_cell(soc_next, soc0, inv_dsoc, n_soc):
     return j0, b - j0
 
 
-@njit(cache=True, inline="always")
+@_njit(inline="always")
 def cell_interp(table, i0, i1, f, j0, h):
     """``table`` (J_{k+1} or the violation V_{k+1}) linearly interpolated between rows ``i0`` and
     ``i1`` (weight ``f`` on ``i1``) and between SOC grid points ``j0`` and ``j0 + 1`` (weight ``h``)."""
@@ -87,7 +103,7 @@ def cell_interp(table, i0, i1, f, j0, h):
     return (1.0 - h) * lo + h * hi
 
 
-@njit(cache=True)
+@_njit()
 def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, J_next, V_next, n_states,
                      dead_cost, dead_violation, violation_cost):
     """One step of the DP (Eq. 5.8) with a level-set feasibility test, for every (source state, SOC).
@@ -144,7 +160,7 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
     return best_cost, best_row, best_next, least_v
 
 
-@njit(cache=True)
+@_njit()
 def soc_steps(power_w, soc, cols, dt_per_capacity):
     """Next SOC and battery-power feasibility (rows × SOC) of :func:`next_soc` for every power and SOC."""
     n_rows, n_soc = power_w.shape[0], soc.shape[0]
@@ -156,7 +172,7 @@ def soc_steps(power_w, soc, cols, dt_per_capacity):
     return out, ok
 
 
-@njit(cache=True)
+@_njit()
 def violation_rows(V_next, i0, i1, f, soc_next, soc_grid):
     """max(SOC violation, interpolated V_{k+1}) for each row at its own next SOC (≤ ``FEASIBLE_TOL``: feasible)."""
     n = i0.shape[0]
