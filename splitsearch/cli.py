@@ -23,7 +23,7 @@ from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS
 from splitsearch.study.jobs import DDPJob, MainConfig, SimulationJob
 from splitsearch.study.pipeline import ddp_run, ddp_screen_run, describe_design, enumerate_run, screen_run, simulate_run
 from splitsearch.study.plots import plot_design, plot_funnel
-from splitsearch.study.report import prepare_run_dir, read_summary
+from splitsearch.study.report import check_plot_path, prepare_run_dir, read_summary
 
 DEFAULT_RUN = Path("results/default")
 DEFAULT_CONFIG = Path("configs/default.toml")
@@ -161,11 +161,12 @@ def show_cli(
     exactly at the given gear ratios.
     """
 
+    second = Design.parse(mode2) if mode2 else None
+    if plot:
+        check_plot_path(out)
     info = describe_design(code, [k1, k2, k3])
     if plot:
-
         prepare_run_dir(out.parent)
-        second = Design.parse(mode2) if mode2 else None
         plot_design(Design.parse(code), [k1, k2, k3], out, second)
         info["plot"] = str(out)
     if as_json:

@@ -10,7 +10,9 @@ from typing import get_args
 
 import pandas as pd
 import sympy as sp
+from pydantic import ValidationError
 
+from splitsearch.config import Grid
 from splitsearch.design.catalog import identify
 from splitsearch.design.codes import Design, D_to_text, gear_substitutions
 from splitsearch.design.model import ev_speed_matrix, mechanical_points, mg_speed_matrix
@@ -32,6 +34,7 @@ from splitsearch.study.plots import plot_funnel
 
 STAGES = STAGE_NAMES  # the registry's names, in pipeline order
 BASE_COLUMNS = ("design_id", "design", "kind", "mirror")
+REQUIRED_COLUMNS = ("design_id", "design", "kind")  # what a stage reads from its input table
 CONTROLLERS = {"rule-based": RuleBasedController}
 
 
@@ -93,7 +96,8 @@ def screen_run(
         allowed = ", ".join(STEPS[: STEPS.index(first)])
         raise ConfigError(f"--from {source!r}: must be a step before {first} ({allowed})")
     criteria = load_criteria(config) if any(s.needs_criteria for s in stages) else None
-    table_in = report.read_table(run_dir, source, hint=f"run `splitsearch {'enumerate' if source == 'enumerate' else 'screen --stage ' + source} --run {run_dir}` first")
+    table_in = report.read_table(run_dir, source, hint=f"run `splitsearch {'enumerate' if source == 'enumerate' else 'screen --stage ' + source} --run {run_dir}` first",
+                                 columns=REQUIRED_COLUMNS if source == "enumerate" else (*REQUIRED_COLUMNS, "passed"))
     run_dir = report.prepare_run_dir(run_dir)
     info = {}
     for spec in stages:
@@ -273,8 +277,16 @@ def _ddp_setup(job: DDPJob):
     powertrain = build_powertrain(config, job.design, job.mode2)
     section = config.ddp if job.engine_off is None else config.ddp.model_copy(update={"engine_off": job.engine_off})
     if job.grid_steps:
-        section = section.model_copy(update={k: getattr(section, k).model_copy(update={"step": v}) for k, v in job.grid_steps.items()})
+        section = section.model_copy(update={k: _regrid(getattr(section, k), k, v) for k, v in job.grid_steps.items()})
     return powertrain, config, section, Grids.from_config(section)
+
+
+def _regrid(grid: Grid, name: str, step: float) -> Grid:
+    """``grid`` with another step, validated like a grid read from a file (model_copy would skip that)."""
+    try:
+        return Grid.model_validate({**grid.model_dump(), "step": step})
+    except ValidationError as exc:
+        raise ConfigError(f"[ddp.grid_steps.{name}] {step!r}: {exc.errors()[0]['msg'].removeprefix('Value error, ')}") from None
 
 
 def _ddp_one(job: DDPJob) -> dict:
@@ -289,7 +301,8 @@ def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1) -> pd.DataFrame
     """DDP of every survivor of a screening run (``mode-shift`` survivors with their second
     modes), in parallel; writes ``job.run_dir/ddp.{parquet,csv}`` and one trajectory per design."""
     runner = make_runner(jobs)
-    shift = report.read_table(screen_dir, "mode-shift", hint=f"run `splitsearch screen --stage all --run {screen_dir}` first")
+    shift = report.read_table(screen_dir, "mode-shift", hint=f"run `splitsearch screen --stage all --run {screen_dir}` first",
+                              columns=("design_id", "design", "mode2", "passed"))
     survivors = shift[shift["passed"]]
     _ddp_solve(job.for_design(survivors["design"].iloc[0] if len(survivors) else "C0 0C S0 RS", None), validate_only=True)
     run_dir = report.prepare_run_dir(job.run_dir)

@@ -7,6 +7,7 @@ interrupted run never leaves a half-written table.
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -29,6 +30,16 @@ def prepare_run_dir(run_dir: Path) -> Path:
     except OSError as exc:
         raise OutputError(f"cannot write to run folder {str(run_dir)!r}: {exc.strerror or exc}") from None
     return run_dir
+
+
+def check_plot_path(path: Path) -> Path:
+    """A PNG file path that is not a folder; raise :class:`OutputError` otherwise."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"--out {str(path)!r} is a folder; give a file name such as {str(path / 'show.png')!r}")
+    if path.suffix.lower() != ".png":
+        raise OutputError(f"--out {str(path)!r}: must end in .png")
+    return path
 
 
 def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
@@ -54,15 +65,31 @@ def write_table(frame: pd.DataFrame, run_dir: Path, name: str) -> list[Path]:
     return [parquet, csv]
 
 
-def read_table(run_dir: Path, name: str, hint: str = "") -> pd.DataFrame:
-    """Read ``name.parquet`` from a run folder; raise :class:`InputTableError` if it is missing."""
+def read_table(run_dir: Path, name: str, hint: str = "", columns: tuple[str, ...] = ()) -> pd.DataFrame:
+    """Read ``name.parquet`` from a run folder; raise :class:`InputTableError` if it is missing,
+    unreadable, lacks one of ``columns``, has a ``passed`` column that is not boolean, or repeats a
+    ``design_id``."""
     path = Path(run_dir) / f"{name}.parquet"
     if not path.is_file():
         raise InputTableError(f"missing input table {str(path)!r}{'; ' + hint if hint else ''}")
     try:
-        return pd.read_parquet(path)
+        frame = pd.read_parquet(path)
     except Exception as exc:  # pyarrow raises several types for a corrupt file
         raise InputTableError(f"cannot read input table {str(path)!r}: {exc}") from None
+    _check_table(frame, path, columns)
+    return frame
+
+
+def _check_table(frame: pd.DataFrame, path: Path, columns: tuple[str, ...]) -> None:
+    missing = [c for c in columns if c not in frame.columns]
+    if missing:
+        raise InputTableError(f"input table {str(path)!r} lacks column(s) {', '.join(missing)} (has {', '.join(map(str, frame.columns))})")
+    if "passed" in frame.columns and not pd.api.types.is_bool_dtype(frame["passed"]):
+        raise InputTableError(f"input table {str(path)!r}: column 'passed' must be boolean, got {frame['passed'].dtype}")
+    if "design_id" in frame.columns and frame["design_id"].duplicated().any():
+        dup = frame.loc[frame["design_id"].duplicated(), "design_id"].iloc[0]
+        n = int(frame["design_id"].duplicated().sum())
+        raise InputTableError(f"input table {str(path)!r}: {n} duplicated row(s) (design_id {dup!r} repeats); rerun the stage that wrote it")
 
 
 def read_summary(run_dir: Path) -> dict:
@@ -81,16 +108,39 @@ def update_summary(run_dir: Path, key: str, value: dict) -> Path:
     summary = read_summary(run_dir)
     summary[key] = value
     path = run_dir / SUMMARY
-    _atomic_write(path, lambda p: p.write_text(json.dumps(summary, indent=2, sort_keys=False) + "\n"))
+    text = json_text(summary)
+    _atomic_write(path, lambda p: p.write_text(text))
     return path
 
 
 def write_json(data: dict, run_dir: Path, name: str) -> Path:
-    """Write ``name.json`` atomically."""
+    """Write ``name.json`` atomically, as strict JSON: see :func:`json_text`."""
     run_dir = prepare_run_dir(run_dir)
     path = run_dir / f"{name}.json"
-    _atomic_write(path, lambda p: p.write_text(json.dumps(data, indent=2, default=_json_default) + "\n"))
+    text = json_text(data)
+    _atomic_write(path, lambda p: p.write_text(text))
     return path
+
+
+def json_text(data: dict) -> str:
+    """Strict JSON (no ``NaN``/``Infinity``, which JSON does not have): a non-finite number is written
+    as ``null`` and listed with its value under ``"null_fields"`` (e.g. mpg when no fuel was burned)."""
+    nulls: dict[str, str] = {}
+    clean = _finite(json.loads(json.dumps(data, default=_json_default)), "", nulls)
+    if nulls:
+        clean["null_fields"] = {k: f"{v}: not a finite number (for example mpg when no fuel was burned)" for k, v in nulls.items()}
+    return json.dumps(clean, indent=2, allow_nan=False) + "\n"
+
+
+def _finite(value, where: str, nulls: dict):
+    if isinstance(value, float) and not math.isfinite(value):
+        nulls[where] = str(value)
+        return None
+    if isinstance(value, dict):
+        return {k: _finite(v, f"{where}.{k}" if where else str(k), nulls) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_finite(v, f"{where}[{i}]", nulls) for i, v in enumerate(value)]
+    return value
 
 
 def write_frame(frame: pd.DataFrame, run_dir: Path, name: str) -> Path:
