@@ -16,11 +16,10 @@ from typing import Annotated, Optional
 import typer
 
 from splitsearch import __version__
-from splitsearch.config import load_model
 from splitsearch.design.codes import Design
 from splitsearch.errors import SplitsearchError
 from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS
-from splitsearch.study.jobs import DDPJob, MainConfig, SimulationJob
+from splitsearch.study.jobs import DDPJob, SimulationJob, load_main_config
 from splitsearch.study.pipeline import ddp_run, ddp_screen_run, describe_design, enumerate_run, screen_run, simulate_run
 from splitsearch.study.plots import plot_design, plot_funnel
 from splitsearch.study.report import check_plot_path, prepare_run_dir, read_summary
@@ -331,7 +330,7 @@ def run_cli(
 ):
     """The main job on a config: enumerate the design space, then every configured screening stage."""
 
-    cfg = load_model(config, MainConfig)
+    cfg = load_main_config(config)
     run = Path(cfg.run.dir)
     _, summary = enumerate_run(run, cfg.search.pgs)
     typer.echo(f"enumerate   {summary['total_found']:>5} designs (thesis Eq. 4.5: {summary['thesis_total']})")

@@ -153,7 +153,17 @@ class VehicleConfig(Strict):
 
 
 def load_vehicle_config(path: Path) -> VehicleConfig:
-    return load_model(Path(path), VehicleConfig)
+    """A vehicle file; a component map given as a relative ``.json`` path is taken from the vehicle
+    file's folder (or else, for older files, from the working folder)."""
+    path = Path(path)
+    config = load_model(path, VehicleConfig)
+    updates = {}
+    for key in ("engine", "mg1", "mg2", "battery"):
+        section = getattr(config, key)
+        beside = path.parent / section.map
+        if section.map.lower().endswith(".json") and not Path(section.map).is_absolute() and beside.is_file():
+            updates[key] = section.model_copy(update={"map": str(beside)})
+    return config.model_copy(update=updates) if updates else config
 
 
 @dataclass

@@ -83,17 +83,17 @@ class ScreeningCriteria(Strict):
 
 def load_criteria(path: Path | None) -> ScreeningCriteria:
     """Criteria from a TOML file (defaults without one). A relative ``vehicle`` path is taken from
-    the working folder, or else from the criteria file's folder."""
+    the criteria file's folder, or else (older files) from the working folder."""
     if path is None:
         return ScreeningCriteria()
     criteria = load_model(Path(path), ScreeningCriteria)
     vehicle = Path(criteria.vehicle)
-    if not vehicle.exists():
-        beside = Path(path).parent / vehicle
-        if vehicle.is_absolute() or not beside.exists():
+    beside = Path(path).parent / vehicle
+    if vehicle.is_absolute() or not beside.is_file():
+        if not vehicle.is_file():
             raise ConfigError(
-                f"{path}: [vehicle] {criteria.vehicle!r} not found (relative paths are taken from the working folder, "
-                f"then from {str(Path(path).parent)!r})"
+                f"{path}: [vehicle] {criteria.vehicle!r} not found (relative paths are taken from the criteria file's folder "
+                f"{str(Path(path).parent)!r}, then from the working folder)"
             )
-        criteria = criteria.model_copy(update={"vehicle": str(beside)})
-    return criteria
+        return criteria
+    return criteria.model_copy(update={"vehicle": str(beside)})

@@ -3,15 +3,21 @@ objects of the DDP and simulation commands (one object instead of a dozen parame
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal, Optional
 
-from pydantic import Field, field_validator
+from pydantic import Field, ValidationError, field_validator
 
-from splitsearch.config import Strict
+from splitsearch.config import Grid, Strict, load_model
 from splitsearch.dp import CHARGE_METHODS
-from splitsearch.screen.registry import STAGE_NAMES, StageName
+from splitsearch.errors import ConfigError
+from splitsearch.parallel import check_jobs
+from splitsearch.powertrain import cycles
+from splitsearch.powertrain.vehicle import load_vehicle_config
+from splitsearch.screen.criteria import load_criteria
+from splitsearch.screen.registry import STAGE_NAMES, StageName, get_stage
 
 
 class RunSection(Strict):
@@ -52,6 +58,55 @@ class MainConfig(Strict):
     run: RunSection = RunSection()
     search: SearchSection = SearchSection()
     ddp: BenchmarkSection = BenchmarkSection()
+
+
+def load_main_config(path: Path) -> MainConfig:
+    """The main job's config with every path made absolute and every input checked, so that a bad
+    value fails before the first stage writes anything.
+
+    A relative path written in the file (``[run] dir``, ``[search] criteria``, ``[ddp] vehicle``)
+    is taken from the config file's folder, so the job runs the same from any working folder; a
+    default (a key left out) keeps its meaning relative to the working folder.
+    """
+    path = Path(path)
+    cfg = load_model(path, MainConfig)
+    where = f"{path}:"
+
+    def resolved(section, key: str) -> str:
+        value = Path(getattr(section, key))
+        if value.is_absolute() or key not in section.model_fields_set:
+            return str(value)
+        return os.path.normpath(path.parent / value)
+
+    run = cfg.run.model_copy(update={"dir": resolved(cfg.run, "dir")})
+    search = cfg.search.model_copy(update={"criteria": resolved(cfg.search, "criteria")})
+    ddp = cfg.ddp.model_copy(update={"vehicle": resolved(cfg.ddp, "vehicle")})
+    try:
+        check_jobs(run.jobs)
+        if any(get_stage(name).needs_criteria for name in search.stages):
+            if not Path(search.criteria).is_file():
+                raise ConfigError(f"[search.criteria] {search.criteria!r} not found (relative paths are taken from {str(path.parent)!r})")
+            load_criteria(Path(search.criteria))
+        if ddp.enabled and "mode-shift" in search.stages:
+            if not Path(ddp.vehicle).is_file():
+                raise ConfigError(f"[ddp.vehicle] {ddp.vehicle!r} not found (relative paths are taken from {str(path.parent)!r})")
+            section = load_vehicle_config(Path(ddp.vehicle)).ddp
+            for key, step in ddp.grid_steps.items():
+                regrid(getattr(section, key), key, step)
+            trace = cycles.load(ddp.cycle)
+            if ddp.end_s is not None:
+                trace.truncated(ddp.end_s)
+    except ConfigError as exc:
+        raise ConfigError(f"{where} {exc}") from None
+    return cfg.model_copy(update={"run": run, "search": search, "ddp": ddp})
+
+
+def regrid(grid: Grid, name: str, step: float) -> Grid:
+    """``grid`` with another step, validated like a grid read from a file (model_copy would skip that)."""
+    try:
+        return Grid.model_validate({**grid.model_dump(), "step": step})
+    except ValidationError as exc:
+        raise ConfigError(f"[ddp.grid_steps.{name}] {step!r}: {exc.errors()[0]['msg'].removeprefix('Value error, ')}") from None
 
 
 @dataclass(frozen=True)
