@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -10,16 +11,14 @@ from typing import get_args
 
 import pandas as pd
 import sympy as sp
-from pydantic import ValidationError
 
-from splitsearch.config import Grid
 from splitsearch.design.catalog import identify
 from splitsearch.design.codes import Design, D_to_text, gear_substitutions
 from splitsearch.design.model import ev_speed_matrix, mechanical_points, mg_speed_matrix
 from splitsearch.design.rank import check_design
 from splitsearch.design.space import enumerate_designs, space_summary
 from splitsearch.dp import TABLE_COLUMNS as DDP_COLUMNS
-from splitsearch.dp import DDPResult, Grids, solve
+from splitsearch.dp import CHARGE_METHODS, DDPResult, Grids, solve
 from splitsearch.errors import ConfigError, SingularDesignError
 from splitsearch.parallel import make_runner
 from splitsearch.powertrain import cycles
@@ -29,7 +28,7 @@ from splitsearch.screen.drivability import launch_info
 from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS, get_stage
 from splitsearch.sim import RuleBasedController, SimulationResult, simulate
 from splitsearch.study import report
-from splitsearch.study.jobs import DDPJob, SimulationJob
+from splitsearch.study.jobs import DDPJob, SimulationJob, regrid
 from splitsearch.study.plots import plot_funnel
 
 STAGES = STAGE_NAMES  # the registry's names, in pipeline order
@@ -199,6 +198,8 @@ def describe_design(code: str, ratios: list[float]) -> dict:
 
 def _load_cycle(cycle: str, end_s: float | None):
     """A shipped or user cycle, cut at ``end_s`` when given."""
+    if end_s is not None and not (math.isfinite(end_s) and end_s > 0):
+        raise ConfigError(f"--end {end_s}: must be a finite time > 0 s")
     trace = cycles.load(cycle)
     return trace if end_s is None else trace.truncated(end_s)
 
@@ -255,6 +256,8 @@ def ddp_run(job: DDPJob, progress=None) -> DDPResult:
 
 def _ddp_solve(job: DDPJob, progress=None, validate_only: bool = False, before_writing=None):
     """Build the powertrain, grids and cycle of ``job`` (every input validated), then solve."""
+    if job.charge not in CHARGE_METHODS:
+        raise ConfigError(f"--charge {job.charge!r}: allowed: {', '.join(CHARGE_METHODS)}")
     powertrain, config, section, grids = _ddp_setup(job)
     trace = _load_cycle(job.cycle, job.end_s)
     target = _soc_target(job.soc_target, section, config, grids)
@@ -277,16 +280,8 @@ def _ddp_setup(job: DDPJob):
     powertrain = build_powertrain(config, job.design, job.mode2)
     section = config.ddp if job.engine_off is None else config.ddp.model_copy(update={"engine_off": job.engine_off})
     if job.grid_steps:
-        section = section.model_copy(update={k: _regrid(getattr(section, k), k, v) for k, v in job.grid_steps.items()})
+        section = section.model_copy(update={k: regrid(getattr(section, k), k, v) for k, v in job.grid_steps.items()})
     return powertrain, config, section, Grids.from_config(section)
-
-
-def _regrid(grid: Grid, name: str, step: float) -> Grid:
-    """``grid`` with another step, validated like a grid read from a file (model_copy would skip that)."""
-    try:
-        return Grid.model_validate({**grid.model_dump(), "step": step})
-    except ValidationError as exc:
-        raise ConfigError(f"[ddp.grid_steps.{name}] {step!r}: {exc.errors()[0]['msg'].removeprefix('Value error, ')}") from None
 
 
 def _ddp_one(job: DDPJob) -> dict:
