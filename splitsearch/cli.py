@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import sys
 from enum import Enum
 from pathlib import Path
@@ -15,7 +16,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from splitsearch import __version__
+from splitsearch import __version__, memory
 from splitsearch.design.codes import Design
 from splitsearch.errors import SplitsearchError
 from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS
@@ -71,8 +72,16 @@ def _root(
     version: Annotated[
         Optional[bool], typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
     ] = None,
+    memory_limit: Annotated[
+        Optional[float], typer.Option("--memory-limit", metavar="GB", help=(
+            "Refuse runs whose grids need more memory than this (default: half the machine's; also SPLITSEARCH_MEMORY_LIMIT_GB)."))
+    ] = None,
 ):
     """splitsearch: power-split powertrain design-space search."""
+    if memory_limit is not None:
+        if not (memory_limit > 0 and memory_limit != float("inf")):
+            raise typer.BadParameter(f"{memory_limit}: must be a number of GB > 0", param_hint="--memory-limit")
+        os.environ[memory.ENV] = repr(memory_limit)
 
 
 @app.command("enumerate")
@@ -367,6 +376,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except (typer.Exit, typer.Abort) as exc:
         return getattr(exc, "exit_code", 130)
+    except MemoryError as exc:  # past the memory guard (a raised --memory-limit): still one line
+        typer.echo(f"error: out of memory: {exc or 'allocation failed'}; use coarser grids or a lower --memory-limit", err=True)
+        return 2
     except Exception as exc:
         # Usage errors (unknown option, bad value) come from typer's bundled click: duck-typed
         # so this works whichever click typer ships.

@@ -24,6 +24,9 @@ class Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
+MAX_GRID_POINTS = 1e9  # beyond any memory; the memory guard (splitsearch.memory) refuses far smaller grids
+
+
 class Grid(Strict):
     """An inclusive grid start:step:stop (like MATLAB's 1000:50:3000)."""
 
@@ -40,6 +43,8 @@ class Grid(Strict):
                 f"step {self.step} exceeds the range {self.start}..{self.stop}: the grid would hold only its start "
                 f"(or overshoot stop); use a step <= {self.stop - self.start:g}"
             )
+        if (self.stop - self.start) / self.step > MAX_GRID_POINTS:
+            raise ValueError(f"step {self.step} makes more than {MAX_GRID_POINTS:.0e} points over {self.start}..{self.stop}")
         return self
 
     @property

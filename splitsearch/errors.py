@@ -23,3 +23,7 @@ class OutputError(SplitsearchError, OSError):
 
 class SingularDesignError(SplitsearchError, ValueError):
     """A design whose kinematic sub-matrices are singular (at the given gear ratios or generically)."""
+
+
+class MemoryLimitError(SplitsearchError, ValueError):
+    """A run whose grids would need more memory than the limit (:mod:`splitsearch.memory`)."""

@@ -50,6 +50,11 @@ def check_jobs(jobs: int) -> int:
     return jobs
 
 
+def workers(jobs: int) -> int:
+    """Processes a ``jobs`` value starts (-1: one per core)."""
+    return (os.cpu_count() or 1) if jobs == -1 else max(1, jobs)
+
+
 def make_runner(jobs: int) -> Runner:
     """``jobs == 1``: sequential; otherwise joblib with that many workers (-1: all cores)."""
     check_jobs(jobs)

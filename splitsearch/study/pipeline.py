@@ -20,7 +20,8 @@ from splitsearch.design.space import enumerate_designs, space_summary
 from splitsearch.dp import TABLE_COLUMNS as DDP_COLUMNS
 from splitsearch.dp import CHARGE_METHODS, DDPResult, Grids, solve
 from splitsearch.errors import ConfigError, SingularDesignError
-from splitsearch.parallel import make_runner
+from splitsearch.memory import check_memory, ddp_bytes, launch_bytes
+from splitsearch.parallel import make_runner, workers
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import DPGridSection, build_powertrain, load_vehicle_config
 from splitsearch.screen.criteria import load_criteria
@@ -95,6 +96,10 @@ def screen_run(
         allowed = ", ".join(STEPS[: STEPS.index(first)])
         raise ConfigError(f"--from {source!r}: must be a step before {first} ({allowed})")
     criteria = load_criteria(config) if any(s.needs_criteria for s in stages) else None
+    if criteria is not None and any(s.name == "drivability" for s in stages):
+        c = criteria.drivability
+        n = (c.engine_speed_rpm.count, c.throttle.count, c.mg1_torque_nm.count)
+        check_memory(launch_bytes(*n, workers(jobs)), f"the drivability launch grid ({' x '.join(map(str, n))} inputs per sample, {workers(jobs)} worker(s))")
     table_in = report.read_table(run_dir, source, hint=f"run `splitsearch {'enumerate' if source == 'enumerate' else 'screen --stage ' + source} --run {run_dir}` first",
                                  columns=REQUIRED_COLUMNS if source == "enumerate" else (*REQUIRED_COLUMNS, "passed"))
     run_dir = report.prepare_run_dir(run_dir)
@@ -254,12 +259,12 @@ def ddp_run(job: DDPJob, progress=None) -> DDPResult:
     return bench
 
 
-def _ddp_solve(job: DDPJob, progress=None, validate_only: bool = False, before_writing=None):
+def _ddp_solve(job: DDPJob, progress=None, validate_only: bool = False, before_writing=None, n_workers: int = 1):
     """Build the powertrain, grids and cycle of ``job`` (every input validated), then solve."""
     if job.charge not in CHARGE_METHODS:
         raise ConfigError(f"--charge {job.charge!r}: allowed: {', '.join(CHARGE_METHODS)}")
-    powertrain, config, section, grids = _ddp_setup(job)
     trace = _load_cycle(job.cycle, job.end_s)
+    powertrain, config, section, grids = _ddp_setup(job, trace, n_workers)
     target = _soc_target(job.soc_target, section, config, grids)
     if validate_only:
         return None
@@ -268,7 +273,7 @@ def _ddp_solve(job: DDPJob, progress=None, validate_only: bool = False, before_w
     return solve(powertrain, trace, grids, job.charge, target, weight=section.soc_weight, progress=progress)
 
 
-def _ddp_setup(job: DDPJob):
+def _ddp_setup(job: DDPJob, trace=None, n_workers: int = 1):
     config = load_vehicle_config(job.vehicle) if not hasattr(job.vehicle, "ddp") else job.vehicle
     updates = {k: v for k, v in (("mode_rule", job.mode_rule), ("mg1_control", job.mg1_control)) if v is not None}
     for key, value in updates.items():
@@ -281,7 +286,20 @@ def _ddp_setup(job: DDPJob):
     section = config.ddp if job.engine_off is None else config.ddp.model_copy(update={"engine_off": job.engine_off})
     if job.grid_steps:
         section = section.model_copy(update={k: regrid(getattr(section, k), k, v) for k, v in job.grid_steps.items()})
+    if trace is not None:
+        _check_ddp_memory(section, len(powertrain.designs), trace, n_workers)
     return powertrain, config, section, Grids.from_config(section)
+
+
+def _check_ddp_memory(section, n_modes: int, trace, n_workers: int) -> None:
+    """The memory guard (:mod:`splitsearch.memory`) on the DP's grids, before any is allocated."""
+    n_on, n_soc, n_thr, n_mg1 = (getattr(section, k).count for k in ("engine_speed_rpm", "soc", "throttle", "mg1_torque_nm"))
+    n_states = n_on + (1 if section.engine_off else 0)
+    candidates = n_modes * n_states * n_thr * (n_on if section.mg1_control == "next_speed" else n_mg1)
+    n_steps = int(trace.duration_s)
+    check_memory(ddp_bytes(n_steps, n_modes, n_states, n_soc, candidates, n_workers),
+                 f"the DDP ({n_steps} steps, {n_modes} mode(s) x {n_states} engine states x {n_soc} SOC points, "
+                 f"{candidates} candidates per step, {n_workers} worker(s))")
 
 
 def _ddp_one(job: DDPJob) -> dict:
@@ -299,7 +317,9 @@ def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1) -> pd.DataFrame
     shift = report.read_table(screen_dir, "mode-shift", hint=f"run `splitsearch screen --stage all --run {screen_dir}` first",
                               columns=("design_id", "design", "mode2", "passed"))
     survivors = shift[shift["passed"]]
-    _ddp_solve(job.for_design(survivors["design"].iloc[0] if len(survivors) else "C0 0C S0 RS", None), validate_only=True)
+    first = survivors.iloc[0] if len(survivors) else None
+    _ddp_solve(job.for_design(first["design"], first["mode2"] or None) if first is not None else job.for_design("C0 0C S0 RS", None), validate_only=True,
+               n_workers=min(workers(jobs), max(1, len(survivors))))
     run_dir = report.prepare_run_dir(job.run_dir)
     items = [job.for_design(r["design"], r["mode2"] or None) for _, r in survivors.iterrows()]
     results = runner.map(_ddp_one, items)

@@ -68,6 +68,7 @@ FILES = {
     "main_bad_cycle.toml": '[run]\ndir = "out_main"\njobs = 1\n[search]\nstages = ["rank", "mechanical-point", "mode-shift"]\n'
     'criteria = "crit_ok.toml"\n[ddp]\nvehicle = "veh_ok.toml"\ncycle = "NOPE"\n',
     "crit_ok.toml": SCREENING,
+    "crit_fine_throttle.toml": SCREENING.replace("throttle = { start = 0.0, stop = 1.0, step = 0.05 }", "throttle = { start = 0.0, stop = 1.0, step = 1e-7 }"),
     # vehicles
     "veh_ok.toml": HMMWV,
     "veh_bad_utf8.toml": HMMWV.encode() + b"\n# \xff\n",
@@ -81,6 +82,7 @@ FILES = {
     "veh_ddp_soc_inf.toml": _vehicle("soc = { start = 0.4, stop = 0.7, step = 0.003 }", "soc = { start = 0.4, stop = inf, step = 0.003 }"),
     "veh_ddp_soc_overshoot.toml": _vehicle("soc = { start = 0.4, stop = 0.7, step = 0.003 }", "soc = { start = 0.4, stop = 0.7, step = 0.5 }"),
     "veh_ddp_engine_nan.toml": _vehicle("engine_speed_rpm = { start = 1000, stop = 3000, step = 50 }", "engine_speed_rpm = { start = nan, stop = 3000, step = 50 }"),
+    "veh_ddp_soc_fine.toml": _vehicle("soc = { start = 0.4, stop = 0.7, step = 0.003 }", "soc = { start = 0.4, stop = 0.7, step = 1e-6 }"),
     "veh_engine_unknown.toml": _vehicle('map = "FC_CI119"', 'map = "FC_NOPE"'),
     "veh_engine_null.toml": _vehicle('map = "FC_CI119"', 'map = "map_null.json"'),
     "veh_engine_list.toml": _vehicle('map = "FC_CI119"', 'map = "map_list.json"'),
@@ -202,6 +204,10 @@ CASES = {
     "main config grid step inf": (["run", "--config", "{ws}/main_grid_step_inf.toml"], "grid_steps"),
     "main config unknown cycle": (["run", "--config", "{ws}/main_bad_cycle.toml"], "unknown cycle 'NOPE'"),
     "main config missing": (["run", "--config", "{ws}/nowhere.toml"], "not found"),
+    # the memory guard
+    "launch grid too fine for memory": (screen("{ws}/run_ok", "--stage", "drivability", "--config", "{ws}/crit_fine_throttle.toml"), "GB of memory"),
+    "DDP SOC grid too fine for memory": (ddp("{ws}/veh_ddp_soc_fine.toml", "--end", "1300"), "GB of memory"),
+    "memory limit not positive": (["--memory-limit", "0", "show", DESIGN], "--memory-limit"),
     # vehicles
     "vehicle not UTF-8": (sim("{ws}/veh_bad_utf8.toml"), "not UTF-8"),
     "vehicle mass inf": (sim("{ws}/veh_mass_inf.toml"), "[vehicle.mass_kg] inf"),

@@ -125,3 +125,40 @@ def test_main_config_is_checked_before_anything_is_written(tmp_path):
     with pytest.raises(ConfigError, match=r"\[ddp.grid_steps.soc\] 0.5: step 0.5 exceeds the range"):
         load_main_config(config)
     assert not (tmp_path / "out").exists()
+
+
+def test_memory_guard_refuses_oversized_grids_fast_with_estimate_and_limit(tmp_path, capsys, monkeypatch):
+    import time
+
+    from splitsearch.cli import main
+
+    monkeypatch.setenv("SPLITSEARCH_MEMORY_LIMIT_GB", "")  # unset (empty); restored after the test
+    criteria = tmp_path / "fine.toml"
+    criteria.write_text((REPO / "configs/screening.toml").read_text().replace('"hmmwv.toml"', f'"{REPO / "configs/hmmwv.toml"}"')
+                        .replace("throttle = { start = 0.0, stop = 1.0, step = 0.05 }", "throttle = { start = 0.0, stop = 1.0, step = 1e-7 }"))
+    vehicle = tmp_path / "fine_soc.toml"
+    vehicle.write_text((REPO / "configs/prius_ths.toml").read_text().replace("soc = { start = 0.4, stop = 0.7, step = 0.003 }",
+                                                                              "soc = { start = 0.4, stop = 0.7, step = 1e-6 }"))
+    run = tmp_path / "run"  # the guard speaks before the (here missing) input table is read
+    for argv in (["screen", "--stage", "drivability", "--run", str(run), "--config", str(criteria)],
+                 ["ddp", "--vehicle", str(vehicle), "--cycle", "FTP75", "--run", str(tmp_path / "ddp")]):
+        start = time.perf_counter()
+        code = main(argv)
+        seconds = time.perf_counter() - start
+        err = capsys.readouterr().err
+        assert code == 2 and seconds < 2.0, (seconds, err)
+        assert err.startswith("error: ") and err.count("\n") == 1
+        assert "GB of memory, more than the limit of" in err and "50% of this machine's" in err
+    assert not run.exists() and not (tmp_path / "ddp").exists()
+    # the limit can be raised (here: lowered, so that a normal run is refused, proving the option is read)
+    code = main(["--memory-limit", "0.0001", "ddp", "--vehicle", str(REPO / "configs/prius_ths.toml"), "--cycle", "UDDS", "--run", str(tmp_path / "ddp")])
+    assert code == 2 and "limit of 0.0001 GB (SPLITSEARCH_MEMORY_LIMIT_GB / --memory-limit)" in capsys.readouterr().err
+
+
+def test_memory_estimate_matches_the_arrays_the_dp_allocates():
+    from splitsearch.memory import ddp_bytes
+
+    # J, V ((N + 1) x states x SOC float64) and the int16 policy (N x states x SOC x 4) dominate at fine SOC grids
+    n, modes, states, soc = 1874, 1, 62, 101
+    exact = 2 * (n + 1) * modes * states * soc * 8 + n * modes * states * soc * 4 * 2
+    assert exact <= ddp_bytes(n, modes, states, soc, 0) <= 1.01 * exact
