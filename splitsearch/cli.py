@@ -22,7 +22,7 @@ from splitsearch.errors import SplitsearchError
 from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS
 from splitsearch.study.jobs import DDPJob, SimulationJob, load_main_config
 from splitsearch.study.pipeline import ddp_run, ddp_screen_run, describe_design, enumerate_run, screen_run, simulate_run
-from splitsearch.study.plots import plot_design, plot_funnel
+from splitsearch.study.plots import plot_design
 from splitsearch.study.report import check_plot_path, prepare_run_dir, read_summary
 
 DEFAULT_RUN = Path("results/default")
@@ -133,7 +133,6 @@ def screen_cli(
     typer.echo(f"{'step':<18}{'in':>6}{'passed':>8}")
     for row in rows:
         typer.echo(f"{row['stage']:<18}{row['in']:>6}{row['passed']:>8}" + (f"   (from {row['from']})" if row.get("from") and row["stage"] != "rank" and row["from"] != _previous(row["stage"]) else ""))
-    plot_funnel(rows, run / "funnel.png")
     last = stage.value if stage.value != "all" else "mode-shift"
     survivors = table[table["passed"]]
     if last == "mode-shift" and len(survivors):
@@ -350,7 +349,6 @@ def run_cli(
         table, info = screen_run(run, stage, cfg.run.jobs, Path(cfg.search.criteria), previous if previous != PREVIOUS[stage] else None)
         typer.echo(f"{stage:<17} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)")
         previous = stage
-    plot_funnel(read_summary(run).get("funnel", []), run / "funnel.png")
     if cfg.ddp.enabled and "mode-shift" in stages:
 
         b = cfg.ddp

@@ -45,8 +45,9 @@ def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
     table = enumerate_designs(pgs)
     summary = space_summary(table)
     summary["seconds"] = round(time.perf_counter() - start, 3)
-    report.write_table(table, run_dir, "enumerate")
-    report.update_summary(run_dir, "enumerate", summary)
+    with report.Generation(run_dir) as gen:
+        gen.write_table(table, "enumerate")
+        gen.update_summary("enumerate", summary)
     return table, summary
 
 
@@ -103,7 +104,7 @@ def screen_run(
     table_in = report.read_table(run_dir, source, hint=f"run `splitsearch {'enumerate' if source == 'enumerate' else 'screen --stage ' + source} --run {run_dir}` first",
                                  columns=REQUIRED_COLUMNS if source == "enumerate" else (*REQUIRED_COLUMNS, "passed"))
     run_dir = report.prepare_run_dir(run_dir)
-    info = {}
+    done = []
     for spec in stages:
         designs = table_in if source == "enumerate" else table_in[table_in["passed"]]
         designs = designs[[c for c in BASE_COLUMNS if c in designs.columns]].reset_index(drop=True)
@@ -116,12 +117,18 @@ def screen_run(
             info["launch"] = launch_info(criteria)
         if criteria is not None and spec.needs_criteria:
             info["criteria_hash"] = criteria.digest()
-        report.write_table(table, run_dir, spec.name)
-        report.update_summary(run_dir, spec.name, info)
-        if criteria is not None:
-            report.update_summary(run_dir, "screening_criteria", {"hash": criteria.digest(), "file": str(config) if config else "(defaults)", **criteria.model_dump()})
-        report.update_summary(run_dir, "funnel", funnel(run_dir))
+        done.append((spec.name, table, info))
         table_in, source = table, spec.name
+    # every stage run here, its summary entries and the funnel: one generation (report.Generation)
+    with report.Generation(run_dir) as gen:
+        for name, stage_table, stage_info in done:
+            gen.write_table(stage_table, name)
+            gen.update_summary(name, stage_info)
+        if criteria is not None:
+            gen.update_summary("screening_criteria", {"hash": criteria.digest(), "file": str(config) if config else "(defaults)", **criteria.model_dump()})
+        rows = funnel_rows(gen.summary())
+        gen.update_summary("funnel", rows)
+        plot_funnel(rows, gen.folder / "funnel.png")
     return ScreenResult(stages[-1].name, table, info, run_dir)
 
 
@@ -141,7 +148,11 @@ def _stage_info(table: pd.DataFrame, seconds: float, jobs: int, source: str) -> 
 
 def funnel(run_dir: Path) -> list[dict]:
     """Designs in and out of each step run so far, in pipeline order (from summary.json)."""
-    summary = report.read_summary(run_dir)
+    return funnel_rows(report.read_summary(run_dir))
+
+
+def funnel_rows(summary: dict) -> list[dict]:
+    """:func:`funnel` from a summary dict."""
     rows = []
     if "enumerate" in summary:
         rows.append({"stage": "enumerate", "in": summary["enumerate"]["total_found"], "passed": summary["enumerate"]["total_found"]})
@@ -239,10 +250,11 @@ def simulate_run(job: SimulationJob, progress=None) -> dict:
         "controller": job.controller,
         "seconds": round(time.perf_counter() - start, 2),
     }
-    report.write_frame(result.to_pandas(), run_dir, "simulate")
-    report.write_json(info, run_dir, "simulate")
-    if job.plots:
-        info["plots"] = [str(p) for p in result.plot(run_dir)]
+    with report.Generation(run_dir) as gen:
+        if job.plots:
+            info["plots"] = [str(gen.path(p.name)) for p in result.plot(gen.folder)]
+        gen.write_frame(result.to_pandas(), "simulate")
+        gen.write_json(info, "simulate")
     return info
 
 
@@ -251,11 +263,12 @@ def ddp_run(job: DDPJob, progress=None) -> DDPResult:
     bench = _ddp_solve(job, progress, validate_only=False, before_writing=lambda: report.prepare_run_dir(job.run_dir))
     run_dir = Path(job.run_dir)
     summary = bench.summary
-    report.write_table(pd.DataFrame([bench.row()]), run_dir, "ddp")
-    report.write_frame(bench.to_pandas(), run_dir, "ddp_trajectory")
-    report.write_json(summary, run_dir, "ddp")
-    if job.plots and len(bench.trajectory.frame):
-        summary["plots"] = [str(p) for p in bench.plot(run_dir)]
+    with report.Generation(run_dir) as gen:
+        if job.plots and len(bench.trajectory.frame):
+            summary["plots"] = [str(gen.path(p.name)) for p in bench.plot(gen.folder)]
+        gen.write_table(pd.DataFrame([bench.row()]), "ddp")
+        gen.write_frame(bench.to_pandas(), "ddp_trajectory")
+        gen.write_json(summary, "ddp")
     return bench
 
 
@@ -324,10 +337,11 @@ def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1) -> pd.DataFrame
     items = [job.for_design(r["design"], r["mode2"] or None) for _, r in survivors.iterrows()]
     results = runner.map(_ddp_one, items)
     table = pd.DataFrame([r["row"] for r in results], columns=[*DDP_COLUMNS, "infeasibility"])
-    for (_, survivor), result in zip(survivors.iterrows(), results):
-        if len(result["trajectory"]):
-            report.write_frame(result["trajectory"], run_dir, f"ddp_trajectory_{survivor['design_id']}")
-    report.write_table(table, run_dir, "ddp")
-    report.update_summary(run_dir, "ddp", {"in": int(len(survivors)), "feasible": int(table["feasible"].sum()) if len(table) else 0,
-                                           "cycle": job.cycle, "charge": job.charge})
+    with report.Generation(run_dir) as gen:
+        for (_, survivor), result in zip(survivors.iterrows(), results):
+            if len(result["trajectory"]):
+                gen.write_frame(result["trajectory"], f"ddp_trajectory_{survivor['design_id']}")
+        gen.write_table(table, "ddp")
+        gen.update_summary("ddp", {"in": int(len(survivors)), "feasible": int(table["feasible"].sum()) if len(table) else 0,
+                                   "cycle": job.cycle, "charge": job.charge})
     return table

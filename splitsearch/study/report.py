@@ -2,14 +2,27 @@
 
 Every file is written to a temporary file in the same folder and renamed into place, so an
 interrupted run never leaves a half-written table.
+
+**Generations.** A step's outputs (tables, JSON, plots and its ``summary.json`` entries) are one
+:class:`Generation`: written into a hidden folder ``.gen-ID`` of the run folder, then committed by
+writing the journal ``.commit-ID.json`` (the commit point, itself atomic) and moving each file into
+place. :func:`recover`, called before a run folder is read or written, finishes a committed
+generation a kill interrupted (roll forward) and removes the debris of an uncommitted one (``.gen-*``,
+``.*.tmp``, ``.probe-*``), so a reader sees the old generation or the new one, never a mix. Writers
+hold an exclusive lock on the run folder (``flock`` on the folder itself; released by the kernel
+if the process dies) while they commit or recover.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import math
 import os
+import shutil
 import tempfile
+import uuid
 from pathlib import Path
 from typing import Callable
 
@@ -21,7 +34,8 @@ SUMMARY = "summary.json"
 
 
 def prepare_run_dir(run_dir: Path) -> Path:
-    """Create the run folder if needed and check it can be written; raise :class:`OutputError`."""
+    """Create the run folder if needed and check it can be written; raise :class:`OutputError`.
+    The debris of an interrupted run is cleaned (:func:`recover`)."""
     run_dir = Path(run_dir)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -29,7 +43,156 @@ def prepare_run_dir(run_dir: Path) -> Path:
             pass
     except OSError as exc:
         raise OutputError(f"cannot write to run folder {str(run_dir)!r}: {exc.strerror or exc}") from None
+    recover(run_dir)
     return run_dir
+
+
+DEBRIS_PREFIXES = (".gen-", ".probe-", ".commit-")
+
+
+@contextlib.contextmanager
+def _locked(run_dir: Path, wait: bool = True):
+    """An exclusive ``flock`` on the run folder; yields False when ``wait`` is off and another
+    process holds it (a writer that is committing: it cleans up itself)."""
+    fd = os.open(run_dir, os.O_RDONLY)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX if wait else fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            yield False
+            return
+        yield True
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def recover(run_dir: Path) -> None:
+    """Finish every committed generation a kill interrupted and remove the debris of uncommitted
+    ones; best effort on a folder that cannot be written (a reader of a read-only copy)."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        return
+    try:
+        with _locked(run_dir, wait=False) as mine:
+            if mine:
+                _recover_locked(run_dir)
+    except OSError:
+        pass
+
+
+def _recover_locked(run_dir: Path) -> None:
+    for journal in sorted(run_dir.glob(".commit-*.json")):
+        try:
+            names = json.loads(journal.read_text())["files"]
+        except (OSError, ValueError, KeyError, TypeError):
+            names = None  # a journal is written atomically: unreadable means not ours
+        if names is not None:
+            _move_into_place(run_dir / f".gen-{journal.name[len('.commit-'):-len('.json')]}", run_dir, names)
+        journal.unlink(missing_ok=True)
+    for path in run_dir.iterdir():
+        name = path.name
+        if name.startswith(DEBRIS_PREFIXES) or (name.startswith(".") and ".tmp" in name):
+            shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
+
+
+def _move_into_place(folder: Path, run_dir: Path, names: list[str]) -> None:
+    for name in names:
+        source = folder / name
+        if source.exists():
+            os.replace(source, run_dir / name)
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+class Generation:
+    """One step's outputs, committed together (module docstring). Use as a context manager::
+
+        with Generation(run_dir) as gen:
+            gen.write_table(table, "rank")
+            gen.update_summary("rank", info)
+            plot_funnel(rows, gen.folder / "funnel.png")
+        # committed here; on an exception nothing of it is visible
+
+    ``folder`` is where this generation's files are written (final names); ``summary()`` is
+    ``summary.json`` as it will be after the commit. The run folder's lock is held from entry to
+    the commit, so open it after the computation, for the writing only.
+    """
+
+    def __init__(self, run_dir: Path):
+        self.run_dir = prepare_run_dir(run_dir)
+        self.id = uuid.uuid4().hex[:12]
+        self.folder = self.run_dir / f".gen-{self.id}"
+        self._summary: dict = {}
+
+    def __enter__(self) -> "Generation":
+        self._lock = _locked(self.run_dir)
+        try:
+            self._lock.__enter__()  # held until the commit: no one else's recover removes our folder
+            self.folder.mkdir()
+        except OSError as exc:
+            self._lock.__exit__(None, None, None)
+            raise OutputError(f"cannot write to run folder {str(self.run_dir)!r}: {exc.strerror or exc}") from None
+        return self
+
+    def __exit__(self, kind, exc, tb) -> None:
+        try:
+            if kind is None:
+                self.commit()
+            else:
+                shutil.rmtree(self.folder, ignore_errors=True)
+        finally:
+            self._lock.__exit__(None, None, None)
+
+    def path(self, name: str) -> Path:
+        """Where ``name`` will be after the commit."""
+        return self.run_dir / name
+
+    def write_table(self, frame: pd.DataFrame, name: str) -> list[Path]:
+        _write_files(self.folder, name, [("parquet", lambda p: frame.to_parquet(p, index=False)), ("csv", lambda p: frame.to_csv(p, index=False))])
+        return [self.path(f"{name}.parquet"), self.path(f"{name}.csv")]
+
+    def write_frame(self, frame: pd.DataFrame, name: str) -> Path:
+        _write_files(self.folder, name, [("parquet", lambda p: frame.to_parquet(p, index=False))])
+        return self.path(f"{name}.parquet")
+
+    def write_json(self, data: dict, name: str) -> Path:
+        text = json_text(data)
+        _write_files(self.folder, name, [("json", lambda p: p.write_text(text))])
+        return self.path(f"{name}.json")
+
+    def update_summary(self, key: str, value: dict) -> None:
+        self._summary[key] = value
+
+    def summary(self) -> dict:
+        return {**_read_summary_file(self.run_dir), **self._summary}
+
+    def commit(self) -> list[Path]:
+        """Write the journal (the commit point) and move every file into place, under the folder's lock."""
+        try:
+            if self._summary:
+                (self.folder / SUMMARY).write_text(json_text(self.summary()))
+            names = sorted(p.name for p in self.folder.iterdir())
+            journal = self.run_dir / f".commit-{self.id}.json"
+            _atomic_write(journal, lambda p: p.write_text(json.dumps({"files": names})))
+            _move_into_place(self.folder, self.run_dir, names)
+            journal.unlink(missing_ok=True)
+        except OSError as exc:
+            shutil.rmtree(self.folder, ignore_errors=True)
+            raise OutputError(f"cannot write to run folder {str(self.run_dir)!r}: {exc.strerror or exc}") from None
+        return [self.path(n) for n in names]
+
+
+def _write_files(folder: Path, name: str, writers) -> None:
+    try:
+        for suffix, write in writers:
+            write(folder / f"{name}.{suffix}")
+    except OSError as exc:
+        raise OutputError(f"cannot write {name} in {str(folder.parent)!r}: {exc.strerror or exc}") from None
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def check_plot_path(path: Path) -> Path:
@@ -45,6 +208,7 @@ def check_plot_path(path: Path) -> Path:
 def _atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs follow the umask like any file
     try:
         write(Path(tmp))
         os.replace(tmp, path)
@@ -69,6 +233,7 @@ def read_table(run_dir: Path, name: str, hint: str = "", columns: tuple[str, ...
     """Read ``name.parquet`` from a run folder; raise :class:`InputTableError` if it is missing,
     unreadable, lacks one of ``columns``, has a ``passed`` column that is not boolean, or repeats a
     ``design_id``."""
+    recover(run_dir)
     path = Path(run_dir) / f"{name}.parquet"
     if not path.is_file():
         raise InputTableError(f"missing input table {str(path)!r}{'; ' + hint if hint else ''}")
@@ -93,6 +258,12 @@ def _check_table(frame: pd.DataFrame, path: Path, columns: tuple[str, ...]) -> N
 
 
 def read_summary(run_dir: Path) -> dict:
+    """``summary.json`` of a run folder (after :func:`recover`); {} if there is none."""
+    recover(run_dir)
+    return _read_summary_file(run_dir)
+
+
+def _read_summary_file(run_dir: Path) -> dict:
     path = Path(run_dir) / SUMMARY
     if not path.is_file():
         return {}
