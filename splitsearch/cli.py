@@ -1,7 +1,8 @@
 """The ``splitsearch`` command line: a thin layer over :mod:`splitsearch.study.pipeline`.
 
 Only this module prints and sets exit codes: 0 on success, 2 on bad input (one line on stderr,
-no traceback), 1 on an unexpected internal error.
+no traceback), 3 when ``ddp --from-screen`` benchmarked nothing (no survivor or none feasible),
+1 on an unexpected internal error.
 """
 
 from __future__ import annotations
@@ -12,12 +13,15 @@ import os
 import sys
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Optional, get_args
 
 import typer
 
 from splitsearch import __version__, memory
 from splitsearch.design.codes import Design
+from splitsearch.dp import CHARGE_METHODS
+from splitsearch.powertrain import cycles
+from splitsearch.powertrain.vehicle import DPGridSection
 from splitsearch.errors import SplitsearchError
 from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS
 from splitsearch.study.jobs import DDPJob, SimulationJob, load_main_config
@@ -26,14 +30,21 @@ from splitsearch.study.plots import plot_design
 from splitsearch.study.report import check_plot_path, prepare_run_dir, read_summary
 
 DEFAULT_RUN = Path("results/default")
+DEFAULT_SIMULATE_RUN = Path("results/simulate")  # simulate and ddp never overwrite the main job's folder by default
+DEFAULT_DDP_RUN = Path("results/ddp")
+EXIT_NOTHING_BENCHMARKED = 3  # ddp --from-screen: no survivor, or none feasible
 DEFAULT_CONFIG = Path("configs/default.toml")
 
 app = typer.Typer(
     name="splitsearch",
     help=(
-        "Search the design space of planetary-gear power-split hybrid powertrains "
-        "(after J. Liu, 2007): enumerate every two-PG design, screen it in stages, inspect one design."
+        "Search the design space of planetary-gear power-split hybrid powertrains (after J. Liu, 2007): "
+        "enumerate every two-PG design, screen it in stages, inspect one design (show), simulate a vehicle "
+        "with any design over a drive cycle (simulate), and benchmark its best fuel economy by dynamic "
+        "programming (ddp). 'run' does the main job from a config. Exit codes: 0 ok, 2 bad input (one "
+        "error: line), 3 ddp --from-screen benchmarked nothing, 1 internal error."
     ),
+    rich_markup_mode="markdown",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -44,6 +55,10 @@ app = typer.Typer(
 # choices from the stage registry (splitsearch.screen.registry)
 Stage = Enum("Stage", {name.replace("-", "_"): name for name in (*STAGE_NAMES, "all")}, type=str)
 FromStep = Enum("FromStep", {name.replace("-", "_"): name for name in STEPS[:-1]}, type=str)
+# choices of the [ddp] section's Literal fields and of the charge-sustaining methods
+ModeRule = Enum("ModeRule", {v: v for v in get_args(DPGridSection.model_fields["mode_rule"].annotation)}, type=str)
+MG1Control = Enum("MG1Control", {v: v for v in get_args(DPGridSection.model_fields["mg1_control"].annotation)}, type=str)
+Charge = Enum("Charge", {v: v for v in CHARGE_METHODS}, type=str)
 
 
 RunOption = Annotated[
@@ -51,10 +66,10 @@ RunOption = Annotated[
     typer.Option("--run", help="Run folder: tables, summary.json and plots go here.", show_default=True),
 ]
 VehicleOption = Annotated[Path, typer.Option("--vehicle", help="Vehicle config (TOML), e.g. configs/prius_ths.toml; its \\[ddp] section holds the DP grids.")]
-CycleOption = Annotated[str, typer.Option("--cycle", help="Shipped cycle name (FTP75, UDDS, HWFET, US06, ...) or a CSV time_s,speed_mps.")]
+CycleOption = Annotated[str, typer.Option("--cycle", help=f"Shipped cycle name ({', '.join(cycles.names())}) or a CSV file with columns time_s,speed_mps.")]
 DesignOption = Annotated[Optional[str], typer.Option("--design", help="Design code; default: the vehicle file's \\[design] code.")]
 EndOption = Annotated[Optional[float], typer.Option("--end", help="Stop the cycle at this time in s (e.g. the first 125 s).")]
-NoPlotsOption = Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")]
+NoPlotsOption = Annotated[bool, typer.Option("--no-plots", metavar="", help="Skip the PNG plots.")]
 JobsOption = Annotated[
     int,
     typer.Option("--jobs", "-j", min=-1, help="Parallel workers (1: sequential, -1: all cores). Results do not depend on it."),
@@ -70,7 +85,7 @@ def _version(value: bool):
 @app.callback()
 def _root(
     version: Annotated[
-        Optional[bool], typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+        Optional[bool], typer.Option("--version", callback=_version, is_eager=True, metavar="", help="Print the version.")
     ] = None,
     memory_limit: Annotated[
         Optional[float], typer.Option("--memory-limit", metavar="GB", help=(
@@ -116,11 +131,12 @@ def screen_cli(
 ):
     """Run screening stages on the designs of a run folder (thesis ch. 4).
 
-    rank: D_EV and D_MG have full rank for generic gear ratios (two DOF, section 4.1).
-    drivability: the 0-50 mph launch at 100 kW meets Eq. (4.11) and the battery limit at every
-    sample for some engine point and MG1 torque (section 4.2).
-    mechanical-point: the mode is input-split with an MP in the launch range (section 4.3).
-    mode-shift: a synchronous second mode is compound-split with an MP in the cruise range.
+    - rank: D_EV and D_MG have full rank for generic gear ratios (two DOF, section 4.1).
+    - drivability: the 0-50 mph launch at 100 kW meets Eq. (4.11) and the battery limit at every
+      sample for some engine point and MG1 torque (section 4.2).
+    - mechanical-point: the mode is input-split with an MP in the launch range (section 4.3).
+    - mode-shift: a synchronous second mode is compound-split with an MP in the cruise range.
+
     Each writes RUN/STAGE.parquet and .csv (every design examined, passed, reason, metrics);
     RUN/summary.json keeps the counts, the criteria with their hash and the funnel
     (also drawn as RUN/funnel.png).
@@ -157,8 +173,8 @@ def show_cli(
     k1: Annotated[float, typer.Option("--k1", help="Gear ratio K = R/S of PG1.")] = 2.0,
     k2: Annotated[float, typer.Option("--k2", help="Gear ratio K of PG2.")] = 2.0,
     k3: Annotated[float, typer.Option("--k3", help="Gear ratio K of PG3 (three-PG designs).")] = 2.0,
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
-    plot: Annotated[bool, typer.Option("--plot", help="Draw the lever diagram and MG speed/torque/power vs ratio (PNG).")] = False,
+    as_json: Annotated[bool, typer.Option("--json", metavar="", help="Print JSON for scripts.")] = False,
+    plot: Annotated[bool, typer.Option("--plot", metavar="", help="Draw the lever diagram and MG speed/torque/power vs ratio (PNG).")] = False,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="A second mode to plot beside the first.")] = None,
     out: Annotated[Path, typer.Option("--out", help="Where --plot writes its PNG.")] = Path("results/show.png"),
 ):
@@ -172,6 +188,8 @@ def show_cli(
     if plot:
         check_plot_path(out)
     info = describe_design(code, [k1, k2, k3])
+    if second is not None:
+        info["mode2"] = describe_design(mode2, [k1, k2, k3])
     if plot:
         prepare_run_dir(out.parent)
         plot_design(Design.parse(code), [k1, k2, k3], out, second)
@@ -179,7 +197,16 @@ def show_cli(
     if as_json:
         typer.echo(json.dumps(info, indent=2))
         return
-    typer.echo(f"design      {info['design']}   ({info['kind']}, {info['n_pgs']} PG)")
+    _print_design(info, "mode 1: " if second is not None else "")
+    if second is not None:
+        typer.echo("")
+        _print_design(info["mode2"], "mode 2: ")
+    if plot:
+        typer.echo(f"plot: {out}")
+
+
+def _print_design(info: dict, label: str = "") -> None:
+    typer.echo(f"{label}design      {info['design']}   ({info['kind']}, {info['n_pgs']} PG)")
     for name in info["published"]:
         typer.echo(f"published   {name}")
     typer.echo(f"D (Rules 1-4)  {info['D_rules_1_4']}")
@@ -204,8 +231,6 @@ def show_cli(
             value = mp[f"{mg}_standstill"]
             text = "none (this MG stands still only with the output)" if value is None else value
             typer.echo(f"mechanical point, {mg} at standstill: w_e/w_out = {text}")
-    if plot:
-        typer.echo(f"plot: {out}")
 
 
 @app.command("simulate")
@@ -217,7 +242,7 @@ def simulate_cli(
     controller: Annotated[str, typer.Option("--controller", help="Supervisory controller: rule-based (Table 2.1).")] = "rule-based",
     step: Annotated[Optional[float], typer.Option("--step", help="Integration step in s (default: the vehicle file's).")] = None,
     end: EndOption = None,
-    run: RunOption = DEFAULT_RUN,
+    run: RunOption = DEFAULT_SIMULATE_RUN,
     no_plots: NoPlotsOption = False,
 ):
     """Forward-looking simulation of a vehicle with any design over a drive cycle (thesis ch. 2).
@@ -250,17 +275,17 @@ def ddp_cli(
     cycle: CycleOption,
     design: DesignOption = None,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design (the mode becomes a decision).")] = None,
-    charge: Annotated[str, typer.Option("--charge", help="Charge sustaining: interpolate (thesis Figs. 5.3-5.4), hard (SOC_N = SOC_0), penalty (Eq. 5.11).")] = "interpolate",
-    no_engine_off: Annotated[bool, typer.Option("--no-engine-off", help="Drop the engine-off state (the thesis's grid exactly).")] = False,
+    charge: Annotated[Charge, typer.Option("--charge", help="Charge sustaining: interpolate (thesis Figs. 5.3-5.4), hard (SOC_N = SOC_0), penalty (Eq. 5.11).")] = Charge.interpolate,
+    no_engine_off: Annotated[bool, typer.Option("--no-engine-off", metavar="", help="Drop the engine-off state (the thesis's grid exactly).")] = False,
     soc_target: Annotated[Optional[float], typer.Option("--soc-target", help="Target/initial SOC (default: the vehicle's initial SOC).")] = None,
     end: EndOption = None,
     from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Benchmark every survivor of this screening run folder.")] = None,
-    mode_rule: Annotated[Optional[str], typer.Option("--mode-rule", help="Dual mode: optimal (a DP decision, synchronous shifts) or thesis (from speed and power).")] = None,
-    mg1_control: Annotated[Optional[str], typer.Option("--mg1-control", help=(
+    mode_rule: Annotated[Optional[ModeRule], typer.Option("--mode-rule", help="Dual mode: optimal (a DP decision, synchronous shifts) or thesis (from speed and power).")] = None,
+    mg1_control: Annotated[Optional[MG1Control], typer.Option("--mg1-control", help=(
         "Engine-on control: torque_grid (MG1 torque from the \\[ddp] grid, Table 5.2) or next_speed (the MG1 torque "
         "that lands the engine exactly on each grid speed: no engine-speed interpolation, slower)."))] = None,
     jobs: JobsOption = 1,
-    run: RunOption = DEFAULT_RUN,
+    run: RunOption = DEFAULT_DDP_RUN,
     no_plots: NoPlotsOption = False,
 ):
     """Deterministic dynamic programming fuel benchmark of one design over a cycle (thesis section 5.1).
@@ -269,18 +294,20 @@ def ddp_cli(
     RUN/ddp_trajectory.parquet, RUN/ddp.json (with the energy audit) and Fig. 5.2-style plots.
     """
 
-    job = DDPJob(vehicle, cycle, run, design, mode2, charge, False if no_engine_off else None, soc_target, end, not no_plots,
-                 mode_rule, mg1_control)
+    job = DDPJob(vehicle, cycle, run, design, mode2, charge.value, False if no_engine_off else None, soc_target, end, not no_plots,
+                 mode_rule.value if mode_rule else None, mg1_control.value if mg1_control else None)
     if from_screen is not None:
         if design or mode2:
             raise typer.BadParameter("give either --from-screen or --design/--mode2", param_hint="--from-screen")
         table = ddp_screen_run(job, from_screen, jobs)
-        if not len(table):
-            typer.echo(f"no survivors in {from_screen / 'mode-shift.parquet'}: nothing to benchmark")
         for _, r in table.iterrows():
             verdict = f"{r['soc_corrected_mpg']:.2f} mpg SOC-corrected" if r["feasible"] else _infeasible_text(r["infeasibility"])
             typer.echo(f"{r['design']:<12} {str(r['mode2'] or ''):<12} {verdict}")
         typer.echo(f"wrote {run / 'ddp.parquet'} and .csv")
+        if not len(table) or not table["feasible"].any():
+            why = f"no survivors in {from_screen / 'mode-shift.parquet'}" if not len(table) else f"all {len(table)} survivors are infeasible"
+            typer.echo(f"error: nothing benchmarked: {why} (exit code {EXIT_NOTHING_BENCHMARKED})", err=True)
+            raise typer.Exit(EXIT_NOTHING_BENCHMARKED)
         return
     s = _with_progress("dynamic programming", lambda progress: ddp_run(job, progress)).summary
     if not s["feasible"]:
@@ -336,7 +363,12 @@ def _with_progress(label: str, work):
 def run_cli(
     config: Annotated[Path, typer.Option("--config", help="Main-job config (TOML).")] = DEFAULT_CONFIG,
 ):
-    """The main job on a config: enumerate the design space, then every configured screening stage."""
+    """The main job on a config: enumerate the design space, every configured screening stage, then the DDP benchmark of the survivors.
+
+    Paths in the config are taken from its folder; every value is checked before the first stage
+    writes. For one design use `splitsearch simulate` (rule-based, forward) or `splitsearch ddp`
+    (the DP optimum); they write to results/simulate and results/ddp unless --run says otherwise.
+    """
 
     cfg = load_main_config(config)
     run = Path(cfg.run.dir)
@@ -385,7 +417,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
             ctx = getattr(exc, "ctx", None)
             hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
-            typer.echo(f"error: {exc.format_message()}{hint}", err=True)
+            typer.echo(f"error: {exc.format_message().replace('Value error, ', '')}{hint}", err=True)
             return 2
         if type(exc).__name__ == "Exit":
             return int(getattr(exc, "exit_code", 0))

@@ -266,7 +266,7 @@ def ddp_run(job: DDPJob, progress=None) -> DDPResult:
     with report.Generation(run_dir) as gen:
         if job.plots and len(bench.trajectory.frame):
             summary["plots"] = [str(gen.path(p.name)) for p in bench.plot(gen.folder)]
-        gen.write_table(pd.DataFrame([bench.row()]), "ddp")
+        gen.write_table(pd.DataFrame([ddp_row(bench)], columns=list(DDP_TABLE_COLUMNS)), "ddp")
         gen.write_frame(bench.to_pandas(), "ddp_trajectory")
         gen.write_json(summary, "ddp")
     return bench
@@ -318,9 +318,24 @@ def _check_ddp_memory(section, n_modes: int, trace, n_workers: int) -> None:
 def _ddp_one(job: DDPJob) -> dict:
     """One survivor's DDP (module-level: sent to worker processes)."""
     bench = _ddp_solve(job)
-    row = bench.row()
-    row["infeasibility"] = json.dumps(bench.summary["infeasibility"]) if bench.summary["infeasibility"] else ""
-    return {"row": row, "trajectory": bench.to_pandas()}
+    return {"row": ddp_row(bench), "trajectory": bench.to_pandas()}
+
+
+DDP_TABLE_COLUMNS = ("design_id", *DDP_COLUMNS, "reason", "infeasibility")
+
+
+def ddp_row(bench: DDPResult) -> dict:
+    """One row of ``ddp.csv``: ``design_id`` (the trajectory files are named by it), the benchmark's
+    figures, and for an infeasible design empty fuel figures (not 0 g) with the reason."""
+    row = {"design_id": bench.powertrain.design.design_id, **bench.row(), "reason": "", "infeasibility": ""}
+    d = bench.summary["infeasibility"]
+    if not bench.feasible:
+        row.update(fuel_g=float("nan"), fuel_economy_mpg=float("nan"), soc_corrected_mpg=float("nan"))
+        if d:
+            row["reason"] = (f"cannot follow the cycle: {d['cause']} at step {d['step']} (t = {d['time_s']:g} s), "
+                             f"binding {d['binding_constraint']}")
+            row["infeasibility"] = json.dumps(d)
+    return row
 
 
 def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1) -> pd.DataFrame:
@@ -336,7 +351,7 @@ def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1) -> pd.DataFrame
     run_dir = report.prepare_run_dir(job.run_dir)
     items = [job.for_design(r["design"], r["mode2"] or None) for _, r in survivors.iterrows()]
     results = runner.map(_ddp_one, items)
-    table = pd.DataFrame([r["row"] for r in results], columns=[*DDP_COLUMNS, "infeasibility"])
+    table = pd.DataFrame([r["row"] for r in results], columns=list(DDP_TABLE_COLUMNS))
     with report.Generation(run_dir) as gen:
         for (_, survivor), result in zip(survivors.iterrows(), results):
             if len(result["trajectory"]):

@@ -281,7 +281,7 @@ CASES = {
     "simulate step 0": (sim(OK_VEH, "--step", "0"), "--step"),
     "simulate controller": (sim(OK_VEH, "--controller", "fuzzy"), "--controller"),
     "ddp SOC target outside grid": (ddp(OK_VEH, "--soc-target", "2"), "--soc-target"),
-    "ddp charge method": (ddp(OK_VEH, "--charge", "magic"), "--charge 'magic'"),
+    "ddp charge method": (ddp(OK_VEH, "--charge", "magic"), "'--charge': 'magic' is not one of"),
     "ddp mode rule": (ddp(OK_VEH, "--mode-rule", "fastest"), "--mode-rule"),
     "ddp mg1 control": (ddp(OK_VEH, "--mg1-control", "speedy"), "--mg1-control"),
     "ddp end inf": (ddp(OK_VEH, "--end", "inf"), "--end"),

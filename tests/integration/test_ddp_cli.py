@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from splitsearch.cli import main
+from splitsearch.design.codes import Design
 
 COARSE = """
 [ddp]
@@ -40,7 +41,8 @@ def test_ddp_command_outputs(tmp_path, capsys):
     out, err = capsys.readouterr()
     assert code == 0, err
     table = pd.read_parquet(run / "ddp.parquet")
-    assert list(table.columns[:4]) == ["design", "mode2", "vehicle", "cycle"]
+    assert list(table.columns[:5]) == ["design_id", "design", "mode2", "vehicle", "cycle"]
+    assert table["design_id"].iloc[0] == Design.parse(table["design"].iloc[0]).design_id and table["reason"].iloc[0] == ""
     assert table["feasible"].iloc[0]
     info = json.loads((run / "ddp.json").read_text())
     assert info["audit"]["balanced"]
@@ -57,10 +59,10 @@ def test_ddp_command_outputs(tmp_path, capsys):
         (COARSE, ["--cycle-len", "1"], "shorter than two DP steps"),
         (COARSE.replace("stop = 2000", "stop = 500"), [], "empty grid"),
         (COARSE.replace("step = 0.25", "step = 5"), [], "step 5.0 exceeds the range 0.0..1.0"),
-        (COARSE, ["--charge", "magic"], "allowed: interpolate, hard, penalty"),
+        (COARSE, ["--charge", "magic"], "'magic' is not one of 'interpolate', 'hard', 'penalty'"),
         (COARSE, ["--soc-target", "0.9"], "must lie inside the SOC grid"),
-        (COARSE, ["--mg1-control", "speedy"], "--mg1-control 'speedy': allowed: torque_grid, next_speed"),
-        (COARSE, ["--mode-rule", "fastest"], "--mode-rule 'fastest': allowed: optimal, thesis"),
+        (COARSE, ["--mg1-control", "speedy"], "'--mg1-control': 'speedy' is not one of 'torque_grid', 'next_speed'"),
+        (COARSE, ["--mode-rule", "fastest"], "'--mode-rule': 'fastest' is not one of 'optimal', 'thesis'"),
     ],
 )
 def test_ddp_bad_input(tmp_path, capsys, extra, argv, fragment):
@@ -89,6 +91,29 @@ def test_ddp_infeasible_cycle_names_the_step(tmp_path, capsys, control):
     err = capsys.readouterr().err
     assert code == 2 and "step 0" in err and "binding: mg1_speed" in err, err  # the same limit whichever control parametrisation
     assert (run / "ddp.json").is_file()  # diagnostics kept
+    row = pd.read_csv(run / "ddp.csv", keep_default_na=False).iloc[0]
+    assert row["design_id"] == Design.parse("C0 0C S0 RS").design_id
+    assert row["fuel_g"] == "" and row["soc_corrected_mpg"] == ""  # not 0.0 g: no fuel figure for an infeasible design
+    assert "cannot follow the cycle" in row["reason"] and "mg1_speed" in row["reason"]
+
+
+def test_ddp_from_screen_exits_3_when_nothing_is_benchmarked(tmp_path, capsys):
+    from splitsearch.study import report
+
+    cycle = short_cycle(tmp_path, [30.0] * 6)  # infeasible for the input-split mode alone (test above)
+    text = Path("configs/hmmwv.toml").read_text()
+    vehicle = tmp_path / "h.toml"
+    vehicle.write_text(text[: text.index("[ddp]")] + text[text.index("[simulation]"):] + COARSE.replace("stop = 0.7", "stop = 0.6"))
+    code = "C0 0C S0 RS"
+    for passed, why in ((False, "no survivors"), (True, "all 1 survivors are infeasible")):
+        screen = tmp_path / f"screen_{passed}"
+        report.write_table(pd.DataFrame({"design_id": [Design.parse(code).design_id], "design": [code], "kind": ["split+ratio"],
+                                         "mode2": [""], "passed": [passed]}), screen, "mode-shift")
+        rc = main(["ddp", "--vehicle", str(vehicle), "--cycle", str(cycle), "--from-screen", str(screen), "--run", str(tmp_path / "ddp"),
+                   "--no-plots", "--soc-target", "0.55"])
+        err = capsys.readouterr().err
+        assert rc == 3, err
+        assert err.startswith("error: nothing benchmarked: ") and why in err and err.count("\n") == 1
 
 
 def test_ddp_from_screen_benchmarks_every_survivor(tmp_path, capsys):

@@ -1,0 +1,89 @@
+"""What a new user meets (issue 10): default run folders, help texts, show --mode2, file modes."""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import typer
+
+from splitsearch.cli import app, main
+from splitsearch.powertrain import cycles
+from splitsearch.study import report
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _default(command: str, name: str):
+    cmd = typer.main.get_command(app).commands[command]
+    return next(p.default for p in cmd.params if p.name == name)
+
+
+def test_simulate_and_ddp_never_write_into_the_main_jobs_folder_by_default():
+    main_job = _default("screen", "run")
+    assert Path(_default("ddp", "run")) == Path("results/ddp") != Path(main_job)
+    assert Path(_default("simulate", "run")) == Path("results/simulate") != Path(main_job)
+
+
+def test_simulate_without_run_writes_results_simulate(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    code = main(["simulate", "--vehicle", str(REPO / "configs/prius_ths.toml"), "--cycle", "UDDS", "--end", "3", "--no-plots"])
+    capsys.readouterr()
+    assert code == 0
+    assert (tmp_path / "results/simulate/simulate.json").is_file() and not (tmp_path / "results/default").exists()
+
+
+def test_help_names_every_command_and_lists_choices(capsys):
+    assert main(["--help"]) == 0
+    top = capsys.readouterr().out
+    assert "simulate" in top and "ddp" in top and "(show)" in top and "Exit codes" in top
+    assert main(["run", "--help"]) == 0
+    run_help = capsys.readouterr().out
+    assert "splitsearch simulate" in run_help and "splitsearch ddp" in run_help
+    assert main(["ddp", "--help"]) == 0
+    ddp_help = capsys.readouterr().out
+    assert "<optimal|thesis>" in ddp_help and "<torque_grid|next_speed>" in ddp_help.replace("│", "").replace(" ", "").replace("\n", "") or \
+        "torque_grid|next_spe" in ddp_help
+    assert "<interpolate|hard|pena" in ddp_help
+    assert "FTP75_SOAK" in ddp_help.replace("\n", "").replace("│", "").replace(" ", "")
+    for command in ("ddp", "simulate", "show", "screen"):
+        assert main([command, "--help"]) == 0
+        ours = [line for line in capsys.readouterr().out.splitlines() if "Show this message" not in line]  # typer's own --help
+        assert not [line for line in ours if "<bool>" in line]
+    assert "FTP75_SOAK" in cycles.names()
+
+
+def test_help_paragraphs_are_rewrapped(capsys):
+    assert main(["ddp", "--help"]) == 0
+    text = capsys.readouterr().out
+    assert "solve_s), RUN/ddp_trajectory.parquet" in text.replace("\n ", " ").replace("  ", " ")
+    lines = [line.strip() for line in text.splitlines()]
+    assert not any(line.startswith("RUN/ddp_trajectory.parquet") for line in lines)  # no hard break kept from the docstring
+
+
+def test_show_mode2_prints_both_modes(capsys):
+    assert main(["show", "C0 0C S0 RS", "--mode2", "C0 0C SR RS"]) == 0
+    out = capsys.readouterr().out
+    assert "mode 1: design      C0 0C S0 RS" in out and "mode 2: design      C0 0C SR RS" in out
+    assert out.count("mechanical point, MG2 at standstill") == 2 and "= 1/2" in out
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o002, 0o077])
+def test_output_files_follow_the_umask(tmp_path, mask):
+    old = os.umask(mask)
+    try:
+        frame = pd.DataFrame({"design_id": ["a"], "passed": [True]})
+        report.write_table(frame, tmp_path / "single", "t")
+        report.update_summary(tmp_path / "single", "x", {"a": 1})
+        with report.Generation(tmp_path / "gen") as gen:
+            gen.write_table(frame, "t")
+            gen.update_summary("x", {"a": 1})
+        files = [tmp_path / "single/t.csv", tmp_path / "single/t.parquet", tmp_path / "single/summary.json",
+                 tmp_path / "gen/t.csv", tmp_path / "gen/summary.json"]
+        for path in files:
+            assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask, path
+    finally:
+        os.umask(old)
