@@ -13,6 +13,8 @@ from splitsearch.dp.backward import backward_pass
 from splitsearch.dp.diagnosis import diagnose_step
 from splitsearch.dp.forward import DPResult, forward_pass
 from splitsearch.dp.problem import DPProblem, Grids
+from splitsearch.dp.soc_correction import describe as describe_correction
+from splitsearch.dp.soc_correction import soc_corrected_fuel_g
 from splitsearch.errors import ConfigError
 from splitsearch.plotting import plot_ddp
 from splitsearch.units import fuel_economy_mpg
@@ -98,16 +100,17 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
         return fuel_economy_mpg(distance_m, fuel_g, density)
 
     feasible = [t for t in traces if t.feasible]
-    corrected = float("nan")
-    if charge == "interpolate" and len(feasible) >= 2:
+    interpolated = float("nan")
+    if charge == "interpolate" and len(feasible) >= 2:  # the thesis's figure (Figs. 5.3-5.4), kept beside the correction
         dsoc = np.array([t.soc_end - t.soc_start for t in feasible])
         fuel = np.array([t.fuel_g for t in feasible])
         slope, intercept = np.polyfit(dsoc, fuel, 1)
-        corrected_fuel = float(intercept)
-        corrected = mpg(corrected_fuel)
-    elif main.feasible:
-        corrected_fuel = main.fuel_g
-        corrected = mpg(main.fuel_g)
+        interpolated = mpg(float(intercept))
+    corrected, correction = float("nan"), "infeasible: no correction"
+    corrections = [soc_corrected_fuel_g(powertrain, t, problem.dt_s) if t.feasible else (float("nan"), None) for t in traces]
+    if main.feasible:
+        corrected_fuel, figures = corrections[next(i for i, t in enumerate(traces) if t is main)]
+        corrected, correction = mpg(corrected_fuel), describe_correction(figures)
     summary = {
         "design": powertrain.design.code,
         "mode2": powertrain.mode2.code if powertrain.mode2 else None,
@@ -129,7 +132,11 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
         "soc_start": main.soc_start,
         "soc_end": main.soc_end,
         "soc_corrected_mpg": corrected,
-        "traces": [{"soc_start": t.soc_start, "soc_end": t.soc_end, "fuel_g": t.fuel_g, "feasible": t.feasible} for t in traces],
+        "soc_correction": correction,
+        "interpolated_mpg": interpolated,
+        "traces": [{"soc_start": t.soc_start, "soc_end": t.soc_end, "fuel_g": t.fuel_g, "feasible": t.feasible,
+                    "fuel_economy_mpg": mpg(t.fuel_g) if t.feasible else float("nan"),
+                    "soc_corrected_mpg": mpg(c[0]) if t.feasible else float("nan")} for t, c in zip(traces, corrections)],
         "audit": main.audit,
         "solve_s": round(seconds, 2),
     }

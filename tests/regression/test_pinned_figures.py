@@ -46,11 +46,15 @@ def prius_ddp_grids(config):
     }))
 
 
-# cycle, end_s: fuel_g, fuel_economy_mpg, soc_end, soc_corrected_mpg, steps with the engine not on->on
+# cycle, end_s: fuel_g, fuel_economy_mpg, soc_end, interpolated_mpg (the thesis's interpolation, the former
+# soc_corrected_mpg), steps with the engine not on->on; then the energy-equivalent soc_corrected_mpg (issue 10)
 DDP = {
     ("FTP75", 300): (113.63185522677486, 59.07069746580041, 0.5979962065295139, 58.56084917084588, 150),
     ("HWFET", 200): (101.25292364098446, 64.6174769685939, 0.5980194596894561, 64.03620650587328, 13),
 }
+
+
+DDP_CORRECTED = {("FTP75", 300): 58.55303881192356, ("HWFET", 200): 63.95175288768752}
 
 
 @pytest.mark.parametrize("cycle,end_s", sorted(DDP))
@@ -63,7 +67,8 @@ def test_prius_ddp_is_pinned(prius, repo_root, cycle, end_s):
     s = bench.summary
     assert s["feasible"]
     *figures, not_on = DDP[(cycle, end_s)]
-    np.testing.assert_allclose((s["fuel_g"], s["fuel_economy_mpg"], s["soc_end"], s["soc_corrected_mpg"]), figures, rtol=REL, atol=0)
+    np.testing.assert_allclose((s["fuel_g"], s["fuel_economy_mpg"], s["soc_end"], s["interpolated_mpg"]), figures, rtol=REL, atol=0)
+    np.testing.assert_allclose(s["soc_corrected_mpg"], DDP_CORRECTED[(cycle, end_s)], rtol=REL, atol=0)
     assert int((bench.trajectory.frame["kind"] != 0).sum()) == not_on  # engine-off, cranking and stopping steps
     assert s["audit"]["balanced"]
 
@@ -83,5 +88,7 @@ def test_hmmwv_two_mode_ddp_is_pinned(repo_root):
     bench = solve(pt, cycles.load("FTP75").truncated(120), Grids.from_config(section), "interpolate", 0.55)
     s = bench.summary
     assert s["feasible"] and s["audit"]["balanced"]
-    np.testing.assert_allclose((s["fuel_g"], s["fuel_economy_mpg"], s["soc_end"], s["soc_corrected_mpg"]),
+    np.testing.assert_allclose((s["fuel_g"], s["fuel_economy_mpg"], s["soc_end"], s["interpolated_mpg"]),
                                (108.93982630388575, 19.584545125457016, 0.5498881303191605, 18.78075681628618), rtol=REL, atol=0)
+    # SOC 0.55 -> 0.54989: the energy-equivalent correction moves 0.05 mpg; the interpolation moved 0.8
+    np.testing.assert_allclose(s["soc_corrected_mpg"], 19.531409055237813, rtol=REL, atol=0)
