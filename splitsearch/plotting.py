@@ -119,6 +119,14 @@ def plot_ddp(bench, powertrain, folder) -> list[Path]:
     axes[0].set_title(f"DDP — {s['vehicle']} — {s['design']} — {s['cycle']} ({s['fuel_economy_mpg']:.1f} mpg)")
     out = [_save(fig, folder / "ddp_fig52.png")]
     plt.close(fig)
-    on = f["fuel_g"] > 0
-    out.append(plot_engine_map(powertrain.engine, f["engine_speed_mid_radps"], f["engine_torque_nm"], on, folder / "ddp_engine_map.png", "DDP engine operating points"))
+    speed, torque, on = ddp_engine_points(f)
+    out.append(plot_engine_map(powertrain.engine, speed, torque, on, folder / "ddp_engine_map.png", "DDP engine operating points"))
     return out
+
+
+def ddp_engine_points(frame):
+    """(speed, torque, fuelled) of a DDP trajectory's engine points, each at the speed its torque
+    was evaluated at: the DP takes the engine torque from the throttle at the step's start speed
+    (``engine_speed_radps``), so plotting it at the mid-step speed put full-throttle points of an
+    accelerating engine above the max-torque curve."""
+    return frame["engine_speed_radps"], frame["engine_torque_nm"], frame["fuel_g"] > 0

@@ -52,3 +52,17 @@ def test_interpolate_traces_end_on_both_sides(case):
     signs = {np.sign(round(t["soc_end"] - t["soc_start"], 6)) for t in s["traces"] if t["feasible"]}
     assert {1.0, -1.0} <= signs  # the property above was checked for runs ending above and below their start
     assert np.isfinite(s["interpolated_mpg"])  # the thesis's interpolation is still reported
+
+
+def test_ddp_engine_map_points_lie_under_the_max_torque_curve(case):
+    from splitsearch.plotting import ddp_engine_points
+
+    pt, cycle, grids = case
+    bench = solve(pt, cycle, grids, "penalty", 0.6)
+    frame = bench.trajectory.frame
+    speed, torque, on = ddp_engine_points(frame)
+    assert on.any()
+    limit = pt.engine.max_torque(np.asarray(speed)[on])
+    assert (np.asarray(torque)[on] <= limit + 1e-9).all()
+    # and they are the speeds the torque came from: throttle -> torque at the step's start speed
+    np.testing.assert_allclose(np.asarray(torque)[on], pt.engine.torque_from_throttle(frame["throttle"][on], np.asarray(speed)[on]))
