@@ -85,7 +85,7 @@ def plot_engine_map(engine, speed_radps, torque_nm, mask, path: Path, title: str
     fig, ax = plt.subplots(figsize=(8, 5.5))
     levels = np.unique(np.percentile(bsfc[np.isfinite(bsfc)], [1, 5, 10, 20, 35, 50, 70, 90]).round(0))
     cs = ax.contour(W * RPM_PER_RADPS, T, bsfc, levels=levels, cmap="viridis_r", linewidths=0.8)
-    ax.clabel(cs, fmt="%d", fontsize=7)
+    ax.clabel(cs, fmt="%d", fontsize=7, colors="k")  # the colormap's yellow labels were unreadable on white
     ax.plot(engine.speed_radps * RPM_PER_RADPS, engine.max_torque_nm_vs_speed, "k-", lw=1.5, label="max torque")
     ool = engine.optimal_line()
     ax.plot(ool.speed_radps * RPM_PER_RADPS, ool.torque_nm, "k--", lw=1, label="optimal operating line")

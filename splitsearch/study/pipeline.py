@@ -128,7 +128,9 @@ def screen_run(
             gen.update_summary("screening_criteria", {"hash": criteria.digest(), "file": str(config) if config else "(defaults)", **criteria.model_dump()})
         rows = funnel_rows(gen.summary())
         gen.update_summary("funnel", rows)
-        plot_funnel(rows, gen.folder / "funnel.png")
+        named = (f"vehicle {Path(criteria.vehicle).name}, {criteria.drivability.power_kw:g} kW launch to {criteria.drivability.final_speed_mph:g} mph "
+                 f"in {criteria.drivability.duration_s:g} s, K = {criteria.gear_ratios}, criteria {criteria.digest()}") if criteria is not None else "rank check only"
+        plot_funnel(rows, gen.folder / "funnel.png", named)
     return ScreenResult(stages[-1].name, table, info, run_dir)
 
 

@@ -14,8 +14,8 @@ from splitsearch.plotting import _pyplot, _save, plot_ddp, plot_engine_map, plot
 __all__ = ["plot_ddp", "plot_design", "plot_engine_map", "plot_funnel", "plot_simulation"]
 
 
-def plot_funnel(rows: list[dict], path: Path) -> Path:
-    """The screening funnel: designs in and passed per step."""
+def plot_funnel(rows: list[dict], path: Path, subtitle: str = "") -> Path:
+    """The screening funnel: designs in and passed per step; ``subtitle`` names the vehicle and criteria."""
     plt = _pyplot()
     fig, ax = plt.subplots(figsize=(8, 0.6 * len(rows) + 1.5))
     names = [r["stage"] for r in rows][::-1]
@@ -27,7 +27,7 @@ def plot_funnel(rows: list[dict], path: Path) -> Path:
         ax.text(max(a, 1) * 1.01, i, f"{b} / {a}", va="center", fontsize=9)
     ax.set_xlabel("designs")
     ax.set_xlim(0, max(inn + [1]) * 1.2)
-    ax.set_title("screening funnel")
+    ax.set_title("screening funnel" + (f"\n{subtitle}" if subtitle else ""), fontsize=10)
     ax.legend(loc="lower right")
     out = _save(fig, path)
     plt.close(fig)
@@ -35,6 +35,7 @@ def plot_funnel(rows: list[dict], path: Path) -> Path:
 
 
 SHAFT_COLORS = {"engine": "C3", "output": "C0", "MG1": "C2", "MG2": "C1"}
+MP_STYLES = (":", "-.")  # mechanical-point lines of mode 1 and mode 2 (the axis label says so)
 
 
 def plot_design(design, ratios, path: Path, mode2=None) -> Path:
@@ -65,14 +66,14 @@ def plot_design(design, ratios, path: Path, mode2=None) -> Path:
         analysis = analyze_mode(mode, ratios)
         for mp in analysis.mechanical_points:
             for ax in axes:
-                ax.axvline(float(mp), color="0.5", ls=style, lw=0.7)
+                ax.axvline(float(mp), color="0.5", ls=MP_STYLES[m], lw=0.8)
     for ax, label in zip(axes, ("speed / engine speed", "torque / engine torque", "power / engine power")):
         ax.set_ylabel(label)
         ax.axhline(0, color="k", lw=0.5)
         ax.set_ylim(-4, 4)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, ncol=2, loc="upper right")
-    axes[-1].set_xlabel("input/output speed ratio ω_e/ω_out (mechanical points dotted)")
+    axes[-1].set_xlabel("input/output speed ratio ω_e/ω_out (mechanical points: dotted" + (", mode 2 dash-dot)" if mode2 is not None else ")"))
     ks = ", ".join(f"K{i + 1} = {k:g}" for i, k in enumerate(ratios[: design.n_pgs]))
     fig.suptitle(f"{design.code}" + (f"  /  {mode2.code}" if mode2 is not None else "") + f"   ({ks})")
     out = _save(fig, path)

@@ -87,3 +87,26 @@ def test_output_files_follow_the_umask(tmp_path, mask):
             assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask, path
     finally:
         os.umask(old)
+
+
+def test_show_plot_draws_mechanical_points_dotted_as_its_label_says(tmp_path, monkeypatch, capsys):
+    from splitsearch.study import plots
+
+    figures = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: figures.append(fig) or path)
+    assert main(["show", "C0 0C S0 RS", "--mode2", "C0 0C SR RS", "--plot", "--out", str(tmp_path / "x.png")]) == 0
+    capsys.readouterr()
+    axes = figures[0].axes
+    assert "mechanical points: dotted" in axes[-1].get_xlabel()
+    vertical = [line for ax in axes[2:] for line in ax.get_lines()  # the MG speed/torque/power panels (after the two levers)
+                if len(set(line.get_xdata())) == 1 and list(line.get_ydata()) == [0, 1]]  # axvline
+    assert vertical and {line.get_linestyle() for line in vertical} == {":", "-."}
+
+
+def test_funnel_names_vehicle_and_criteria(tmp_path, monkeypatch):
+    from splitsearch.study import plots
+
+    titles = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: titles.append(fig.axes[0].get_title()) or path)
+    plots.plot_funnel([{"stage": "rank", "in": 10, "passed": 5}], tmp_path / "f.png", "vehicle hmmwv.toml, criteria abc")
+    assert "hmmwv.toml" in titles[0] and "criteria abc" in titles[0]
