@@ -41,11 +41,12 @@ def plot_simulation(result, folder, prefix: str = "simulate_") -> list[Path]:
     s = result.summary
     out = []
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-    ax.plot(f["time_s"], f["speed_ref_mps"] / MPS_PER_MPH, color="0.6", lw=2, label=f"cycle {s['cycle']}")
-    ax.plot(f["time_s"], f["speed_mps"] / MPS_PER_MPH, color="C0", lw=1, label="vehicle")
+    # the vehicle under the cycle (dashed, on top) so both stay visible; the legend above the axes, off the trace
+    ax.plot(f["time_s"], f["speed_mps"] / MPS_PER_MPH, color="C0", lw=1.6, label="vehicle", zorder=2)
+    ax.plot(f["time_s"], f["speed_ref_mps"] / MPS_PER_MPH, color="k", lw=0.8, ls="--", label=f"cycle {s['cycle']}", zorder=3)
     ax.set_ylabel("speed [mph]")
-    ax.legend(loc="upper right")
-    ax.set_title(f"{s['vehicle']} — {s['design']}" + (f" / {s['mode2']}" if s.get("mode2") else ""))
+    ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=2, fontsize=8, frameon=False)
+    ax.set_title(f"{s['vehicle']} — {s['design']}" + (f" / {s['mode2']}" if s.get("mode2") else ""), loc="left", fontsize=10)
     err = (f["speed_mps"] - f["speed_ref_mps"]) / MPS_PER_MPH
     ax2.plot(f["time_s"], err, color="C3", lw=0.8)
     ax2.axhspan(-2, 2, color="C2", alpha=0.15, label="±2 mph")
@@ -62,7 +63,7 @@ def plot_simulation(result, folder, prefix: str = "simulate_") -> list[Path]:
     ax.axhline(b.soc_max, color="0.5", ls=":")
     ax.set_ylabel("SOC [-]")
     ax.set_xlabel("time [s]")
-    if "mode" in f and f["mode"].max() > 1:
+    if "mode" in f and (s.get("mode2") or f["mode"].max() > 1):  # a two-mode design: its mode trace, shifted or not
         ax3 = ax.twinx()
         ax3.step(f["time_s"], f["mode"], color="C4", lw=0.7, where="post")
         ax3.set_ylabel("mode")
@@ -116,7 +117,14 @@ def plot_ddp(bench, powertrain, folder) -> list[Path]:
     axes[3].plot(f["time_s"], f["mg1_torque_nm"], color="C2", lw=0.8)
     axes[3].set_ylabel("MG1 torque [N·m]")
     axes[3].set_xlabel("time [s]")
-    axes[0].set_title(f"DDP — {s['vehicle']} — {s['design']} — {s['cycle']} ({s['fuel_economy_mpg']:.1f} mpg)")
+    axes[0].set_title(f"DDP — {s['vehicle']} — {s['design']}" + (f" / {s['mode2']}" if s.get("mode2") else "")
+                      + f" — {s['cycle']} ({s['fuel_economy_mpg']:.1f} mpg)")
+    if s.get("mode2") and "mode" in f:  # a two-mode design: which mode, on the speed panel
+        twin = axes[0].twinx()
+        twin.step(f["time_s"], f["mode"], color="C4", lw=0.8, where="post", label="mode")
+        twin.set_ylabel("mode")
+        twin.set_yticks([1, 2])
+        twin.set_ylim(0.5, 2.5)
     out = [_save(fig, folder / "ddp_fig52.png")]
     plt.close(fig)
     speed, torque, on = ddp_engine_points(f)

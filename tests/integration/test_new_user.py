@@ -110,3 +110,44 @@ def test_funnel_names_vehicle_and_criteria(tmp_path, monkeypatch):
     monkeypatch.setattr(plots, "_save", lambda fig, path: titles.append(fig.axes[0].get_title()) or path)
     plots.plot_funnel([{"stage": "rank", "in": 10, "passed": 5}], tmp_path / "f.png", "vehicle hmmwv.toml, criteria abc")
     assert "hmmwv.toml" in titles[0] and "criteria abc" in titles[0]
+
+
+def test_simulation_speed_plot_keeps_the_cycle_visible_and_two_mode_runs_show_the_mode(monkeypatch):
+    from splitsearch import plotting
+    from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+    from splitsearch.sim import simulate
+
+    figures = []
+    monkeypatch.setattr(plotting, "_save", lambda fig, path: figures.append(fig) or path)
+    pt = build_powertrain(load_vehicle_config(REPO / "configs/hmmwv.toml"), "C0 0C S0 RS", "C0 0C SR RS")
+    result = simulate(pt, cycles.load("UDDS").truncated(4))
+    plotting.plot_simulation(result, Path("unused"))
+    speed_ax = figures[0].axes[0]
+    lines = {line.get_label(): line for line in speed_ax.get_lines()}
+    cycle, vehicle = lines["cycle UDDS[0:4s]"], lines["vehicle"]
+    assert cycle.get_zorder() > vehicle.get_zorder() and cycle.get_linestyle() == "--"  # the cycle drawn over the vehicle
+    legend = speed_ax.get_legend()
+    assert legend.get_bbox_to_anchor().transformed(speed_ax.transAxes.inverted()).y0 >= 1.0 - 1e-9  # above the axes
+    soc_fig = figures[1]
+    assert any(ax.get_ylabel() == "mode" for ax in soc_fig.axes)  # two-mode: the mode trace, even before a shift
+
+
+def test_ddp_plot_of_a_two_mode_run_shows_the_mode(monkeypatch):
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from splitsearch import plotting
+    from splitsearch.powertrain.components import Engine
+
+    figures = []
+    monkeypatch.setattr(plotting, "_save", lambda fig, path: figures.append(fig) or path)
+    n = 6
+    frame = pd.DataFrame({"time_s": np.arange(n, dtype=float), "speed_mps": np.linspace(0, 10, n), "soc": 0.6, "throttle": 0.5,
+                          "mg1_torque_nm": 0.0, "mode": [1, 1, 1, 2, 2, 2], "fuel_g": 0.1, "engine_speed_radps": 150.0,
+                          "engine_torque_nm": 50.0})
+    bench = SimpleNamespace(trajectory=SimpleNamespace(frame=frame),
+                            summary={"vehicle": "v", "design": "C0 0C S0 RS", "mode2": "C0 0C SR RS", "cycle": "c", "fuel_economy_mpg": 20.0})
+    plotting.plot_ddp(bench, SimpleNamespace(engine=Engine.load("FC_CI119")), Path("unused"))
+    assert any(ax.get_ylabel() == "mode" for ax in figures[0].axes)
+    assert "C0 0C SR RS" in figures[0].axes[0].get_title()
