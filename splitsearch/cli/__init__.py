@@ -3,7 +3,8 @@
 :mod:`~splitsearch.cli.app`).
 
 Only this package prints and sets exit codes: 0 on success, 2 on bad input (one line on stderr,
-no traceback), 1 on an unexpected internal error.
+no traceback), 3 when ``ddp --from-screen`` benchmarked nothing (no survivor or none feasible),
+1 on an unexpected internal error.
 """
 
 from __future__ import annotations
@@ -32,6 +33,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except (typer.Exit, typer.Abort) as exc:
         return getattr(exc, "exit_code", 130)
+    except MemoryError as exc:  # past the memory guard (a raised --memory-limit): still one line
+        typer.echo(f"error: out of memory: {exc or 'allocation failed'}; use coarser grids or a lower --memory-limit", err=True)
+        return 2
     except Exception as exc:
         # Usage errors (unknown option, bad value) come from typer's bundled click: duck-typed
         # so this works whichever click typer ships.
@@ -40,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
             ctx = getattr(exc, "ctx", None)
             hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
-            typer.echo(f"error: {exc.format_message()}{hint}", err=True)
+            typer.echo(f"error: {exc.format_message().replace('Value error, ', '')}{hint}", err=True)
             return 2
         if type(exc).__name__ == "Exit":
             return int(getattr(exc, "exit_code", 0))

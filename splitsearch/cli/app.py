@@ -5,27 +5,40 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import sys
 from enum import Enum
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated, Optional, get_args
 
 import typer
 
-from splitsearch import __version__
+from splitsearch import __version__, memory
+from splitsearch.dp import CHARGE_METHODS
+from splitsearch.powertrain import cycles
+from splitsearch.powertrain.vehicle import DPGridSection
 from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS
 from splitsearch.powertrain.vehicle import load_vehicle_config
 from splitsearch.study.sweep import apply_overrides
 
 DEFAULT_RUN = Path("results/default")
+DEFAULT_SIMULATE_RUN = Path("results/simulate")  # simulate and ddp never overwrite the main job's folder by default
+DEFAULT_DDP_RUN = Path("results/ddp")
+EXIT_NOTHING_BENCHMARKED = 3  # ddp --from-screen: no survivor, or none feasible
 DEFAULT_CONFIG = Path("configs/default.toml")
 
 app = typer.Typer(
     name="splitsearch",
     help=(
-        "Search the design space of planetary-gear power-split hybrid powertrains "
-        "(after J. Liu, 2007): enumerate every two-PG design, screen it in stages, inspect one design."
+        "Search the design space of planetary-gear power-split hybrid powertrains (after J. Liu, 2007): "
+        "enumerate every two-PG design, screen it in stages, inspect one design (show), simulate a vehicle "
+        "with any design over a drive cycle (simulate, with rule-based, ECMS or SDP control), benchmark its "
+        "best fuel economy by dynamic programming (ddp), compare the controllers (compare), sweep MG sizes "
+        "and gear ratios (sweep), and the clutched topologies (modes). 'run' does the main job from a "
+        "config: the design study from enumeration to benchmarked finalists. Exit codes: 0 ok, 2 bad input "
+        "(one error: line), 3 ddp --from-screen benchmarked nothing, 1 internal error."
     ),
+    rich_markup_mode="markdown",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
@@ -37,6 +50,10 @@ app = typer.Typer(
 # search, issue 15) runs on its own, it is not part of "all"
 Stage = Enum("Stage", {name.replace("-", "_"): name for name in (*STAGE_NAMES, "all", "clutches")}, type=str)
 FromStep = Enum("FromStep", {name.replace("-", "_"): name for name in STEPS[:-1]}, type=str)
+# choices of the [ddp] section's Literal fields and of the charge-sustaining methods
+ModeRule = Enum("ModeRule", {v: v for v in get_args(DPGridSection.model_fields["mode_rule"].annotation)}, type=str)
+MG1Control = Enum("MG1Control", {v: v for v in get_args(DPGridSection.model_fields["mg1_control"].annotation)}, type=str)
+Charge = Enum("Charge", {v: v for v in CHARGE_METHODS}, type=str)
 
 
 RunOption = Annotated[
@@ -44,10 +61,10 @@ RunOption = Annotated[
     typer.Option("--run", help="Run folder: tables, summary.json and plots go here.", show_default=True),
 ]
 VehicleOption = Annotated[Path, typer.Option("--vehicle", help="Vehicle config (TOML), e.g. configs/prius_ths.toml; its \\[ddp] section holds the DP grids.")]
-CycleOption = Annotated[str, typer.Option("--cycle", help="Shipped cycle name (FTP75, UDDS, HWFET, US06, ...) or a CSV time_s,speed_mps.")]
+CycleOption = Annotated[str, typer.Option("--cycle", help=f"Shipped cycle name ({', '.join(cycles.names())}) or a CSV file with columns time_s,speed_mps.")]
 DesignOption = Annotated[Optional[str], typer.Option("--design", help="Design code; default: the vehicle file's \\[design] code.")]
 EndOption = Annotated[Optional[float], typer.Option("--end", help="Stop the cycle at this time in s (e.g. the first 125 s).")]
-NoPlotsOption = Annotated[bool, typer.Option("--no-plots", help="Skip the PNG plots.")]
+NoPlotsOption = Annotated[bool, typer.Option("--no-plots", metavar="", help="Skip the PNG plots.")]
 K1Option = Annotated[Optional[float], typer.Option("--k1", help="Override PG1's ratio K = R/S (Eq. 5.13; > 1).")]
 K2Option = Annotated[Optional[float], typer.Option("--k2", help="Override PG2's ratio K = R/S (> 1).")]
 Mg1KwOption = Annotated[Optional[float], typer.Option("--mg1-kw", help="Override MG1's rated power in kW (the map is torque-scaled).")]
@@ -70,10 +87,18 @@ def _version(value: bool):
 @app.callback()
 def _root(
     version: Annotated[
-        Optional[bool], typer.Option("--version", callback=_version, is_eager=True, help="Print the version.")
+        Optional[bool], typer.Option("--version", callback=_version, is_eager=True, metavar="", help="Print the version.")
+    ] = None,
+    memory_limit: Annotated[
+        Optional[float], typer.Option("--memory-limit", metavar="GB", help=(
+            "Refuse runs whose grids need more memory than this (default: half the machine's; also SPLITSEARCH_MEMORY_LIMIT_GB)."))
     ] = None,
 ):
     """splitsearch: power-split powertrain design-space search."""
+    if memory_limit is not None:
+        if not (memory_limit > 0 and memory_limit != float("inf")):
+            raise typer.BadParameter(f"{memory_limit}: must be a number of GB > 0", param_hint="--memory-limit")
+        os.environ[memory.ENV] = repr(memory_limit)
 
 
 def _overridden(vehicle: Path, k1, k2, mg1_kw, mg2_kw, battery_rule):

@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from splitsearch.cli.app import DEFAULT_RUN, DEFAULT_CONFIG, BatteryRuleOption, CycleOption, DesignOption, EndOption, JobsOption, K1Option, K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _infeasible_text, _overridden, _with_progress, _with_sweep_progress, a_shifts, app
+from splitsearch.cli.app import DEFAULT_CONFIG, DEFAULT_DDP_RUN, DEFAULT_SIMULATE_RUN, EXIT_NOTHING_BENCHMARKED, Charge, MG1Control, ModeRule, BatteryRuleOption, CycleOption, DesignOption, EndOption, JobsOption, K1Option, K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _infeasible_text, _overridden, _with_progress, _with_sweep_progress, a_shifts, app
 from splitsearch.study.jobs import DDPJob, SimulationJob
 from splitsearch.study.pipeline import ddp_run, ddp_screen_run, simulate_run
 from splitsearch.study.compare import compare_run
@@ -39,7 +39,7 @@ def simulate_cli(
     mg1_kw: Mg1KwOption = None,
     mg2_kw: Mg2KwOption = None,
     battery_rule: BatteryRuleOption = "carry-mg-power",
-    run: RunOption = DEFAULT_RUN,
+    run: RunOption = DEFAULT_SIMULATE_RUN,
     no_plots: NoPlotsOption = False,
 ):
     """Forward-looking simulation of a vehicle with any design over a drive cycle (thesis ch. 2).
@@ -87,7 +87,7 @@ def compare_cli(
     mg1_control: Annotated[Optional[str], typer.Option("--mg1-control", help="DDP engine-on control: torque_grid or next_speed (see `ddp --help`).")] = None,
     step: Annotated[Optional[float], typer.Option("--step", help="Simulation step in s (default: the vehicle file's).")] = None,
     end: EndOption = None,
-    run: RunOption = DEFAULT_RUN,
+    run: RunOption = Path("results/compare"),
     no_plots: NoPlotsOption = False,
 ):
     """Table 6.1: rule-based, SDP and ECMS in the forward simulation against the DDP benchmark (thesis section 6.4).
@@ -117,13 +117,13 @@ def ddp_cli(
     cycle: CycleOption,
     design: DesignOption = None,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design (the mode becomes a decision).")] = None,
-    charge: Annotated[str, typer.Option("--charge", help="Charge sustaining: interpolate (thesis Figs. 5.3-5.4), hard (SOC_N = SOC_0), penalty (Eq. 5.11).")] = "interpolate",
-    no_engine_off: Annotated[bool, typer.Option("--no-engine-off", help="Drop the engine-off state (the thesis's grid exactly).")] = False,
+    charge: Annotated[Charge, typer.Option("--charge", help="Charge sustaining: interpolate (thesis Figs. 5.3-5.4), hard (SOC_N = SOC_0), penalty (Eq. 5.11).")] = Charge.interpolate,
+    no_engine_off: Annotated[bool, typer.Option("--no-engine-off", metavar="", help="Drop the engine-off state (the thesis's grid exactly).")] = False,
     soc_target: Annotated[Optional[float], typer.Option("--soc-target", help="Target/initial SOC (default: the vehicle's initial SOC).")] = None,
     end: EndOption = None,
     from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Benchmark every survivor of this screening run folder.")] = None,
-    mode_rule: Annotated[Optional[str], typer.Option("--mode-rule", help="Dual mode: optimal (a DP decision, synchronous shifts) or thesis (from speed and power).")] = None,
-    mg1_control: Annotated[Optional[str], typer.Option("--mg1-control", help=(
+    mode_rule: Annotated[Optional[ModeRule], typer.Option("--mode-rule", help="Dual mode: optimal (a DP decision, synchronous shifts) or thesis (from speed and power).")] = None,
+    mg1_control: Annotated[Optional[MG1Control], typer.Option("--mg1-control", help=(
         "Engine-on control: torque_grid (MG1 torque from the \\[ddp] grid, Table 5.2) or next_speed (the MG1 torque "
         "that lands the engine exactly on each grid speed: no engine-speed interpolation, slower)."))] = None,
     k1: K1Option = None,
@@ -132,7 +132,7 @@ def ddp_cli(
     mg2_kw: Mg2KwOption = None,
     battery_rule: BatteryRuleOption = "carry-mg-power",
     jobs: JobsOption = 1,
-    run: RunOption = DEFAULT_RUN,
+    run: RunOption = DEFAULT_DDP_RUN,
     no_plots: NoPlotsOption = False,
 ):
     """Deterministic dynamic programming fuel benchmark of one design over a cycle (thesis section 5.1).
@@ -141,20 +141,22 @@ def ddp_cli(
     RUN/ddp_trajectory.parquet, RUN/ddp.json (with the energy audit) and Fig. 5.2-style plots.
     """
 
-    job = DDPJob(vehicle, cycle, run, design, mode2, charge, False if no_engine_off else None, soc_target, end, not no_plots,
-                 mode_rule, mg1_control)
+    job = DDPJob(vehicle, cycle, run, design, mode2, charge.value, False if no_engine_off else None, soc_target, end, not no_plots,
+                 mode_rule.value if mode_rule else None, mg1_control.value if mg1_control else None)
     if from_screen is not None:
         if design or mode2:
             raise typer.BadParameter("give either --from-screen or --design/--mode2", param_hint="--from-screen")
         if any(v is not None for v in (k1, k2, mg1_kw, mg2_kw)):
             raise typer.BadParameter("--k1/--k2/--mg1-kw/--mg2-kw apply to one design: not with --from-screen", param_hint="--from-screen")
         table = ddp_screen_run(job, from_screen, jobs)
-        if not len(table):
-            typer.echo(f"no survivors in {from_screen / 'mode-shift.parquet'}: nothing to benchmark")
         for _, r in table.iterrows():
             verdict = f"{r['soc_corrected_mpg']:.2f} mpg SOC-corrected" if r["feasible"] else _infeasible_text(r["infeasibility"])
             typer.echo(f"{r['design']:<12} {str(r['mode2'] or ''):<12} {verdict}")
         typer.echo(f"wrote {run / 'ddp.parquet'} and .csv")
+        if not len(table) or not table["feasible"].any():
+            why = f"no survivors in {from_screen / 'mode-shift.parquet'}" if not len(table) else f"all {len(table)} survivors are infeasible"
+            typer.echo(f"error: nothing benchmarked: {why} (exit code {EXIT_NOTHING_BENCHMARKED})", err=True)
+            raise typer.Exit(EXIT_NOTHING_BENCHMARKED)
         return
     job = replace(job, vehicle=_overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule))
     s = _with_progress("dynamic programming", lambda progress: ddp_run(job, progress)).summary
@@ -170,7 +172,8 @@ def ddp_cli(
     modes = f" / {s['mode2']} ({a_shifts(s)} shifts)" if s["mode2"] else ""
     typer.echo(f"{s['vehicle']} | {s['design']}{modes} | {s['cycle']} | {s['grid']} | {s['charge_sustaining']}")
     typer.echo(f"fuel {s['fuel_g']:.1f} g, {s['fuel_economy_mpg']:.2f} mpg, SOC {s['soc_start']:.3f} -> {s['soc_end']:.3f}; "
-               f"SOC-corrected {s['soc_corrected_mpg']:.2f} mpg")
+               f"SOC-corrected {s['soc_corrected_mpg']:.2f} mpg" + (f" (thesis interpolation {s['interpolated_mpg']:.2f})" if s["charge_sustaining"] == "interpolate" else ""))
+    typer.echo(f"SOC correction: {s['soc_correction']}")
     a = s["audit"]
     typer.echo(f"energy audit: mechanical imbalance {a['mechanical_imbalance_relative']:.1e} (tolerance {a['tolerance_relative']:.0e})")
     typer.echo(f"wrote {run / 'ddp.parquet'}, ddp_trajectory.parquet, ddp.json ({s['solve_s']:.1f} s)")

@@ -14,9 +14,9 @@ from splitsearch.design.codes import Design
 from splitsearch.design.clutch import Topology
 from splitsearch.errors import ConfigError
 from splitsearch.study.pipeline import describe_design, enumerate_run, screen_run
-from splitsearch.study.plots import plot_design, plot_funnel
+from splitsearch.study.plots import plot_design
 from splitsearch.study.clutches import clutches_run, describe_modes, load_topology
-from splitsearch.study.report import prepare_run_dir, read_summary
+from splitsearch.study.report import check_plot_path, prepare_run_dir, read_summary
 
 
 
@@ -53,14 +53,12 @@ def screen_cli(
 ):
     """Run screening stages on the designs of a run folder (thesis ch. 4).
 
-    rank: D_EV and D_MG have full rank for generic gear ratios (two DOF, section 4.1).
-    drivability: the 0-50 mph launch at 100 kW meets Eq. (4.11) and the battery limit at every
-    sample for some engine point and MG1 torque (section 4.2).
-    mechanical-point: the mode is input-split with an MP in the launch range (section 4.3).
-    mode-shift: a synchronous second mode is compound-split with an MP in the cruise range.
-    clutches (not in "all"): every brake/clutch placement on the grounded nodes of the rank
-    survivors, every clutch state's mode classified; a design passes with a launch mode, a cruise
-    mode and a synchronous shift between them (RUN/clutched.*, RUN/modes.*).
+    - rank: D_EV and D_MG have full rank for generic gear ratios (two DOF, section 4.1).
+    - drivability: the 0-50 mph launch at 100 kW meets Eq. (4.11) and the battery limit at every
+      sample for some engine point and MG1 torque (section 4.2).
+    - mechanical-point: the mode is input-split with an MP in the launch range (section 4.3).
+    - mode-shift: a synchronous second mode is compound-split with an MP in the cruise range.
+
     Each writes RUN/STAGE.parquet and .csv (every design examined, passed, reason, metrics);
     RUN/summary.json keeps the counts, the criteria with their hash and the funnel
     (also drawn as RUN/funnel.png).
@@ -75,7 +73,6 @@ def screen_cli(
     typer.echo(f"{'step':<18}{'in':>6}{'passed':>8}")
     for row in rows:
         typer.echo(f"{row['stage']:<18}{row['in']:>6}{row['passed']:>8}" + (f"   (from {row['from']})" if row.get("from") and row["stage"] != "rank" and row["from"] != _previous(row["stage"]) else ""))
-    plot_funnel(rows, run / "funnel.png")
     last = stage.value if stage.value != "all" else "mode-shift"
     survivors = table[table["passed"]]
     if last == "mode-shift" and len(survivors):
@@ -161,8 +158,8 @@ def show_cli(
     k1: Annotated[float, typer.Option("--k1", help="Gear ratio K = R/S of PG1.")] = 2.0,
     k2: Annotated[float, typer.Option("--k2", help="Gear ratio K of PG2.")] = 2.0,
     k3: Annotated[float, typer.Option("--k3", help="Gear ratio K of PG3 (three-PG designs).")] = 2.0,
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON for scripts.")] = False,
-    plot: Annotated[bool, typer.Option("--plot", help="Draw the lever diagram and MG speed/torque/power vs ratio (PNG).")] = False,
+    as_json: Annotated[bool, typer.Option("--json", metavar="", help="Print JSON for scripts.")] = False,
+    plot: Annotated[bool, typer.Option("--plot", metavar="", help="Draw the lever diagram and MG speed/torque/power vs ratio (PNG).")] = False,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="A second mode to plot beside the first.")] = None,
     out: Annotated[Path, typer.Option("--out", help="Where --plot writes its PNG.")] = Path("results/show.png"),
 ):
@@ -172,17 +169,29 @@ def show_cli(
     exactly at the given gear ratios.
     """
 
-    info = describe_design(code, [k1, k2, k3])
+    second = Design.parse(mode2) if mode2 else None
     if plot:
-
+        check_plot_path(out)
+    info = describe_design(code, [k1, k2, k3])
+    if second is not None:
+        info["mode2"] = describe_design(mode2, [k1, k2, k3])
+    if plot:
         prepare_run_dir(out.parent)
-        second = Design.parse(mode2) if mode2 else None
         plot_design(Design.parse(code), [k1, k2, k3], out, second)
         info["plot"] = str(out)
     if as_json:
         typer.echo(json.dumps(info, indent=2))
         return
-    typer.echo(f"design      {info['design']}   ({info['kind']}, {info['n_pgs']} PG)")
+    _print_design(info, "mode 1: " if second is not None else "")
+    if second is not None:
+        typer.echo("")
+        _print_design(info["mode2"], "mode 2: ")
+    if plot:
+        typer.echo(f"plot: {out}")
+
+
+def _print_design(info: dict, label: str = "") -> None:
+    typer.echo(f"{label}design      {info['design']}   ({info['kind']}, {info['n_pgs']} PG)")
     for name in info["published"]:
         typer.echo(f"published   {name}")
     typer.echo(f"D (Rules 1-4)  {info['D_rules_1_4']}")
@@ -207,7 +216,3 @@ def show_cli(
             value = mp[f"{mg}_standstill"]
             text = "none (this MG stands still only with the output)" if value is None else value
             typer.echo(f"mechanical point, {mg} at standstill: w_e/w_out = {text}")
-    if plot:
-        typer.echo(f"plot: {out}")
-
-

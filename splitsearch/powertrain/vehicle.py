@@ -19,9 +19,9 @@ from pydantic import Field, model_validator
 from splitsearch.powertrain.components import Battery, Engine, MotorGenerator
 from splitsearch.config import Grid, Strict, load_model
 from splitsearch.design.codes import Design
-from splitsearch.errors import ConfigError, DesignCodeError
+from splitsearch.errors import ConfigError, DesignCodeError, SingularDesignError
 from splitsearch.units import RADPS_PER_RPM
-from splitsearch.design.model import ModeMatrices, UniversalModel, mechanical_points
+from splitsearch.design.model import D_at, ModeMatrices, UniversalModel, mechanical_points
 from splitsearch.design.rank import check_design
 
 
@@ -197,7 +197,17 @@ class VehicleConfig(Strict):
 
 
 def load_vehicle_config(path: Path) -> VehicleConfig:
-    return load_model(Path(path), VehicleConfig)
+    """A vehicle file; a component map given as a relative ``.json`` path is taken from the vehicle
+    file's folder (or else, for older files, from the working folder)."""
+    path = Path(path)
+    config = load_model(path, VehicleConfig)
+    updates = {}
+    for key in ("engine", "mg1", "mg2", "battery"):
+        section = getattr(config, key)
+        beside = path.parent / section.map
+        if section.map.lower().endswith(".json") and not Path(section.map).is_absolute() and beside.is_file():
+            updates[key] = section.model_copy(update={"map": str(beside)})
+    return config.model_copy(update=updates) if updates else config
 
 
 @dataclass
@@ -355,6 +365,19 @@ def build_machine(section: MachineSection) -> MotorGenerator:
     return replace(machine, time_constant_s=section.time_constant_s)
 
 
+def _check_regular_at(design: Design, ratios: list[float], singular_when: str) -> None:
+    """Eqs. (4.8)-(4.9) need D_EV and D_MG regular at the vehicle's gear ratios, not only for generic
+    ones (section 4.1): raise :class:`SingularDesignError` naming the block and the ratios."""
+    D = D_at(design, ratios)
+    for name, block in (("D_EV (engine, output rows)", D[0:2]), ("D_MG (MG1, MG2 rows)", D[2:4])):
+        if abs(np.linalg.det(block)) <= 1e-9 * max(1.0, float(np.abs(block).max()) ** 2):
+            when = f" (singular when {singular_when})" if singular_when else ""
+            raise SingularDesignError(
+                f"design {design.code!r} is singular at [design.gear_ratios] {list(ratios)}: {name} has no inverse{when}; "
+                "choose other gear ratios or another design"
+            )
+
+
 def build_powertrain(
     config: VehicleConfig,
     design: str | None = None,
@@ -375,6 +398,7 @@ def build_powertrain(
         verdict = check_design(item)
         if not verdict["passed"]:
             raise DesignCodeError(f"design {item.code!r} fails the rank check: {verdict['reason']}")
+        _check_regular_at(item, ratios[: item.n_pgs], verdict["singular_when"])
     engine = Engine.load(config.engine.map)
     if config.engine.rated_power_kw:
         engine = engine.scaled(config.engine.rated_power_kw * 1e3)

@@ -9,12 +9,11 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
-from splitsearch.config import load_model
 from splitsearch.powertrain.vehicle import load_vehicle_config
 from splitsearch.screen.criteria import load_criteria
 from splitsearch.study import report
 from splitsearch.study.finalists import benchmark_finalists, select_finalists, write_study_report
-from splitsearch.study.jobs import DDPJob, MainConfig
+from splitsearch.study.jobs import DDPJob, MainConfig, load_main_config
 from splitsearch.study.pipeline import _ddp_solve, enumerate_run, screen_run
 from splitsearch.study.plots import plot_funnel
 
@@ -23,7 +22,7 @@ def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
     """Run the main job of ``config_path``; ``echo`` gets one progress line per stage and per DDP.
     Every input (the config, the criteria, the vehicle, the cycles) is checked before the first stage."""
     start = time.perf_counter()
-    cfg = load_model(Path(config_path), MainConfig)
+    cfg = load_main_config(Path(config_path))  # paths from the config's folder, every input checked
     run = Path(cfg.run.dir)
     criteria = load_criteria(Path(cfg.search.criteria))
     b = cfg.ddp

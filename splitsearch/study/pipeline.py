@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,9 +18,10 @@ from splitsearch.design.model import ev_speed_matrix, mechanical_points, mg_spee
 from splitsearch.design.rank import check_design
 from splitsearch.design.space import enumerate_designs, space_summary
 from splitsearch.dp import TABLE_COLUMNS as DDP_COLUMNS
-from splitsearch.dp import DDPResult, Grids, solve
+from splitsearch.dp import CHARGE_METHODS, DDPResult, Grids, solve
 from splitsearch.errors import ConfigError, SingularDesignError
-from splitsearch.parallel import make_runner
+from splitsearch.memory import check_memory, ddp_bytes, launch_bytes
+from splitsearch.parallel import make_runner, workers
 from splitsearch.powertrain.sizing import with_mg_ratings
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import DPGridSection, build_powertrain, load_vehicle_config
@@ -29,7 +31,7 @@ from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS, get_stage
 from splitsearch.sim import SimulationResult, simulate
 from splitsearch.sim.factory import check_controller_options, make_controller
 from splitsearch.study import report
-from splitsearch.study.jobs import DDPJob, SimulationJob
+from splitsearch.study.jobs import DDPJob, SimulationJob, regrid
 from splitsearch.study.plots import plot_funnel
 
 STAGES = STAGE_NAMES  # the registry's names, in pipeline order
@@ -37,6 +39,7 @@ BASE_COLUMNS = ("design_id", "design", "kind", "mirror")
 # what a stage passes on besides the design: a second mode and its mechanical points (after the
 # mode-shift stage), so a later drivability stage launches dual-mode and the finalists keep them
 CARRIED_COLUMNS = ("mode2", "mp_mode1", "mp_mode2", "published")
+REQUIRED_COLUMNS = ("design_id", "design", "kind")  # what a stage reads from its input table
 
 
 def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
@@ -46,8 +49,9 @@ def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
     table = enumerate_designs(pgs)
     summary = space_summary(table)
     summary["seconds"] = round(time.perf_counter() - start, 3)
-    report.write_table(table, run_dir, "enumerate")
-    report.update_summary(run_dir, "enumerate", summary)
+    with report.Generation(run_dir) as gen:
+        gen.write_table(table, "enumerate")
+        gen.update_summary("enumerate", summary)
     return table, summary
 
 
@@ -97,9 +101,14 @@ def screen_run(
         allowed = ", ".join(s for s in STEPS if s != first)
         raise ConfigError(f"--from {source!r}: must be another step than {first} ({allowed})")
     criteria = load_criteria(config) if any(s.needs_criteria for s in stages) else None
-    table_in = report.read_table(run_dir, source, hint=f"run `splitsearch {'enumerate' if source == 'enumerate' else 'screen --stage ' + source} --run {run_dir}` first")
+    if criteria is not None and any(s.name == "drivability" for s in stages):
+        c = criteria.drivability
+        n = (c.engine_speed_rpm.count, c.throttle.count, c.mg1_torque_nm.count)
+        check_memory(launch_bytes(*n, workers(jobs)), f"the drivability launch grid ({' x '.join(map(str, n))} inputs per sample, {workers(jobs)} worker(s))")
+    table_in = report.read_table(run_dir, source, hint=f"run `splitsearch {'enumerate' if source == 'enumerate' else 'screen --stage ' + source} --run {run_dir}` first",
+                                 columns=REQUIRED_COLUMNS if source == "enumerate" else (*REQUIRED_COLUMNS, "passed"))
     run_dir = report.prepare_run_dir(run_dir)
-    info = {}
+    done = []
     for spec in stages:
         designs = table_in if source == "enumerate" else table_in[table_in["passed"]]
         keep = BASE_COLUMNS + (CARRIED_COLUMNS if spec.name != "mode-shift" else ())
@@ -113,12 +122,20 @@ def screen_run(
             info["launch"] = launch_info(criteria)
         if criteria is not None and spec.needs_criteria:
             info["criteria_hash"] = criteria.digest()
-        report.write_table(table, run_dir, spec.name)
-        report.update_summary(run_dir, spec.name, info)
-        if criteria is not None:
-            report.update_summary(run_dir, "screening_criteria", {"hash": criteria.digest(), "file": str(config) if config else "(defaults)", **criteria.model_dump()})
-        report.update_summary(run_dir, "funnel", funnel(run_dir))
+        done.append((spec.name, table, info))
         table_in, source = table, spec.name
+    # every stage run here, its summary entries and the funnel: one generation (report.Generation)
+    with report.Generation(run_dir) as gen:
+        for name, stage_table, stage_info in done:
+            gen.write_table(stage_table, name)
+            gen.update_summary(name, stage_info)
+        if criteria is not None:
+            gen.update_summary("screening_criteria", {"hash": criteria.digest(), "file": str(config) if config else "(defaults)", **criteria.model_dump()})
+        rows = funnel_rows(gen.summary())
+        gen.update_summary("funnel", rows)
+        named = (f"vehicle {Path(criteria.vehicle).name}, {criteria.drivability.power_kw:g} kW launch to {criteria.drivability.final_speed_mph:g} mph "
+                 f"in {criteria.drivability.duration_s:g} s, K = {criteria.gear_ratios}, criteria {criteria.digest()}") if criteria is not None else "rank check only"
+        plot_funnel(rows, gen.folder / "funnel.png", named)
     return ScreenResult(stages[-1].name, table, info, run_dir)
 
 
@@ -137,11 +154,14 @@ def _stage_info(table: pd.DataFrame, seconds: float, jobs: int, source: str) -> 
 
 
 def funnel(run_dir: Path) -> list[dict]:
-    """Designs in and out of each step run so far (from summary.json), in the order they ran: each
-    stage follows the step it read (``from``), so a run in another order than the thesis's (the main
-    job runs drivability last) reads top to bottom as it ran; stages not on that chain follow in
-    pipeline order."""
-    summary = report.read_summary(run_dir)
+    """Designs in and out of each step run so far (from summary.json), in the order they ran."""
+    return funnel_rows(report.read_summary(run_dir))
+
+
+def funnel_rows(summary: dict) -> list[dict]:
+    """:func:`funnel` from a summary dict: each stage follows the step it read (``from``), so a run in
+    another order than the thesis's (the main job runs drivability last) reads top to bottom as it
+    ran; stages not on that chain follow in pipeline order."""
     rows = []
     if "enumerate" in summary:
         rows.append({"stage": "enumerate", "in": summary["enumerate"]["total_found"], "passed": summary["enumerate"]["total_found"]})
@@ -210,6 +230,8 @@ def describe_design(code: str, ratios: list[float]) -> dict:
 
 def _load_cycle(cycle: str, end_s: float | None):
     """A shipped or user cycle, cut at ``end_s`` when given."""
+    if end_s is not None and not (math.isfinite(end_s) and end_s > 0):
+        raise ConfigError(f"--end {end_s}: must be a finite time > 0 s")
     trace = cycles.load(cycle)
     return trace if end_s is None else trace.truncated(end_s)
 
@@ -249,10 +271,11 @@ def simulate_run(job: SimulationJob, progress=None) -> dict:
         "controller_record": record,
         "seconds": round(time.perf_counter() - start, 2),
     }
-    report.write_frame(result.to_pandas(), run_dir, "simulate")
-    report.write_json(info, run_dir, "simulate")
-    if job.plots:
-        info["plots"] = [str(p) for p in result.plot(run_dir)]
+    with report.Generation(run_dir) as gen:
+        if job.plots:
+            info["plots"] = [str(gen.path(p.name)) for p in result.plot(gen.folder)]
+        gen.write_frame(result.to_pandas(), "simulate")
+        gen.write_json(info, "simulate")
     return info
 
 
@@ -261,18 +284,21 @@ def ddp_run(job: DDPJob, progress=None) -> DDPResult:
     bench = _ddp_solve(job, progress, validate_only=False, before_writing=lambda: report.prepare_run_dir(job.run_dir))
     run_dir = Path(job.run_dir)
     summary = bench.summary
-    report.write_table(pd.DataFrame([bench.row()]), run_dir, "ddp")
-    report.write_frame(bench.to_pandas(), run_dir, "ddp_trajectory")
-    report.write_json(summary, run_dir, "ddp")
-    if job.plots and len(bench.trajectory.frame):
-        summary["plots"] = [str(p) for p in bench.plot(run_dir)]
+    with report.Generation(run_dir) as gen:
+        if job.plots and len(bench.trajectory.frame):
+            summary["plots"] = [str(gen.path(p.name)) for p in bench.plot(gen.folder)]
+        gen.write_table(pd.DataFrame([ddp_row(bench)], columns=list(DDP_TABLE_COLUMNS)), "ddp")
+        gen.write_frame(bench.to_pandas(), "ddp_trajectory")
+        gen.write_json(summary, "ddp")
     return bench
 
 
-def _ddp_solve(job: DDPJob, progress=None, validate_only: bool = False, before_writing=None):
+def _ddp_solve(job: DDPJob, progress=None, validate_only: bool = False, before_writing=None, n_workers: int = 1):
     """Build the powertrain, grids and cycle of ``job`` (every input validated), then solve."""
-    powertrain, config, section, grids = _ddp_setup(job)
+    if job.charge not in CHARGE_METHODS:
+        raise ConfigError(f"--charge {job.charge!r}: allowed: {', '.join(CHARGE_METHODS)}")
     trace = _load_cycle(job.cycle, job.end_s)
+    powertrain, config, section, grids = _ddp_setup(job, trace, n_workers)
     target = _soc_target(job.soc_target, section, config, grids)
     if validate_only:
         return None
@@ -281,7 +307,7 @@ def _ddp_solve(job: DDPJob, progress=None, validate_only: bool = False, before_w
     return solve(powertrain, trace, grids, job.charge, target, weight=section.soc_weight, progress=progress)
 
 
-def _ddp_setup(job: DDPJob):
+def _ddp_setup(job: DDPJob, trace=None, n_workers: int = 1):
     config = load_vehicle_config(job.vehicle) if not hasattr(job.vehicle, "ddp") else job.vehicle
     if job.mg1_kw is not None or job.mg2_kw is not None:
         config = with_mg_ratings(config, job.mg1_kw, job.mg2_kw, job.battery_rule)
@@ -295,33 +321,65 @@ def _ddp_setup(job: DDPJob):
     powertrain = build_powertrain(config, job.design, job.mode2)
     section = config.ddp if job.engine_off is None else config.ddp.model_copy(update={"engine_off": job.engine_off})
     if job.grid_steps:
-        section = section.model_copy(update={k: getattr(section, k).model_copy(update={"step": v}) for k, v in job.grid_steps.items()})
+        section = section.model_copy(update={k: regrid(getattr(section, k), k, v) for k, v in job.grid_steps.items()})
+    if trace is not None:
+        _check_ddp_memory(section, len(powertrain.designs), trace, n_workers)
     return powertrain, config, section, Grids.from_config(section)
+
+
+def _check_ddp_memory(section, n_modes: int, trace, n_workers: int) -> None:
+    """The memory guard (:mod:`splitsearch.memory`) on the DP's grids, before any is allocated."""
+    n_on, n_soc, n_thr, n_mg1 = (getattr(section, k).count for k in ("engine_speed_rpm", "soc", "throttle", "mg1_torque_nm"))
+    n_states = n_on + (1 if section.engine_off else 0)
+    candidates = n_modes * n_states * n_thr * (n_on if section.mg1_control == "next_speed" else n_mg1)
+    n_steps = int(trace.duration_s)
+    check_memory(ddp_bytes(n_steps, n_modes, n_states, n_soc, candidates, n_workers),
+                 f"the DDP ({n_steps} steps, {n_modes} mode(s) x {n_states} engine states x {n_soc} SOC points, "
+                 f"{candidates} candidates per step, {n_workers} worker(s))")
 
 
 def _ddp_one(job: DDPJob) -> dict:
     """One survivor's DDP (module-level: sent to worker processes)."""
     bench = _ddp_solve(job)
-    row = bench.row()
-    row["infeasibility"] = json.dumps(bench.summary["infeasibility"]) if bench.summary["infeasibility"] else ""
-    return {"row": row, "trajectory": bench.to_pandas()}
+    return {"row": ddp_row(bench), "trajectory": bench.to_pandas()}
+
+
+DDP_TABLE_COLUMNS = ("design_id", *DDP_COLUMNS, "reason", "infeasibility")
+
+
+def ddp_row(bench: DDPResult) -> dict:
+    """One row of ``ddp.csv``: ``design_id`` (the trajectory files are named by it), the benchmark's
+    figures, and for an infeasible design empty fuel figures (not 0 g) with the reason."""
+    row = {"design_id": bench.powertrain.design.design_id, **bench.row(), "reason": "", "infeasibility": ""}
+    d = bench.summary["infeasibility"]
+    if not bench.feasible:
+        row.update(fuel_g=float("nan"), fuel_economy_mpg=float("nan"), soc_corrected_mpg=float("nan"))
+        if d:
+            row["reason"] = (f"cannot follow the cycle: {d['cause']} at step {d['step']} (t = {d['time_s']:g} s), "
+                             f"binding {d['binding_constraint']}")
+            row["infeasibility"] = json.dumps(d)
+    return row
 
 
 def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1) -> pd.DataFrame:
     """DDP of every survivor of a screening run (``mode-shift`` survivors with their second
     modes), in parallel; writes ``job.run_dir/ddp.{parquet,csv}`` and one trajectory per design."""
     runner = make_runner(jobs)
-    shift = report.read_table(screen_dir, "mode-shift", hint=f"run `splitsearch screen --stage all --run {screen_dir}` first")
+    shift = report.read_table(screen_dir, "mode-shift", hint=f"run `splitsearch screen --stage all --run {screen_dir}` first",
+                              columns=("design_id", "design", "mode2", "passed"))
     survivors = shift[shift["passed"]]
-    _ddp_solve(job.for_design(survivors["design"].iloc[0] if len(survivors) else "C0 0C S0 RS", None), validate_only=True)
+    first = survivors.iloc[0] if len(survivors) else None
+    _ddp_solve(job.for_design(first["design"], first["mode2"] or None) if first is not None else job.for_design("C0 0C S0 RS", None), validate_only=True,
+               n_workers=min(workers(jobs), max(1, len(survivors))))
     run_dir = report.prepare_run_dir(job.run_dir)
     items = [job.for_design(r["design"], r["mode2"] or None) for _, r in survivors.iterrows()]
     results = runner.map(_ddp_one, items)
-    table = pd.DataFrame([r["row"] for r in results], columns=[*DDP_COLUMNS, "infeasibility"])
-    for (_, survivor), result in zip(survivors.iterrows(), results):
-        if len(result["trajectory"]):
-            report.write_frame(result["trajectory"], run_dir, f"ddp_trajectory_{survivor['design_id']}")
-    report.write_table(table, run_dir, "ddp")
-    report.update_summary(run_dir, "ddp", {"in": int(len(survivors)), "feasible": int(table["feasible"].sum()) if len(table) else 0,
-                                           "cycle": job.cycle, "charge": job.charge})
+    table = pd.DataFrame([r["row"] for r in results], columns=list(DDP_TABLE_COLUMNS))
+    with report.Generation(run_dir) as gen:
+        for (_, survivor), result in zip(survivors.iterrows(), results):
+            if len(result["trajectory"]):
+                gen.write_frame(result["trajectory"], f"ddp_trajectory_{survivor['design_id']}")
+        gen.write_table(table, "ddp")
+        gen.update_summary("ddp", {"in": int(len(survivors)), "feasible": int(table["feasible"].sum()) if len(table) else 0,
+                                   "cycle": job.cycle, "charge": job.charge})
     return table
