@@ -352,6 +352,22 @@ def _lost(task: PointTask, why: str) -> dict:
     return {c: record.get(c) for c in COLUMNS}
 
 
+def submission_order(tasks: list[PointTask]) -> list[PointTask]:
+    """The order points are handed to the engine (the table keeps config order whatever it is):
+    round robin over the (design, cycle, rating) groups, and in each group the coarse ratio grid
+    first (every other K1 and K2), so a sweep stopped early still covers every design and rating."""
+    groups: dict = {}
+    for task in tasks:
+        p = task.point
+        groups.setdefault((p.design_name, p.cycle, p.mg1_kw, p.mg2_kw), []).append(task)
+    ranked = []
+    for members in groups.values():
+        k1s = sorted({t.point.k1 for t in members})
+        k2s = sorted({t.point.k2 for t in members})
+        ranked.append(sorted(members, key=lambda t: (k1s.index(t.point.k1) % 2 + k2s.index(t.point.k2) % 2,)))
+    return [group[i] for i in range(max((len(g) for g in ranked), default=0)) for group in ranked if i < len(group)]
+
+
 def batches_of(tasks: list[PointTask], batch_size: int, workers: int) -> list[list[PointTask]]:
     """Contiguous batches; ``batch_size`` 0 picks about four batches per worker, at most 4 points each."""
     if not tasks:
@@ -449,7 +465,7 @@ def run_sweep(config: SweepConfig | Path, run_dir: Path, jobs: int | None = None
             progress(done, failed, total)
 
     if pending:
-        engine.run(batches_of(pending, cfg.sweep.batch_size, engine.workers), functools.partial(run_batch, compute=compute),
+        engine.run(batches_of(submission_order(pending), cfg.sweep.batch_size, engine.workers), functools.partial(run_batch, compute=compute),
                    on_batch, lambda batch, why: on_batch(batch, [_lost(task, why) for task in batch]))
     table = merge(tasks, run_dir)
     files = report.write_table(table, run_dir, "sweep")
