@@ -224,3 +224,13 @@ def test_a_point_shared_by_two_sweeps_is_computed_once_and_named_by_each(tmp_pat
     assert calls == [] and b.skipped == 1
     assert list(b.table["design_name"]) == ["GM"] and list(a.table["design_name"]) == ["PT1"]
     assert b.table["key"].iloc[0] == a.table["key"].iloc[0] and b.table["soc_corrected_mpg"].iloc[0] == a.table["soc_corrected_mpg"].iloc[0]
+
+
+def test_submission_order_is_a_permutation_covering_every_group_first():
+    tasks = plan_sweep(load_sweep_config(Path("configs/sweep_appendix_c.toml")))
+    order = sweep.submission_order(tasks)
+    assert sorted(t.key for t in order) == sorted(t.key for t in tasks)
+    first = order[:10]
+    assert {(t.point.design_name, t.point.mg1_kw) for t in first} == {(d, m) for d in ("PT1", "PT2") for m in (10, 20, 30, 40, 50)}
+    coarse = {(k1, k2) for k1 in (1.6, 2.0, 2.4) for k2 in (1.6, 2.0, 2.4)}
+    assert {(t.point.k1, t.point.k2) for t in order[:90]} == coarse  # the 3 x 3 coarse grid of every group first
