@@ -227,7 +227,10 @@ def run_cli(
 
     Enumerates the design space, runs the configured screening stages in their order, then the DDP of
     every finalist on each cycle at its own MG rating, and writes RUN/report.md (the study in one page),
-    RUN/finalists.{csv,parquet}, RUN/finalists/<design_id>/ (plots) and the stage tables.
+    RUN/finalists.{csv,parquet}, RUN/finalists/<design_id>/ (plots) and the stage tables. Paths in the
+    config are taken from its folder; every value is checked before the first stage writes. For one
+    design use `splitsearch simulate` (forward, rule-based/ECMS/SDP) or `splitsearch ddp` (the DP
+    optimum); they write to results/simulate and results/ddp unless --run says otherwise.
     """
     main_run(config, typer.echo)
 

@@ -48,7 +48,7 @@ def appendix_c(table: pd.DataFrame) -> pd.DataFrame:
 
 def best_points(table: pd.DataFrame) -> pd.DataFrame:
     """The feasible point with the highest SOC-corrected mpg per design and cycle (first in config order on ties)."""
-    ok = table[table["status"] == "ok"]
+    ok = table[(table["status"] == "ok") & np.isfinite(table["soc_corrected_mpg"].astype(float))]  # NaN: no finite figure (e.g. no fuel)
     cols = ["design_name", "design", "mode2", "cycle", "mg1_kw", "mg2_kw", "k1", "k2", "soc_corrected_mpg", "fuel_economy_mpg",
             "engine_on_share", "battery_strings", "command"]
     if not len(ok):

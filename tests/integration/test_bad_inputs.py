@@ -15,6 +15,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from conftest import _rank_table  # the session's rank table (a module fixture cannot take the per-test copy)
+
 from splitsearch.cli import main
 from splitsearch.design.space import enumerate_designs
 from splitsearch.study import report
@@ -66,7 +68,7 @@ FILES = {
     "main_end_inf.toml": '[run]\ndir = "out_main"\n[ddp]\nend_s = inf\n',
     "main_grid_step_inf.toml": '[run]\ndir = "out_main"\n[ddp]\ngrid_steps = { soc = inf }\n',
     "main_bad_cycle.toml": '[run]\ndir = "out_main"\njobs = 1\n[search]\nstages = ["rank", "mechanical-point", "mode-shift"]\n'
-    'criteria = "crit_ok.toml"\n[ddp]\nvehicle = "veh_ok.toml"\ncycle = "NOPE"\n',
+    'criteria = "crit_ok.toml"\n[ddp]\nvehicle = "veh_ok.toml"\ncycles = ["NOPE"]\n',
     "crit_ok.toml": SCREENING,
     "crit_fine_throttle.toml": SCREENING.replace("throttle = { start = 0.0, stop = 1.0, step = 0.05 }", "throttle = { start = 0.0, stop = 1.0, step = 1e-7 }"),
     # vehicles
@@ -139,13 +141,13 @@ def _tables(ws: Path, rank: pd.DataFrame) -> None:
 
 
 @pytest.fixture(scope="module")
-def ws(tmp_path_factory, rank_table):
+def ws(tmp_path_factory):
     root = tmp_path_factory.mktemp("bad_inputs")
     for name, content in FILES.items():
         path = root / name
         path.write_bytes(content if isinstance(content, bytes) else content.encode())
     (root / "a_folder.png").mkdir()
-    _tables(root, rank_table)
+    _tables(root, _rank_table().copy())
     return root
 
 
@@ -277,7 +279,7 @@ CASES = {
     "jobs -5": (screen("{ws}/run_ok", "--stage", "rank", "--jobs", "-5"), "--jobs"),
     "jobs text": (screen("{ws}/run_ok", "--stage", "rank", "--jobs", "many"), "--jobs"),
     "stage unknown": (screen("{ws}/run_ok", "--stage", "warp"), "--stage"),
-    "from after stage": (screen("{ws}/run_ok", "--stage", "rank", "--from", "drivability"), "must be a step before rank"),
+    "from the stage itself": (screen("{ws}/run_ok", "--stage", "rank", "--from", "rank"), "must be another step than rank"),
     "simulate step 0": (sim(OK_VEH, "--step", "0"), "--step"),
     "simulate controller": (sim(OK_VEH, "--controller", "fuzzy"), "--controller"),
     "ddp SOC target outside grid": (ddp(OK_VEH, "--soc-target", "2"), "--soc-target"),

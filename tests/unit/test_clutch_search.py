@@ -6,6 +6,8 @@ from fractions import Fraction
 import pandas as pd
 import pytest
 
+from conftest import _rank_table  # the session's rank table (a module fixture cannot take the per-test copy)
+
 import clutch_twin
 from splitsearch.design.clutch import Topology
 from splitsearch.design.codes import Design
@@ -15,7 +17,8 @@ from splitsearch.screen.criteria import ScreeningCriteria
 
 
 @pytest.fixture(scope="module")
-def survivors(rank_table):
+def survivors():
+    rank_table = _rank_table()
     return rank_table[rank_table["passed"]][["design_id", "design", "kind"]].reset_index(drop=True)
 
 

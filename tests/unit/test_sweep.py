@@ -164,7 +164,7 @@ def _counting(calls, vehicle, trace, charge, soc_target):
 
 
 def test_resume_skips_done_points_force_recomputes_and_errors_are_recorded_then_retried(tmp_path):
-    path = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6, 2.2), k2=(1.8,), designs=("PT1",), end_s=20)
+    path = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6, 2.2), k2=(1.8,), designs=("PT1",), end_s=40)
     run = tmp_path / "run"
     first = run_sweep(path, run, jobs=1, compute=functools.partial(sweep_helpers.raising_at, 2.2, 20.0))
     t = first.table
@@ -188,7 +188,7 @@ def test_resume_skips_done_points_force_recomputes_and_errors_are_recorded_then_
     assert sorted(p.stem for p in (run / "points").glob("*.json")) == sorted(table["key"])
     csv = pd.read_csv(run / "sweep.csv")
     assert len(csv) == 2 and list(csv["key"]) == list(table["key"])
-    for name in ("appendix_c.csv", "appendix_c.md", "best.csv", "infeasible.csv", "sweep_report.md", "contour_PT1_FTP75_0_20s.png"):
+    for name in ("appendix_c.csv", "appendix_c.md", "best.csv", "infeasible.csv", "sweep_report.md", "contour_PT1_FTP75_0_40s.png"):
         assert (run / name).is_file(), name
 
 
@@ -215,7 +215,7 @@ def test_appendix_c_layout_and_best_point():
 
 
 def test_a_point_shared_by_two_sweeps_is_computed_once_and_named_by_each(tmp_path):
-    first = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6,), k2=(1.8,), designs=("PT1",), end_s=20)
+    first = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6,), k2=(1.8,), designs=("PT1",), end_s=40)
     second = tmp_path / "renamed.toml"
     second.write_text(first.read_text().replace('name = "PT1"', 'name = "GM"'))
     run = tmp_path / "run"
