@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Annotated, Optional, get_args
 
 import typer
+from typer.core import TyperCommand, TyperGroup
 
 from splitsearch import __version__, memory
 from splitsearch.dp import CHARGE_METHODS
@@ -27,8 +28,27 @@ DEFAULT_DDP_RUN = Path("results/ddp")
 EXIT_NOTHING_BENCHMARKED = 3  # ddp --from-screen: no survivor, or none feasible
 DEFAULT_CONFIG = Path("configs/default.toml")
 
+class _QuietHelp:
+    """The automatic --help flag without a "<bool>" metavar in the help text (as our own flags)."""
+
+    def get_help_option(self, ctx):
+        option = super().get_help_option(ctx)
+        if option is not None:
+            option.metavar = ""
+        return option
+
+
+class Group(_QuietHelp, TyperGroup):
+    pass
+
+
+class Command(_QuietHelp, TyperCommand):
+    pass
+
+
 app = typer.Typer(
     name="splitsearch",
+    cls=Group,
     help=(
         "Search the design space of planetary-gear power-split hybrid powertrains (after J. Liu, 2007): "
         "enumerate every two-PG design, screen it in stages, inspect one design (show), simulate a vehicle "

@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from splitsearch.cli.app import DEFAULT_CONFIG, DEFAULT_DDP_RUN, DEFAULT_SIMULATE_RUN, EXIT_NOTHING_BENCHMARKED, Charge, MG1Control, ModeRule, BatteryRuleOption, CycleOption, DesignOption, EndOption, JobsOption, K1Option, K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _infeasible_text, _overridden, _with_progress, _with_sweep_progress, a_shifts, app
+from splitsearch.cli.app import Command, DEFAULT_CONFIG, DEFAULT_DDP_RUN, DEFAULT_SIMULATE_RUN, EXIT_NOTHING_BENCHMARKED, Charge, MG1Control, ModeRule, BatteryRuleOption, CycleOption, DesignOption, EndOption, JobsOption, K1Option, K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _infeasible_text, _overridden, _with_progress, _with_sweep_progress, a_shifts, app
 from splitsearch.study.jobs import DDPJob, SimulationJob
 from splitsearch.study.pipeline import ddp_run, ddp_screen_run, simulate_run
 from splitsearch.study.compare import compare_run
@@ -20,7 +20,7 @@ from splitsearch.study.sweep_report import best_points
 
 
 
-@app.command("simulate")
+@app.command("simulate", cls=Command)
 def simulate_cli(
     vehicle: VehicleOption,
     cycle: CycleOption,
@@ -77,7 +77,7 @@ def simulate_cli(
     typer.echo(f"wrote {run / 'simulate.parquet'}, simulate.json and plots ({info['seconds']:.1f} s)")
 
 
-@app.command("compare")
+@app.command("compare", cls=Command)
 def compare_cli(
     vehicle: VehicleOption,
     cycles: Annotated[str, typer.Option("--cycles", help="Comma-separated cycles, e.g. FTP75,HWFET.")] = "FTP75,HWFET",
@@ -111,7 +111,7 @@ def compare_cli(
     typer.echo(f"wrote {run / 'compare.csv'}, compare.parquet, compare.md, compare.json and plots")
 
 
-@app.command("ddp")
+@app.command("ddp", cls=Command)
 def ddp_cli(
     vehicle: VehicleOption,
     cycle: CycleOption,
@@ -179,7 +179,7 @@ def ddp_cli(
     typer.echo(f"wrote {run / 'ddp.parquet'}, ddp_trajectory.parquet, ddp.json ({s['solve_s']:.1f} s)")
 
 
-@app.command("sweep")
+@app.command("sweep", cls=Command)
 def sweep_cli(
     config: Annotated[Path, typer.Option("--config", help="Sweep config (TOML), e.g. configs/sweep_appendix_c.toml.")],
     run: Annotated[Path, typer.Option("--run", help="Run folder: points/, sweep.parquet/.csv, reports and plots go here.")],
@@ -187,7 +187,7 @@ def sweep_cli(
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help=(
         "tcp://HOST:PORT of a running dask scheduler (workers with splitsearch installed), or local:N for a "
         "dask LocalCluster of N workers on this machine."))] = None,
-    force: Annotated[bool, typer.Option("--force", help="Recompute every point, even those already in RUN/points/.")] = False,
+    force: Annotated[bool, typer.Option("--force", metavar="", help="Recompute every point, even those already in RUN/points/.")] = False,
 ):
     """Sizing and gear-ratio sweep of DDP benchmarks (thesis section 5.2, Appendix C).
 
@@ -219,7 +219,7 @@ def sweep_cli(
     typer.echo(f"wrote {run / 'sweep.parquet'}, .csv, appendix_c.md, best.csv, infeasible.csv, contour_*.png, sweep_report.md")
 
 
-@app.command("run")
+@app.command("run", cls=Command)
 def run_cli(
     config: Annotated[Path, typer.Option("--config", help="Main-job config (TOML).")] = DEFAULT_CONFIG,
 ):

@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from splitsearch.cli.app import DEFAULT_RUN, FromStep, JobsOption, RunOption, Stage, _previous, _status, app
+from splitsearch.cli.app import Command, DEFAULT_RUN, FromStep, JobsOption, RunOption, Stage, _previous, _status, app
 from splitsearch.design.codes import Design
 from splitsearch.design.clutch import Topology
 from splitsearch.errors import ConfigError
@@ -21,7 +21,7 @@ from splitsearch.study.report import check_plot_path, prepare_run_dir, read_summ
 
 
 
-@app.command("enumerate")
+@app.command("enumerate", cls=Command)
 def enumerate_cli(
     pgs: Annotated[int, typer.Option("--pgs", help="Number of planetary gears (only 2 for now).")] = 2,
     run: RunOption = DEFAULT_RUN,
@@ -39,7 +39,7 @@ def enumerate_cli(
     typer.echo(f"wrote {run / 'enumerate.parquet'} and .csv ({summary['seconds']:.2f} s)")
 
 
-@app.command("screen")
+@app.command("screen", cls=Command)
 def screen_cli(
     stage: Annotated[Stage, typer.Option("--stage", help="Screening stage to run, or all four in order.", case_sensitive=False)],
     run: RunOption = DEFAULT_RUN,
@@ -109,7 +109,7 @@ def _screen_clutches(run: Path, jobs: int, config: Optional[Path], from_step) ->
     typer.echo(f"wrote {run / 'clutched.parquet'}, modes.parquet and .csv, summary.json ({info['seconds']:.2f} s, jobs={jobs})")
 
 
-@app.command("modes")
+@app.command("modes", cls=Command)
 def modes_cli(
     code: Annotated[Optional[str], typer.Argument(help="Design code of the permanent connections, e.g. 'C0 0C S0 RS' (quote it).")] = None,
     clutch: Annotated[Optional[list[str]], typer.Option("--clutch", help="A clutch A-B (repeatable): nodes S1 C1 R1 S2 ..., engine, output, MG1, MG2, G (ground).")] = None,
@@ -117,7 +117,7 @@ def modes_cli(
     k2: Annotated[Optional[float], typer.Option("--k2", help="Gear ratio K of PG2 (default 2).")] = None,
     k: Annotated[Optional[list[float]], typer.Option("--k", help="Gear ratios K, one per PG, repeated in PG order (instead of --k1/--k2).")] = None,
     file: Annotated[Optional[Path], typer.Option("--file", help="A topology file (TOML: code, clutches, gear_ratios) instead of CODE/--clutch.")] = None,
-    as_json: Annotated[bool, typer.Option("--json", help="Print JSON: one object per clutch state.")] = False,
+    as_json: Annotated[bool, typer.Option("--json", metavar="", help="Print JSON: one object per clutch state.")] = False,
 ):
     """Every mode of a clutched topology: one per clutch state (2^k), classified.
 
@@ -152,7 +152,7 @@ def modes_cli(
         typer.echo(f"{' '.join(r['engaged']) or '(none)':<24}{label:<16}{r['dof']:>3}  {r['design'] or '-':<14}{r['ratio'] or '':<8}{mps}")
 
 
-@app.command("show")
+@app.command("show", cls=Command)
 def show_cli(
     code: Annotated[str, typer.Argument(help="Design code, e.g. 'C0 0C S0 RS' (quote it).")],
     k1: Annotated[float, typer.Option("--k1", help="Gear ratio K = R/S of PG1.")] = 2.0,

@@ -46,7 +46,7 @@ def plot_design(design, ratios, path: Path, mode2=None) -> Path:
     plt = _pyplot()
     modes = [design] + ([mode2] if mode2 is not None else [])
     fig = plt.figure(figsize=(13, 7.5))
-    grid = fig.add_gridspec(3, 2 + len(modes), width_ratios=[1.0] * len(modes) + [1.6, 1.6])
+    grid = fig.add_gridspec(3, 2 + len(modes), width_ratios=[1.0] * len(modes) + [1.6, 1.6], wspace=0.45)  # room for the labels
     for m, mode in enumerate(modes):
         _lever(fig.add_subplot(grid[:, m]), mode, ratios, f"mode {m + 1}: {mode.code}")
     r = np.linspace(0.2, 5.0, 400)
@@ -91,18 +91,21 @@ def _lever(ax, design, ratios, title):
         k = float(ratios[j])
         ys = {"S": 0.0, "C": k / (1 + k), "R": 1.0}
         x = j * 1.0
+        # labels outside the levers: the first PG's to its left, the others' to their right, so no
+        # label runs into the next lever's nodes
+        side, align = (-1, "right") if j == 0 and design.n_pgs > 1 else (1, "left")
         ax.plot([x, x], [0, 1], color="k", lw=2)
         for node, y in ys.items():
             row = next((i for i, rw in enumerate(design.rows) if rw[j] == node), None)
             if row is None:
                 ax.plot([x - 0.15, x + 0.15], [y, y], color="k", lw=1)
-                ax.text(x + 0.18, y, f"{node} (ground)", va="center", fontsize=7)
+                ax.text(x + side * 0.18, y, f"{node} (ground)", va="center", ha=align, fontsize=7)
                 ax.plot([x - 0.1, x - 0.05, x, x + 0.05, x + 0.1], [y - 0.03] * 5, "k|", ms=4)
                 continue
             shaft = labels[row]
             color = SHAFT_COLORS.get(shaft, "0.4")
             ax.plot(x, y, "o", color=color, ms=9)
-            ax.text(x + 0.1, y, f"{node}{j + 1}: {shaft}", va="center", fontsize=8, color=color)
+            ax.text(x + side * 0.1, y, f"{node}{j + 1}: {shaft}", va="center", ha=align, fontsize=8, color=color)
             positions.setdefault(shaft, []).append((x, y))
     if design.mg2_on_output:
         for x, y in positions.get("output", []):
@@ -111,6 +114,6 @@ def _lever(ax, design, ratios, title):
         if len(pts) > 1:
             xs, ys = zip(*pts)
             ax.plot(xs, ys, color=SHAFT_COLORS.get(shaft, "0.4"), lw=1, ls=":")
-    ax.set_xlim(-0.5, design.n_pgs + 0.2)
+    ax.set_xlim(-0.9 if design.n_pgs > 1 else -0.5, design.n_pgs - 0.1)
     ax.set_ylim(-0.15, 1.15)
     ax.axis("off")

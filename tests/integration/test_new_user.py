@@ -49,10 +49,11 @@ def test_help_names_every_command_and_lists_choices(capsys):
         "torque_grid|next_spe" in ddp_help
     assert "<interpolate|hard|pena" in ddp_help
     assert "FTP75_SOAK" in ddp_help.replace("\n", "").replace("│", "").replace(" ", "")
-    for command in ("ddp", "simulate", "show", "screen"):
-        assert main([command, "--help"]) == 0
-        ours = [line for line in capsys.readouterr().out.splitlines() if "Show this message" not in line]  # typer's own --help
-        assert not [line for line in ours if "<bool>" in line]
+    for command in ([], ["ddp"], ["simulate"], ["show"], ["screen"], ["run"], ["sweep"], ["compare"], ["modes"], ["enumerate"]):
+        assert main([*command, "--help"]) == 0
+        text = capsys.readouterr().out
+        assert "<bool>" not in text, command  # no flag, --help included, shows a type
+        assert "Show this message" in text
     assert "FTP75_SOAK" in cycles.names()
 
 
@@ -151,3 +152,32 @@ def test_ddp_plot_of_a_two_mode_run_shows_the_mode(monkeypatch):
     plotting.plot_ddp(bench, SimpleNamespace(engine=Engine.load("FC_CI119")), Path("unused"))
     assert any(ax.get_ylabel() == "mode" for ax in figures[0].axes)
     assert "C0 0C SR RS" in figures[0].axes[0].get_title()
+
+
+@pytest.mark.parametrize("code, mode2", [("C0 0C S0 RS", "C0 0C SR RS"), ("R0 CC S0 0S", "R0 CC SR 0S"), ("C R S out", None)])
+def test_show_plot_labels_do_not_collide(tmp_path, monkeypatch, code, mode2):
+    """Lever labels (bounding boxes as drawn) overlap neither each other nor the panels' axis labels."""
+    from splitsearch.design.codes import Design
+    from splitsearch.study import plots
+
+    captured = {}
+    real_save = plots._save
+
+    def keep(fig, path):
+        fig.canvas.draw()
+        captured["boxes"] = [(t.get_text(), t.get_window_extent()) for ax in fig.axes for t in ax.texts if t.get_text()]
+        captured["ylabels"] = [ax.yaxis.label.get_window_extent() for ax in fig.axes if ax.get_ylabel()]
+        captured["nodes"] = [ax.transData.transform((x, y)) for ax in fig.axes for line in ax.lines if line.get_marker() == "o"
+                             for x, y in zip(line.get_xdata(), line.get_ydata())]
+        return real_save(fig, path)
+
+    monkeypatch.setattr(plots, "_save", keep)
+    plots.plot_design(Design.parse(code), [2.0, 2.0], tmp_path / "p.png", Design.parse(mode2) if mode2 else None)
+    boxes = captured["boxes"]
+    assert len(boxes) >= 3
+    for i, (a, box_a) in enumerate(boxes):
+        for b, box_b in boxes[i + 1:]:
+            assert not box_a.overlaps(box_b), (a, b)
+        for label in captured["ylabels"]:
+            assert not box_a.overlaps(label), a
+        assert not [xy for xy in captured["nodes"] if box_a.contains(*xy)], (a, "covers a node of the lever diagram")
