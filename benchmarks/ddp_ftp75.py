@@ -13,6 +13,7 @@ import time
 from splitsearch.powertrain import cycles
 from splitsearch.dp import DPProblem, Grids, backward_pass, forward_pass
 from splitsearch.config import Grid
+from splitsearch.powertrain.sizing import with_mg_ratings
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
 
@@ -20,9 +21,10 @@ def run(config, design, cycle, section, soc, mode2=None):
     pt = build_powertrain(config, design, mode2)
     grids = Grids.from_config(section)
     problem = DPProblem.build(pt, cycle, grids)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     backward = backward_pass(problem, "penalty", soc, section.soc_weight)
     t1 = time.perf_counter()
+    run.cpu_s = time.process_time() - c0
     result = forward_pass(problem, backward, soc)
     return problem.n_steps, t1 - t0, time.perf_counter() - t1, result
 
@@ -37,8 +39,11 @@ def main() -> None:
     parser.add_argument("--no-engine-off", action="store_true")
     parser.add_argument("--scaling", action="store_true", help="also halve each grid dimension in turn")
     parser.add_argument("--mg1-control", default=None, choices=["torque_grid", "next_speed"])
+    parser.add_argument("--mg-kw", type=float, default=None, help="rate both MGs at this power (battery sized to carry both)")
     args = parser.parse_args()
     config = load_vehicle_config(args.vehicle)
+    if args.mg_kw:
+        config = with_mg_ratings(config, args.mg_kw, args.mg_kw)
     cycle = cycles.load(args.cycle)
     if args.end:
         cycle = cycle.truncated(args.end)
@@ -49,7 +54,7 @@ def main() -> None:
     print(
         f"{config.vehicle.name} | {args.design}{' / ' + args.mode2 if args.mode2 else ''} | {cycle.name} | engine off {section.engine_off} | "
         f"{section.mg1_control}: {steps} steps, "
-        f"backward {back:.1f} s ({1000 * back / steps:.1f} ms/step), forward {fwd:.1f} s, peak RSS {peak_mb:.0f} MB, "
+        f"backward {back:.1f} s wall, {run.cpu_s:.1f} s CPU ({1000 * back / steps:.1f} ms/step), forward {fwd:.1f} s, peak RSS {peak_mb:.0f} MB, "
         f"feasible {result.feasible}, fuel {result.fuel_g:.1f} g"
     )
     if args.scaling:

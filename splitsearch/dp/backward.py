@@ -13,6 +13,7 @@ import numpy as np
 
 from splitsearch.dp.kernel import FEASIBLE_TOL, battery_columns, best_transitions, soc_steps
 from splitsearch.dp.problem import DPProblem, Grids
+from splitsearch.dp.prune import BLOCK, needed_blocks
 from splitsearch.dp.transitions import StepTransitions, TransitionKind, all_transitions
 from splitsearch.errors import ConfigError
 
@@ -79,6 +80,7 @@ def speed_weights(problem: DPProblem, tr: StepTransitions):
     g = problem.grids
     w = g.engine_speed_radps
     a = np.clip((tr.dest_speed - w[0]) / (w[1] - w[0]), 0.0, len(w) - 1.0)
+    a = np.where(np.abs(a - np.round(a)) <= 1e-9, np.round(a), a)  # a grid speed (landing, cranking) is exactly its row
     i0 = np.minimum(np.floor(a).astype(np.int64), len(w) - 2)
     f = a - i0
     off = ~TransitionKind.ends_on(tr.kind)
@@ -89,10 +91,12 @@ def speed_weights(problem: DPProblem, tr: StepTransitions):
     return np.ascontiguousarray(i0, dtype=np.int64), np.ascontiguousarray(i1, dtype=np.int64), np.ascontiguousarray(f, dtype=float)
 
 
-def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_next: np.ndarray, n_states: int, soc=None, src=None):
+def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_next: np.ndarray, n_states: int, soc=None, src=None,
+                 prune: bool = True):
     """Eq. (5.8) for one step (compiled kernel :func:`splitsearch.dp.kernel.best_transitions`): per
     (source state, current SOC) the cost, the first feasible transition that attains it (−1: none),
-    its next SOC and the violation V."""
+    its next SOC and the violation V. ``prune``: skip the pairs that provably change no result
+    (:mod:`splitsearch.dp.prune`; bit-identical either way)."""
     g = problem.grids
     if soc is None:
         soc, cols = g.soc, problem.battery_cols
@@ -100,12 +104,43 @@ def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_
         soc = np.atleast_1d(np.asarray(soc, dtype=float))
         cols = battery_columns(problem.powertrain.battery, soc)
     i0, i1, f = speed_weights(problem, tr)
-    src = tr.src if src is None else src
-    return best_transitions(
-        np.ascontiguousarray(src, dtype=np.int64), np.ascontiguousarray(tr.fuel_g, dtype=float),
-        np.ascontiguousarray(tr.battery_power_w, dtype=float), i0, i1, f, soc, cols, problem.dt_per_capacity,
-        g.soc, np.ascontiguousarray(J_next), np.ascontiguousarray(V_next), n_states, BIG, DEAD_VIOLATION, VIOLATION_COST_G,
-    )
+    src = np.ascontiguousarray(tr.src if src is None else src, dtype=np.int64)
+    fuel, power = np.ascontiguousarray(tr.fuel_g, dtype=float), np.ascontiguousarray(tr.battery_power_w, dtype=float)
+    J_next, V_next = np.ascontiguousarray(J_next), np.ascontiguousarray(V_next)
+    needed = None
+    if prune and soc is g.soc and len(soc) >= 3:  # the backward pass, on the SOC grid
+        needed = needed_blocks(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, J_next, V_next, n_states)
+    return best_transitions(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, g.soc, J_next, V_next, n_states,
+                            BIG, DEAD_VIOLATION, VIOLATION_COST_G, True, needed, BLOCK)
+
+
+class StepCache:
+    """The SOC-independent transitions of a step depend only on the cycle speeds at its two ends
+    (and the thesis's mode rule there): steps that repeat them (FTP75: 335 of 1874 steps stand
+    still, 996 distinct steps in all) reuse one evaluation. An entry is kept until the backward
+    pass has passed its last use, at most ``limit`` entries at a time."""
+
+    def __init__(self, problem: DPProblem, limit: int = 32):
+        v, rule = problem.speeds_mps, problem.rule_modes
+        self.problem, self.limit, self.entries = problem, limit, {}
+        self.keys = [(v[k], v[k + 1]) + ((int(rule[k]), int(rule[k + 1])) if rule is not None else ()) for k in range(problem.n_steps)]
+        self.first_use = {}
+        for k, key in enumerate(self.keys):
+            self.first_use.setdefault(key, k)  # the backward pass meets it last
+        self.hits = 0
+
+    def transitions(self, k: int) -> StepTransitions:
+        key = self.keys[k]
+        tr = self.entries.get(key)
+        if tr is None:
+            tr = all_transitions(self.problem, k)
+            if self.first_use[key] < k and len(self.entries) < self.limit:
+                self.entries[key] = tr
+        else:
+            self.hits += 1
+        if self.first_use[key] == k:
+            self.entries.pop(key, None)
+        return tr
 
 
 def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: float = 0.55, weight: float = 1e6, progress=None) -> Backward:
@@ -120,8 +155,9 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
     J[n], V[n] = np.tile(J_N, (problem.n_modes, 1)), np.tile(V_N, (problem.n_modes, 1))
     policy = np.full((n, n_states, n_soc, 4), -2, dtype=np.int16)
     locally_dead = []
+    cache = StepCache(problem)
     for k in range(n - 1, -1, -1):
-        tr = all_transitions(problem, k)
+        tr = cache.transitions(k)
         if tr.src.size == 0:
             J[k], V[k] = BIG, DEAD_VIOLATION
             locally_dead.append(k)

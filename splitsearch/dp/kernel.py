@@ -26,7 +26,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from splitsearch.jit import njit_cached
 
 # battery columns (rows of the (5, S) array from :func:`battery_columns`)
 VOC, R_DIS, R_CHG, P_LO, P_HI = range(5)
@@ -34,20 +35,7 @@ POWER_TOL_W = 1e-9
 FEASIBLE_TOL = 1e-12  # a violation (SOC units) up to this counts as feasible
 
 
-def _njit(**options):
-    """``numba.njit`` with its on-disk cache where numba finds a writable place (the package's
-    ``__pycache__``, the user cache folder, ``NUMBA_CACHE_DIR``); where it finds none (a read-only
-    install and home) the kernel is compiled in memory instead of failing at import."""
-
-    def decorate(fn):
-        try:
-            return njit(cache=True, **options)(fn)
-        except RuntimeError as exc:  # "cannot cache function ...: no locator available for file ..."
-            if "no locator available" not in str(exc):
-                raise
-            return njit(cache=False, **options)(fn)
-
-    return decorate
+_njit = njit_cached
 
 
 def battery_columns(battery, soc) -> np.ndarray:
@@ -138,7 +126,7 @@ def narrow_power_band(cols, soc_grid, dt_per_capacity):
 
 
 @_njit(inline="always")
-def _interior_row(r, p, fuel, J0, J1, V0, V1, w, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, bc, br, bn, lv, lvc):
+def _interior_row(r, p, fuel, J0, J1, V0, V1, w, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, bc, br, bn, lv, lvc, j_lo, j_hi):
     """:func:`_consider` for one transition of narrow battery power (:func:`narrow_power_band`) at
     every interior grid SOC, written branch-free so that it compiles to vector instructions: the
     next SOC's cell is j − 1 or j, so J and V are read at j − 1, j, j + 1 and selected. The
@@ -148,7 +136,7 @@ def _interior_row(r, p, fuel, J0, J1, V0, V1, w, soc, cols, dt_per_capacity, soc
     voc_a, plo, phi = cols[VOC], cols[P_LO], cols[P_HI]
     soc0, soc_lo, soc_hi = soc_grid[0], soc_grid[0], soc_grid[-1]
     wf = 1.0 - w
-    for j in range(1, soc.shape[0] - 1):
+    for j in range(max(j_lo, 1), min(j_hi, soc.shape[0] - 1)):
         voc, rj = voc_a[j], rr[j]
         disc = voc * voc - 4.0 * p * rj
         disc = disc if disc >= 0.0 else 0.0
@@ -175,7 +163,7 @@ def _interior_row(r, p, fuel, J0, J1, V0, V1, w, soc, cols, dt_per_capacity, soc
 
 @_njit(error_model="numpy")
 def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, J_next, V_next, n_states,
-                     dead_cost, dead_violation, violation_cost, vector=True):
+                     dead_cost, dead_violation, violation_cost, vector=True, needed=None, block=1):
     """One step of the DP (Eq. 5.8) with a level-set feasibility test, for every (source state, SOC).
 
     A transition is feasible where its next SOC is within the grid's range and the interpolated
@@ -195,7 +183,9 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
     backward pass, a transition whose battery power moves the SOC by less than a grid cell
     (almost all) takes the vectorised :func:`_interior_row` at the interior SOCs (4x faster on the
     HMMWV, bit-identical); every other pair goes through :func:`_consider` (``vector=False``: all
-    of them, the twin the tests compare against).
+    of them, the twin the tests compare against). ``needed`` (rows × blocks of ``block`` SOCs, from
+    :func:`splitsearch.dp.prune.needed_blocks`) skips the (transition, SOC block) pairs that provably
+    cannot change any output (bit-identical results); ``None``: every pair.
     """
     n_rows, n_soc = src.shape[0], soc.shape[0]
     best_cost = np.full((n_states, n_soc), np.inf)
@@ -209,18 +199,25 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
         if on_grid and soc[j] != soc_grid[j]:
             on_grid = False
     p_lo, p_hi = narrow_power_band(cols, soc_grid, dt_per_capacity) if on_grid else (np.inf, -np.inf)
+    block = block if needed is not None else n_soc
+    n_blocks = (n_soc + block - 1) // block
     for r in range(n_rows):
         s, a0, a1, w, p, fuel = src[r], i0[r], i1[r], f[r], power_w[r], fuel_g[r]
         fast = p_lo < p < p_hi
-        if fast:
-            _interior_row(r, p, fuel, J_next[a0], J_next[a1], V_next[a0], V_next[a1], w, soc, cols, dt_per_capacity, soc_grid, inv_dsoc,
-                          best_cost[s], best_row[s], best_next[s], least_v[s], least_v_cost[s])
-        for j in range(n_soc):
-            if fast and 0 < j < n_soc - 1:
+        for b in range(n_blocks):
+            if needed is not None and not needed[r, b]:
                 continue
-            nxt, ok = next_soc(p, soc[j], cols, j, dt_per_capacity)
-            if ok:
-                _consider(r, s, j, fuel, nxt, a0, a1, w, soc_grid, inv_dsoc, J_next, V_next, best_cost, best_row, best_next, least_v, least_v_cost)
+            j_lo, j_hi = b * block, min((b + 1) * block, n_soc)
+            if fast:
+                _interior_row(r, p, fuel, J_next[a0], J_next[a1], V_next[a0], V_next[a1], w, soc, cols, dt_per_capacity, soc_grid,
+                              inv_dsoc, best_cost[s], best_row[s], best_next[s], least_v[s], least_v_cost[s], j_lo, j_hi)
+            for j in range(j_lo, j_hi):
+                if fast and 0 < j < n_soc - 1:
+                    continue
+                nxt, ok = next_soc(p, soc[j], cols, j, dt_per_capacity)
+                if ok:
+                    _consider(r, s, j, fuel, nxt, a0, a1, w, soc_grid, inv_dsoc, J_next, V_next, best_cost, best_row, best_next,
+                              least_v, least_v_cost)
     for s in range(n_states):
         for j in range(n_soc):
             if best_row[s, j] < 0:

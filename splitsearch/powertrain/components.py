@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from splitsearch.powertrain.interp import bilinear  # noqa: F401  (re-exported: the maps' interpolation)
+
 from splitsearch.config import read_text
 from splitsearch.errors import ConfigError
 
@@ -102,27 +104,6 @@ def _scalar(data: dict, key: str, where: str, minimum: float | None = 0.0, stric
 def _shape(a: np.ndarray, shape: tuple[int, ...], key: str, where: str) -> None:
     if a.shape != shape:
         raise ConfigError(f"{where}: [{key}] has shape {a.shape}, the axes need {shape}")
-
-
-def bilinear(x_axis, y_axis, table, x, y, extrapolate_y_low: bool = False):
-    """Bilinear interpolation on a grid (x rows, y columns); clamped at the edges.
-
-    With ``extrapolate_y_low`` values below the first y point are extrapolated linearly from
-    the first two columns (used for fuel rate below the lowest mapped torque: a Willans line).
-    """
-    x = np.asarray(x, dtype=float)
-    y = np.asarray(y, dtype=float)
-    xc = np.minimum(np.maximum(x, x_axis[0]), x_axis[-1])
-    ix = np.minimum(np.maximum(np.searchsorted(x_axis, xc, side="right") - 1, 0), len(x_axis) - 2)
-    fx = (xc - x_axis[ix]) / (x_axis[ix + 1] - x_axis[ix])
-    yc = np.minimum(y, y_axis[-1]) if extrapolate_y_low else np.minimum(np.maximum(y, y_axis[0]), y_axis[-1])
-    iy = np.minimum(np.maximum(np.searchsorted(y_axis, yc, side="right") - 1, 0), len(y_axis) - 2)
-    fy = (yc - y_axis[iy]) / (y_axis[iy + 1] - y_axis[iy])
-    v00 = table[ix, iy]
-    v01 = table[ix, iy + 1]
-    v10 = table[ix + 1, iy]
-    v11 = table[ix + 1, iy + 1]
-    return (1 - fx) * ((1 - fy) * v00 + fy * v01) + fx * ((1 - fy) * v10 + fy * v11)
 
 
 # ----------------------------------------------------------------------------------- engine

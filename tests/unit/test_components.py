@@ -33,6 +33,35 @@ def test_bilinear_matches_slow_twin():
     np.testing.assert_allclose(fast, slow, rtol=1e-12)
 
 
+def numpy_bilinear(x_axis, y_axis, table, x, y, extrapolate_y_low=False):
+    """The whole-array numpy expression the compiled bilinear replaced (kept as its twin)."""
+    x, y = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    xc = np.minimum(np.maximum(x, x_axis[0]), x_axis[-1])
+    ix = np.minimum(np.maximum(np.searchsorted(x_axis, xc, side="right") - 1, 0), len(x_axis) - 2)
+    fx = (xc - x_axis[ix]) / (x_axis[ix + 1] - x_axis[ix])
+    yc = np.minimum(y, y_axis[-1]) if extrapolate_y_low else np.minimum(np.maximum(y, y_axis[0]), y_axis[-1])
+    iy = np.minimum(np.maximum(np.searchsorted(y_axis, yc, side="right") - 1, 0), len(y_axis) - 2)
+    fy = (yc - y_axis[iy]) / (y_axis[iy + 1] - y_axis[iy])
+    return (1 - fx) * ((1 - fy) * table[ix, iy] + fy * table[ix, iy + 1]) + fx * ((1 - fy) * table[ix + 1, iy] + fy * table[ix + 1, iy + 1])
+
+
+@pytest.mark.parametrize("extrapolate", [False, True])
+def test_compiled_bilinear_is_bit_identical_to_the_numpy_expression(extrapolate):
+    """On and off the axes' points, beyond both ends, broadcast shapes and scalars."""
+    e = Engine.load("FC_PRIUS_JPN")
+    rng = np.random.default_rng(5)
+    xs = np.r_[rng.uniform(0, 600, 500), e.speed_radps, e.speed_radps[0] - 1, e.speed_radps[-1] + 1]
+    ys = np.r_[rng.uniform(-50, 150, 500), e.torque_nm[: len(e.speed_radps)].repeat(1)[: len(e.speed_radps)], -100.0, 500.0][: xs.size]
+    ys = np.resize(ys, xs.shape)
+    fast = bilinear(e.speed_radps, e.torque_nm, e.fuel_rate_gps, xs, ys, extrapolate)
+    assert np.array_equal(fast, numpy_bilinear(e.speed_radps, e.torque_nm, e.fuel_rate_gps, xs, ys, extrapolate))
+    grid = bilinear(e.speed_radps, e.torque_nm, e.fuel_rate_gps, xs[:7, None], ys[None, :5], extrapolate)
+    assert grid.shape == (7, 5)
+    assert np.array_equal(grid, numpy_bilinear(e.speed_radps, e.torque_nm, e.fuel_rate_gps, xs[:7, None], ys[None, :5], extrapolate))
+    scalar = bilinear(e.speed_radps, e.torque_nm, e.fuel_rate_gps, 300.0, 50.0, extrapolate)
+    assert np.ndim(scalar) == 0 and scalar == numpy_bilinear(e.speed_radps, e.torque_nm, e.fuel_rate_gps, 300.0, 50.0, extrapolate)
+
+
 def test_prius_engine_figures_from_provenance():
     e = Engine.load("FC_PRIUS_JPN")
     assert e.rated_power_w == pytest.approx(42714, abs=1)

@@ -468,3 +468,42 @@ def test_vectorised_interior_path_is_bit_identical_to_the_scalar_path(control, r
         for fast, slow in zip(best_transitions(*args, True), best_transitions(*args, False)):
             assert np.array_equal(fast, slow)
     assert fast_rows > 1000  # the fast path was taken
+
+
+@pytest.mark.parametrize("random_tables", [False, True])
+def test_pruned_kernel_is_bit_identical_and_skips_most_pairs(random_tables, repo_root):
+    """dp.prune skips (transition, SOC block) pairs by an exact lower bound against an exact upper
+    bound: the step's results must be bit-identical to the unpruned kernel's, on the cost-to-go of
+    a real backward pass (where most pairs must be skipped, or the pruning is not working) and on
+    random J and V with feasible and infeasible neighbours (every branch)."""
+    from splitsearch.dp import Grids, DPProblem
+    from splitsearch.dp.backward import best_of_step, speed_weights
+    from splitsearch.dp.prune import needed_blocks
+    from splitsearch.dp.transitions import all_transitions
+    from splitsearch.powertrain import cycles
+    from splitsearch.powertrain.sizing import with_mg_ratings
+
+    config = with_mg_ratings(load_vehicle_config(repo_root / "configs" / "hmmwv.toml"), 60, 60)
+    section = config.ddp.model_copy(update={"mg1_control": "next_speed"})
+    pt = build_powertrain(config, "C0 0C S0 RS", "C0 0C SR RS")
+    grids = Grids.from_config(section)
+    problem = DPProblem.build(pt, cycles.load("FTP75").truncated(60), grids)
+    n_states = grids.n_states * problem.n_modes
+    back = backward_pass(problem, "penalty", 0.55, section.soc_weight)
+    rng = np.random.default_rng(5)
+    needed_share = []
+    for k in (22, 35, 50):  # launch, cruise, braking
+        tr = all_transitions(problem, k)
+        J, V = back.cost_to_go[k + 1], back.violation[k + 1]
+        if random_tables:
+            J = np.cumsum(rng.uniform(0, 8, J.shape), axis=1)[:, ::-1].copy()
+            V = rng.uniform(-0.01, 0.004, V.shape)
+        fast, slow = best_of_step(problem, tr, J, V, n_states, prune=True), best_of_step(problem, tr, J, V, n_states, prune=False)
+        for a, b in zip(fast, slow):
+            assert np.array_equal(a, b)
+        i0, i1, f = speed_weights(problem, tr)
+        needed = needed_blocks(np.ascontiguousarray(tr.src, dtype=np.int64), tr.fuel_g, tr.battery_power_w, i0, i1, f, grids.soc,
+                               problem.battery_cols, problem.dt_per_capacity, np.ascontiguousarray(J), np.ascontiguousarray(V), n_states)
+        needed_share.append(needed.mean())
+    if not random_tables:
+        assert max(needed_share) < 0.2, needed_share

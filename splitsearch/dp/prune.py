@@ -1,0 +1,198 @@
+"""Exact pruning for the DP kernel: which (transition, block of SOCs) pairs can change a result.
+
+Under ``mg1_control = next_speed`` every transition lands on a grid engine speed (or the off state),
+so from grid SOC j its cost is exactly linear in how far its battery moves the SOC:
+``fuel + J_d[j] − u·D_d[j]`` (Eqs. 2.12-2.13 and the linear interpolation of J_{k+1}; u: the SOC
+shift in grid cells, D_d[j] the cost difference to the neighbour the SOC moves towards). Over the
+SOC grid u only varies with the battery's open-circuit voltage and resistance, between bounds
+found at the corners of their range, so a lower bound on the cost needs no square root per pair.
+An upper bound on every (state, SOC)'s optimum comes from a few candidate transitions evaluated
+exactly. A pair whose lower bound is above the upper bound — and which can neither be less
+violating than a known violation (the level-set V of :class:`splitsearch.dp.backward.Backward`) —
+can change no output: skipping it leaves the kernel's results bit-identical
+(``tests/unit/test_ddp.py``), while on the HMMWV two-mode at the Table 5.2 grid more than 99 % of the
+pairs are skipped at a typical step (``benchmarks/ddp_ftp75.py``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from splitsearch.dp.kernel import (
+    FEASIBLE_TOL, P_HI, P_LO, POWER_TOL_W, R_CHG, R_DIS, VOC, _njit, cell_interp, narrow_power_band, next_soc, soc_cell, soc_violation,
+)
+
+BLOCK = 16  # SOC points per block: a pair is evaluated block by block
+MARGIN = 1e-9  # relative rounding margin of the lower bound
+
+
+@_njit(inline="always")
+def _current_a(p, voc, r):
+    """Battery current (A) of Eq. (2.13), as :func:`splitsearch.dp.kernel.next_soc` computes it."""
+    disc = voc * voc - 4.0 * p * r
+    if disc < 0.0:
+        disc = 0.0
+    return (voc - math.sqrt(disc)) / (2.0 * r)
+
+
+@_njit()
+def shift_bounds(power_w, cols, scale):
+    """Bounds (lo, hi) per transition on u = (SOC_j − SOC'_j)/ΔSOC_grid over every grid SOC j. The
+    current of Eq. (2.13), I = 2P / (V_oc + sqrt(V_oc² − 4PR)), is monotone in V_oc and in R on
+    either side of P = 0, so its extremes over the SOCs are at the corners of the (V_oc, R) range.
+    Widened by 1e-9 relative and 1e-12 absolute for rounding."""
+    v_min, v_max = cols[VOC].min(), cols[VOC].max()
+    rd_min, rd_max, rc_min, rc_max = cols[R_DIS].min(), cols[R_DIS].max(), cols[R_CHG].min(), cols[R_CHG].max()
+    n = power_w.shape[0]
+    lo, hi = np.empty(n), np.empty(n)
+    for r in range(n):
+        p = power_w[r]
+        if p >= 0.0:
+            a, b = _current_a(p, v_max, rd_min) * scale, _current_a(p, v_min, rd_max) * scale
+        else:
+            a, b = _current_a(p, v_min, rc_min) * scale, _current_a(p, v_max, rc_max) * scale
+        widen = 1e-9 * (abs(a) + abs(b)) + 1e-12
+        lo[r], hi[r] = a - widen, b + widen
+    return lo, hi
+
+
+@_njit()
+def bound_tables(J_next, V_next):
+    """Per destination row d and grid SOC j: the cost differences of the linear form (``d_dis = J[j] −
+    J[j−1]``, 0 at j = 0, used when discharging; ``d_chg = J[j+1] − J[j]``, 0 at the top), J less its
+    rounding margin (``j_low``), and the least V_{k+1} over the cells a next SOC within one cell can
+    read (``v_low``): a lower bound on any such transition's violation."""
+    n_rows, n = J_next.shape
+    d_dis, d_chg = np.zeros((n_rows, n)), np.zeros((n_rows, n))
+    j_low, v_low = np.empty((n_rows, n)), np.empty((n_rows, n))
+    for d in range(n_rows):
+        for j in range(n):
+            if j > 0:
+                d_dis[d, j] = J_next[d, j] - J_next[d, j - 1]
+            if j < n - 1:
+                d_chg[d, j] = J_next[d, j + 1] - J_next[d, j]
+            j_low[d, j] = J_next[d, j] - MARGIN * (abs(J_next[d, j]) + abs(d_dis[d, j]) + abs(d_chg[d, j]) + 1.0)
+            v = V_next[d, j]
+            if j > 0:
+                v = min(v, V_next[d, j - 1])
+            if j < n - 1:
+                v = min(v, V_next[d, j + 1])
+            v_low[d, j] = v
+    return d_dis, d_chg, j_low, v_low
+
+
+@_njit()
+def upper_bounds(src, fuel_g, power_w, dest, eligible, u_lo, u_hi, soc, cols, dt_per_capacity, J_next, V_next,
+                 d_dis, d_chg, j_low, v_low, n_states):
+    """Exact upper bounds on each (state, SOC)'s optimum and least violation, from two candidate
+    transitions per (state, SOC), evaluated exactly as the kernel does: the one with the least lower
+    bound among those that can be feasible there (battery power within its limits, V_{k+1} ≤ 0 in
+    reach, a next SOC that can stay on the grid), and the one with the least violation bound.
+    Returns (ub, ub_v): the least feasible candidate cost (``inf``: none feasible) and the least
+    candidate violation (``inf``: no candidate within the power limits)."""
+    n_rows, n = src.shape[0], soc.shape[0]
+    cand_lb, cand = np.full((n_states, n), np.inf), np.full((n_states, n), -1, dtype=np.int64)
+    cand_vl, cand_v = np.full((n_states, n), np.inf), np.full((n_states, n), -1, dtype=np.int64)
+    p_lo_a, p_hi_a = cols[P_LO], cols[P_HI]
+    for r in range(n_rows):
+        if not eligible[r]:
+            continue
+        s, d, p = src[r], dest[r], power_w[r]
+        base = fuel_g[r] * (1.0 - MARGIN)
+        Dd = d_dis[d] if p >= 0.0 else d_chg[d]
+        Jd, Vd = j_low[d], v_low[d]
+        cl, cr, vl, vr = cand_lb[s], cand[s], cand_vl[s], cand_v[s]
+        ul, uh = u_lo[r], u_hi[r]
+        # discharging from the lowest SOC (charging from the highest) leaves the grid: no cost candidate there
+        j_lo, j_hi = (1 if p > 0.0 else 0), (n - 1 if p < 0.0 else n)
+        for j in range(n):
+            a, b = ul * Dd[j], uh * Dd[j]
+            lb = base + Jd[j] - (a if a > b else b)
+            power_ok = (p >= p_lo_a[j] - POWER_TOL_W) & (p <= p_hi_a[j] + POWER_TOL_W)
+            take = power_ok & (Vd[j] <= FEASIBLE_TOL) & (lb < cl[j]) & (j >= j_lo) & (j < j_hi)
+            cl[j] = lb if take else cl[j]
+            cr[j] = r if take else cr[j]
+            take_v = power_ok & (Vd[j] < vl[j])
+            vl[j] = Vd[j] if take_v else vl[j]
+            vr[j] = r if take_v else vr[j]
+    ub, ub_v = np.full((n_states, n), np.inf), np.full((n_states, n), np.inf)
+    inv_dsoc = 1.0 / (soc[1] - soc[0])
+    for s in range(n_states):
+        for j in range(n):
+            for r in (cand[s, j], cand_v[s, j]):
+                if r < 0:
+                    continue
+                nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
+                if not ok:
+                    continue
+                j0, h = soc_cell(nxt, soc[0], inv_dsoc, n)
+                v = max(soc_violation(nxt, soc[0], soc[-1]), cell_interp(V_next, dest[r], dest[r], 0.0, j0, h))
+                ub_v[s, j] = min(ub_v[s, j], v)
+                if v <= FEASIBLE_TOL:
+                    ub[s, j] = min(ub[s, j], fuel_g[r] + cell_interp(J_next, dest[r], dest[r], 0.0, j0, h))
+    return ub, ub_v
+
+
+@_njit()
+def needed_blocks(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next, n_states):
+    """(rows × blocks of :data:`BLOCK` SOCs): whether the kernel must evaluate the transition in that
+    block of grid SOCs. False only where it provably changes no output: the transition lands on a
+    grid row of J_{k+1} (f ∈ {0, 1}) with a narrow battery power (its next SOC within a cell), and in
+    every SOC of the block it is either sure to be infeasible (V bound > 0) or its cost lower bound
+    is above the feasible upper bound (never tied), and its violation bound is not below the
+    violation upper bound (nor tied where nothing is feasible there, where the least violation's cost is
+    the result). Skipping such a pair changes no minimum, no first-of-ties row, and no least violation."""
+    n_rows, n = src.shape[0], soc.shape[0]
+    n_blocks = (n + BLOCK - 1) // BLOCK
+    needed = np.ones((n_rows, n_blocks), dtype=np.bool_)
+    p_lo, p_hi = narrow_power_band(cols, soc, dt_per_capacity)
+    eligible = np.empty(n_rows, dtype=np.bool_)
+    dest = i0.copy()
+    for r in range(n_rows):
+        eligible[r] = (p_lo < power_w[r] < p_hi) & ((f[r] == 0.0) | (f[r] == 1.0))
+        if f[r] == 1.0:
+            dest[r] = i1[r]
+    u_lo, u_hi = shift_bounds(power_w, cols, dt_per_capacity / (soc[1] - soc[0]))
+    d_dis, d_chg, j_low, v_low = bound_tables(J_next, V_next)
+    ub, ub_v = upper_bounds(src, fuel_g, power_w, dest, eligible, u_lo, u_hi, soc, cols, dt_per_capacity, J_next, V_next,
+                            d_dis, d_chg, j_low, v_low, n_states)
+    # per (state, destination) pair: W = ub − J_low where the pair can be feasible (else −inf), so that
+    # the cost test of a transition is base ≤ W + max(u_lo·D, u_hi·D); and the violation test per block
+    n_dest = J_next.shape[0]
+    pair = np.full((n_states, n_dest), -1, dtype=np.int64)
+    n_pairs = 0
+    for r in range(n_rows):
+        if eligible[r] and pair[src[r], dest[r]] < 0:
+            pair[src[r], dest[r]] = n_pairs
+            n_pairs += 1
+    W = np.empty((n_pairs, n))
+    v_need = np.zeros((n_pairs, n_blocks), dtype=np.bool_)
+    for s in range(n_states):
+        for d in range(n_dest):
+            q = pair[s, d]
+            if q < 0:
+                continue
+            for j in range(n):
+                v = v_low[d, j]
+                W[q, j] = ub[s, j] - j_low[d, j] if v <= FEASIBLE_TOL else -np.inf
+                if (v < ub_v[s, j]) | ((v <= ub_v[s, j]) & (ub[s, j] == np.inf)):
+                    v_need[q, j // BLOCK] = True
+    for r in range(n_rows):
+        if not eligible[r]:
+            continue
+        q, p = pair[src[r], dest[r]], power_w[r]
+        Dd = d_dis[dest[r]] if p >= 0.0 else d_chg[dest[r]]
+        Wq = W[q]
+        base = fuel_g[r] * (1.0 - MARGIN)
+        ul, uh = u_lo[r], u_hi[r]
+        for b in range(n_blocks):
+            if v_need[q, b]:
+                continue
+            hit = 0
+            for j in range(b * BLOCK, min((b + 1) * BLOCK, n)):
+                a, c = ul * Dd[j], uh * Dd[j]
+                hit += base <= Wq[j] + (a if a > c else c)
+            needed[r, b] = hit > 0
+    return needed
