@@ -157,6 +157,14 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
     locally_dead = []
     cache = StepCache(problem)
     for k in range(n - 1, -1, -1):
+        if not (V[k + 1] <= FEASIBLE_TOL).any():
+            # no state at step k + 1 can finish the cycle, so none before it can: the cycle cannot be
+            # followed, and the earlier steps are all dead (their J and V would only say so again)
+            J[: k + 1], V[: k + 1] = BIG, DEAD_VIOLATION
+            first_dead = next((i for i in range(k + 1) if cache.transitions(i).src.size == 0), None)  # without the kernel
+            if first_dead is not None:
+                locally_dead.append(first_dead)
+            break
         tr = cache.transitions(k)
         if tr.src.size == 0:
             J[k], V[k] = BIG, DEAD_VIOLATION
