@@ -133,7 +133,7 @@ class StepCache:
         key = self.keys[k]
         tr = self.entries.get(key)
         if tr is None:
-            tr = all_transitions(self.problem, k)
+            tr = all_transitions(self.problem, k, detail=False)
             if self.first_use[key] < k and len(self.entries) < self.limit:
                 self.entries[key] = tr
         else:

@@ -26,6 +26,7 @@ from splitsearch.dp.kernel import (
 
 BLOCK = 16  # SOC points per block: a pair is evaluated block by block
 MARGIN = 1e-9  # relative rounding margin of the lower bound
+SAMPLE_STRIDE = 2  # candidate upper bounds are searched at every SAMPLE_STRIDE-th grid SOC
 
 
 @_njit(inline="always")
@@ -93,45 +94,56 @@ def upper_bounds(src, fuel_g, power_w, dest, eligible, u_lo, u_hi, soc, cols, dt
     Returns (ub, ub_v): the least feasible candidate cost (``inf``: none feasible) and the least
     candidate violation (``inf``: no candidate within the power limits)."""
     n_rows, n = src.shape[0], soc.shape[0]
-    cand_lb, cand = np.full((n_states, n), np.inf), np.full((n_states, n), -1, dtype=np.int64)
-    cand_vl, cand_v = np.full((n_states, n), np.inf), np.full((n_states, n), -1, dtype=np.int64)
-    p_lo_a, p_hi_a = cols[P_LO], cols[P_HI]
+    # candidates are searched at every other SOC (and the top one); each SOC then evaluates those of
+    # its sampled neighbours: half the search, and neighbouring SOCs share their best transitions
+    js = np.unique(np.append(np.arange(0, n, SAMPLE_STRIDE), n - 1))
+    m = js.shape[0]
+    dd_s, dc_s, jl_s, vl_s = d_dis[:, js].copy(), d_chg[:, js].copy(), j_low[:, js].copy(), v_low[:, js].copy()
+    jm_s = np.where(vl_s <= FEASIBLE_TOL, jl_s, np.inf)  # a cost candidate needs V_{k+1} ≤ 0 in reach
+    p_lo_s, p_hi_s = cols[P_LO][js] - POWER_TOL_W, cols[P_HI][js] + POWER_TOL_W
+    cand_lb, cand = np.full((n_states, m), np.inf), np.full((n_states, m), -1, dtype=np.int64)
+    cand_vl, cand_v = np.full((n_states, m), np.inf), np.full((n_states, m), -1, dtype=np.int64)
     for r in range(n_rows):
         if not eligible[r]:
             continue
         s, d, p = src[r], dest[r], power_w[r]
         base = fuel_g[r] * (1.0 - MARGIN)
-        Dd = d_dis[d] if p >= 0.0 else d_chg[d]
-        Jd, Vd = j_low[d], v_low[d]
+        Dd = dd_s[d] if p >= 0.0 else dc_s[d]
+        Jd, Vd = jm_s[d], vl_s[d]
         cl, cr, vl, vr = cand_lb[s], cand[s], cand_vl[s], cand_v[s]
         ul, uh = u_lo[r], u_hi[r]
         # discharging from the lowest SOC (charging from the highest) leaves the grid: no cost candidate there
-        j_lo, j_hi = (1 if p > 0.0 else 0), (n - 1 if p < 0.0 else n)
-        for j in range(n):
-            a, b = ul * Dd[j], uh * Dd[j]
-            lb = base + Jd[j] - (a if a > b else b)
-            power_ok = (p >= p_lo_a[j] - POWER_TOL_W) & (p <= p_hi_a[j] + POWER_TOL_W)
-            take = power_ok & (Vd[j] <= FEASIBLE_TOL) & (lb < cl[j]) & (j >= j_lo) & (j < j_hi)
-            cl[j] = lb if take else cl[j]
-            cr[j] = r if take else cr[j]
-            take_v = power_ok & (Vd[j] < vl[j])
-            vl[j] = Vd[j] if take_v else vl[j]
-            vr[j] = r if take_v else vr[j]
+        q_lo, q_hi = (1 if p > 0.0 else 0), (m - 1 if p < 0.0 else m)
+        for q in range(m):
+            a, b = ul * Dd[q], uh * Dd[q]
+            lb = base + Jd[q] - (a if a > b else b)
+            power_ok = (p >= p_lo_s[q]) & (p <= p_hi_s[q])
+            take = power_ok & (lb < cl[q]) & (q >= q_lo) & (q < q_hi)
+            cl[q] = lb if take else cl[q]
+            cr[q] = r if take else cr[q]
+            take_v = power_ok & (Vd[q] < vl[q])
+            vl[q] = Vd[q] if take_v else vl[q]
+            vr[q] = r if take_v else vr[q]
     ub, ub_v = np.full((n_states, n), np.inf), np.full((n_states, n), np.inf)
     inv_dsoc = 1.0 / (soc[1] - soc[0])
     for s in range(n_states):
+        q = 0
         for j in range(n):
-            for r in (cand[s, j], cand_v[s, j]):
-                if r < 0:
-                    continue
-                nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
-                if not ok:
-                    continue
-                j0, h = soc_cell(nxt, soc[0], inv_dsoc, n)
-                v = max(soc_violation(nxt, soc[0], soc[-1]), cell_interp(V_next, dest[r], dest[r], 0.0, j0, h))
-                ub_v[s, j] = min(ub_v[s, j], v)
-                if v <= FEASIBLE_TOL:
-                    ub[s, j] = min(ub[s, j], fuel_g[r] + cell_interp(J_next, dest[r], dest[r], 0.0, j0, h))
+            while js[q] < j:
+                q += 1
+            # the sampled SOCs around j: j itself, else its two neighbours
+            for qq in (q, q - 1) if js[q] > j else (q, q):
+                for r in (cand[s, qq], cand_v[s, qq]):
+                    if r < 0:
+                        continue
+                    nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
+                    if not ok:
+                        continue
+                    j0, h = soc_cell(nxt, soc[0], inv_dsoc, n)
+                    v = max(soc_violation(nxt, soc[0], soc[-1]), cell_interp(V_next, dest[r], dest[r], 0.0, j0, h))
+                    ub_v[s, j] = min(ub_v[s, j], v)
+                    if v <= FEASIBLE_TOL:
+                        ub[s, j] = min(ub[s, j], fuel_g[r] + cell_interp(J_next, dest[r], dest[r], 0.0, j0, h))
     return ub, ub_v
 
 

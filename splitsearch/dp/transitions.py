@@ -63,9 +63,9 @@ class _Batches:
         self.parts.append((src, thr, mg1i, np.full(n, int(kind)), w_e0, w_e1, t_e, t1, t2, t_brake, np.full(n, bool(fuel_on)),
                            np.full(n, checked), fuel))
 
-    def check(self, dt: float) -> StepTransitions:
+    def check(self, dt: float, detail: bool = True) -> StepTransitions:
         """Eq. (5.12) on every candidate not checked yet (:func:`limits_ok`); fuel and battery power of
-        those kept."""
+        those kept (and, with ``detail``, their torques and mid-step speeds)."""
         src, thr, mg1i, kinds, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, checked, fuel = (np.concatenate(c) for c in zip(*self.parts))
         todo = np.flatnonzero(~checked)
         ok = checked.copy()
@@ -82,7 +82,7 @@ class _Batches:
             src=src[keep], throttle_idx=thr[keep], mg1_idx=mg1i[keep], kind=kinds[keep], dest_speed=w_e1[keep],
             fuel_g=fuel * dt, battery_power_w=s.battery_power_w(),
             detail={"t_e": s.engine_torque_nm, "t1": s.mg1_torque_nm, "t2": s.mg2_torque_nm, "t_brake": s.brake_torque_nm,
-                    "w_e_mid": s.engine_mid_radps, "w1_mid": s.mg1_mid_radps, "w2_mid": s.mg2_mid_radps},
+                    "w_e_mid": s.engine_mid_radps, "w1_mid": s.mg1_mid_radps, "w2_mid": s.mg2_mid_radps} if detail else {},
         )
 
 
@@ -103,7 +103,8 @@ def limits_ok(s) -> np.ndarray:
     )
 
 
-def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: bool | None = None, mode: int = 0) -> StepTransitions:
+def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: bool | None = None, mode: int = 0,
+                      detail: bool = True) -> StepTransitions:
     """The SOC-independent part of step k for every engine-speed state and control (vectorised).
 
     Each transition is checked against Eq. (5.12): engine speed within its grid, |ω̇_e| within
@@ -127,7 +128,7 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
         _from_off(problem, step, out, batches)
     if g.engine_off and len(on_speeds):
         _stopping(problem, step, out, on_speeds, batches)
-    return batches.check(dt)
+    return batches.check(dt, detail)
 
 
 def _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, grid_sources: bool):
@@ -274,8 +275,9 @@ def subset(tr: StepTransitions, rows: np.ndarray) -> StepTransitions:
     )
 
 
-def all_transitions(problem: DPProblem, k: int) -> StepTransitions:
-    """Step k for every mode, source states numbered mode × n_states + state, with shifts."""
+def all_transitions(problem: DPProblem, k: int, detail: bool = True) -> StepTransitions:
+    """Step k for every mode, source states numbered mode × n_states + state, with shifts
+    (``detail``: with the torques and mid-step speeds, which the backward pass does not need)."""
     n_states = problem.grids.n_states
     modes = [int(problem.rule_modes[k])] if problem.rule_modes is not None else range(problem.n_modes)
-    return concat([with_shifts(problem, k, stage_transitions(problem, k, mode=m), m, m * n_states) for m in modes])
+    return concat([with_shifts(problem, k, stage_transitions(problem, k, mode=m, detail=detail), m, m * n_states) for m in modes])
