@@ -128,9 +128,10 @@ class DPGridSection(Strict):
     throttle: Grid = Field(default_factory=lambda: Grid(start=0.0, stop=1.0, step=0.025))
     mg1_torque_nm: Grid = Field(default_factory=lambda: Grid(start=-300, stop=300, step=15))
     engine_off: bool = Field(True, description="engine off as a state (ω_e = 0, no fuel)")
-    mg1_control: Literal["torque_grid", "next_speed"] = Field(
-        "torque_grid",
-        description="engine on: MG1 torque from its grid (Table 5.2), or the MG1 torque that lands the engine exactly on each grid speed",
+    mg1_control: Literal["next_speed", "torque_grid"] = Field(
+        "next_speed",
+        description="engine on: the next grid engine speed as the decision, MG1's torque solved to land on it (default), or MG1's "
+                    "torque from its grid (Table 5.2, the thesis's control)",
     )
     engine_accel_limit_rpm_per_s: float = Field(3000.0, gt=0, description="|dω_e/dt| bound of Eq. (5.12)")
     soc_final: Optional[float] = Field(None, ge=0, le=1, description="SOC_f of Eq. (5.11); default: the initial SOC")

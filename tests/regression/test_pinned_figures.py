@@ -42,7 +42,7 @@ def prius_ddp_grids(config):
         "engine_speed_rpm": Grid(start=1000, stop=4000, step=100),
         "soc": Grid(start=0.4, stop=0.7, step=0.006),
         "throttle": Grid(start=0.0, stop=1.0, step=0.05),
-        "mg1_torque_nm": Grid(start=-55, stop=55, step=5),
+        "mg1_torque_nm": Grid(start=-55, stop=55, step=5), "mg1_control": "torque_grid",  # pinned under Table 5.2's control
     }))
 
 
@@ -82,7 +82,7 @@ def test_hmmwv_two_mode_ddp_is_pinned(repo_root):
     section = config.ddp.model_copy(update={
         "engine_speed_rpm": Grid(start=1000, stop=3000, step=100),
         "soc": Grid(start=0.45, stop=0.65, step=0.01),
-        "throttle": Grid(start=0.0, stop=1.0, step=0.1),
+        "throttle": Grid(start=0.0, stop=1.0, step=0.1), "mg1_control": "torque_grid",  # pinned under Table 5.2's control
     })
     pt = build_powertrain(config.model_copy(update={"ddp": section}), "C0 0C S0 RS", "C0 0C SR RS")
     bench = solve(pt, cycles.load("FTP75").truncated(120), Grids.from_config(section), "interpolate", 0.55)
