@@ -23,16 +23,29 @@ from splitsearch.study.report import check_plot_path, prepare_run_dir, read_summ
 
 @app.command("enumerate", cls=Command)
 def enumerate_cli(
-    pgs: Annotated[int, typer.Option("--pgs", help="Number of planetary gears (only 2 for now).")] = 2,
+    pgs: Annotated[int, typer.Option("--pgs", help="Number of planetary gears: 2 (the thesis's space) or 3.")] = 2,
     run: RunOption = DEFAULT_RUN,
 ):
     """Enumerate every design with PGS planetary gears (thesis section 4.1).
 
     Writes RUN/enumerate.parquet and RUN/enumerate.csv (design_id, design code, kind, mirror code,
     D matrix) and the count per class, reconciled with the thesis's 1152, in RUN/summary.json.
+
+    --pgs 3: every three-PG design of permanent connections (one free-rolling shaft, Rule 5; PG
+    orders are one design), with the rank stage run at once: two DOF for generic gear ratios and
+    the power split (no series design), decided exactly. Writes RUN/enumerate.* and RUN/rank.*
+    and the counts per step in RUN/summary.json; continue with `screen --stage mechanical-point
+    --from rank` or `screen --stage drivability`.
     """
 
     table, summary = enumerate_run(run, pgs)
+    if pgs == 3:
+        for step, count in summary["steps"].items():
+            typer.echo(f"{step:<36} {count:>7}")
+        typer.echo(f"{'two-DOF (generic K)':<36} {summary['two_dof']:>7}")
+        typer.echo(f"{'power split (not series)':<36} {summary['power_split']:>7}")
+        typer.echo(f"wrote {run / 'enumerate.parquet'}, {run / 'rank.parquet'} and .csv ({summary['seconds']['total_with_writing']:.2f} s)")
+        return
     for kind, count in summary["found"].items():
         typer.echo(f"{kind:<12} {count:>5}")
     typer.echo(f"{'total':<12} {summary['total_found']:>5}   (thesis Eq. 4.5: {summary['thesis_total']})")

@@ -5,6 +5,7 @@ Each entry cites its source as the thesis does. Codes follow :mod:`splitsearch.d
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 from splitsearch.design.codes import Design
@@ -40,15 +41,17 @@ TABLE_3_1: tuple[PublishedDesign, ...] = (
 
 
 def _relabellings(code: str) -> set[str]:
+    """The codes of the same design with its plain PGs in every order (PG relabellings)."""
     design = Design.parse(code)
     out = {design.code}
-    if design.n_pgs == 2 and set(design.pg_kinds) == {"p"}:
-        out.add(design.swapped().code)
+    if design.n_pgs in (2, 3) and set(design.pg_kinds) == {"p"}:
+        for order in itertools.permutations(range(design.n_pgs)):
+            out.add(Design(tuple("".join(row[j] for j in order) for row in design.rows), design.mg2_on_output).code)
     return out
 
 
 def identify(code: str) -> list[tuple[PublishedDesign, int]]:
-    """Published designs one of whose modes is ``code`` up to relabelling the two PGs: (design, mode number)."""
+    """Published designs one of whose modes is ``code`` up to relabelling the PGs: (design, mode number)."""
     wanted = _relabellings(code)
     hits = []
     for published in TABLE_3_1:

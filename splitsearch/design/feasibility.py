@@ -154,11 +154,14 @@ def polynomial_text(coefficients, n_pgs: int) -> str:
 
 
 def k_polynomial_text(coefficients, n_pgs: int) -> str:
-    """Σ c_T Π_{j∈T} K_j as text (the minor at S_j = 1)."""
+    """Σ c_T Π_{j∈T} K_j as text (the minor at S_j = 1), sign chosen so the leading term is positive
+    (for ``... = 0`` conditions)."""
     terms = []
     for t, c in sorted(enumerate(coefficients), key=lambda tc: -bin(tc[0]).count("1")):
         if c != 0:
             terms.append((int(c), "*".join(f"K{j + 1}" for j in range(n_pgs) if (t >> j) & 1) or "1"))
+    if terms and terms[0][0] < 0:
+        terms = [(-c, m) for c, m in terms]
     return _join(terms)
 
 

@@ -17,6 +17,7 @@ import numpy as np
 import sympy as sp
 
 from splitsearch.design.codes import Design, gear_substitutions
+from splitsearch.design.kinematics import has_exact_route, kinematic_D_exact
 from splitsearch.errors import SingularDesignError
 
 NODE_ORDER = ("engine", "output", "MG1", "MG2")
@@ -243,8 +244,10 @@ def classify_split(alpha, beta) -> str:
 
 
 def analyze_mode(design: Design, ratios) -> ModeAnalysis:
-    """MPs (section 4.3, Eq. 4.8), lever lengths and split type (Appendix B) of a design's mode."""
-    D = design.D_kinematic().subs(gear_substitutions(design, ratios))
+    """MPs (section 4.3, Eq. 4.8), lever lengths and split type (Appendix B) of a design's mode.
+
+    Exact throughout; a three-PG design's D at K comes from :func:`kinematic_D_exact` (no symbolic reduction)."""
+    D = _D_at_exact(design, ratios)
     N = mg_speed_matrix(D)
     mps = []
     for i in range(2):
@@ -254,8 +257,17 @@ def analyze_mode(design: Design, ratios) -> ModeAnalysis:
     return ModeAnalysis(mps[0], mps[1], alpha, beta, classify_split(alpha, beta))
 
 
+def _D_at_exact(design: Design, ratios) -> sp.Matrix:
+    """The 4-shaft kinematic D at gear ratios K, exact (sympy rationals)."""
+    if has_exact_route(design):
+        return sp.Matrix([[sp.Rational(v.numerator, v.denominator) for v in row] for row in kinematic_D_exact(design, ratios)])
+    return design.D_kinematic().subs(gear_substitutions(design, ratios))
+
+
 def D_at(design: Design, ratios) -> np.ndarray:
     """The 4-shaft kinematic D at gear ratios K, as floats."""
+    if has_exact_route(design):
+        return np.array([[float(v) for v in row] for row in kinematic_D_exact(design, ratios)], dtype=float)
     return np.array(design.D_kinematic().subs(gear_substitutions(design, ratios)).evalf(), dtype=float)
 
 

@@ -45,7 +45,7 @@ FREE = "free"
 def check_pgs(n_pgs) -> int:
     """``n_pgs`` if it is a supported number of PGs; else :class:`ConfigError`."""
     if isinstance(n_pgs, bool) or not isinstance(n_pgs, int) or n_pgs not in SUPPORTED_PGS:
-        raise ConfigError(f"pgs = {n_pgs!r}: allowed: {', '.join(map(str, SUPPORTED_PGS))} planetary gears")
+        raise ConfigError(f"--pgs {n_pgs!r}: allowed: 2 or 3 (planetary gears)")
     return n_pgs
 
 
@@ -140,9 +140,13 @@ def column_indices(design: Design) -> tuple[int, ...]:
             f"design code {design.code!r} is not in the {n}-PG space of permanent connections "
             f"(plain PGs, MG2 on its own shaft, {max(n - 2, 0)} free-rolling shaft(s))"
         )
-    index = {c: i for i, c in enumerate(pg_columns(n))}
-    out = sorted(index["".join(row[j] for row in design.rows)] for j in range(n))
-    return tuple(out)
+    index = _column_index(n)
+    return tuple(sorted(index["".join(row[j] for row in design.rows)] for j in range(n)))
+
+
+@functools.lru_cache(maxsize=None)
+def _column_index(n_pgs: int) -> dict[str, int]:
+    return {c: i for i, c in enumerate(pg_columns(n_pgs))}
 
 
 def canonical_code(code: str) -> str:

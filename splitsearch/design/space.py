@@ -21,7 +21,8 @@ import itertools
 import pandas as pd
 
 from splitsearch.design.codes import Design, D_to_text
-from splitsearch.errors import ConfigError
+from splitsearch.design.pg_space import check_pgs
+from splitsearch.design.space_table import design_tables
 
 N_SHAFTS = 4
 
@@ -69,12 +70,15 @@ def enumerate_two_pg() -> list[tuple[Design, str]]:
 def enumerate_designs(pgs: int = 2) -> pd.DataFrame:
     """The design table of the enumerate command: one row per design, sorted by class then code.
 
+    Three PGs: the table of :func:`splitsearch.design.space_table.design_tables` (the space of
+    permanent connections of issue 16, PG order canonical, no ``mirror``).
+
     Columns: ``design_id`` (stable hash of the code), ``design`` (canonical code), ``kind``
     (``split+ratio`` / ``split+split``), ``mirror`` (the code of the same design with PG1 and PG2
     swapped; equal to ``design`` for self-mirror designs), ``D`` (Rules 1-4, as text).
     """
-    if pgs != 2:
-        raise ConfigError(f"pgs = {pgs}: only 2 is supported (three-PG enumeration is a later issue)")
+    if check_pgs(pgs) != 2:
+        return design_tables(pgs)[0]
     records = []
     for design, kind in enumerate_two_pg():
         mirror = design.swapped()

@@ -83,7 +83,10 @@ class SizingCriteria(Strict):
 
 class ScreeningCriteria(Strict):
     vehicle: str = Field("configs/hmmwv.toml", description="vehicle file (relative to the working folder)")
-    gear_ratios: list[float] = Field(default_factory=lambda: [2.0, 2.0], min_length=2, max_length=2)
+    gear_ratios: list[float] = Field(
+        default_factory=lambda: [2.0, 2.0], min_length=2, max_length=3,
+        description="K = R/S per PG; a design with more PGs than entries uses the last entry for the rest (see ratios_for)",
+    )
     mg1_power_kw: Optional[float] = Field(30.0, gt=0, description="MG1 size (overrides the vehicle file)")
     mg2_power_kw: Optional[float] = Field(30.0, gt=0, description="MG2 size (overrides the vehicle file)")
     drivability: DrivabilityCriteria = DrivabilityCriteria()
@@ -95,6 +98,12 @@ class ScreeningCriteria(Strict):
         if any(not k > 0 for k in self.gear_ratios):
             raise ValueError(f"gear_ratios {self.gear_ratios}: every K must be > 0")
         return self
+
+    def ratios_for(self, n_pgs: int) -> list[float]:
+        """The screening ratios of an ``n_pgs``-PG design: ``gear_ratios``, the last entry repeated
+        for PGs beyond the list (the default K = 2 is one ratio for every PG, as in the thesis)."""
+        ratios = list(self.gear_ratios)
+        return (ratios + ratios[-1:] * max(0, n_pgs - len(ratios)))[:n_pgs]
 
     def digest(self) -> str:
         """A hash of the criteria (recorded in summary.json)."""

@@ -116,11 +116,12 @@ def check_design(code: str, criteria: ScreeningCriteria, mode2: str | None = Non
     steps = []
     for item in [code] + ([mode2] if mode2 else []):
         design = Design.parse(item)
-        D = D_at(design, criteria.gear_ratios)
+        ratios = criteria.ratios_for(design.n_pgs)
+        D = D_at(design, ratios)
         scale = np.abs(D).max()
         if abs(np.linalg.det(D[:2])) < 1e-9 * scale**2 or abs(np.linalg.det(D[2:])) < 1e-9 * scale**2:
-            return _result(False, f"kinematics of {item!r} singular at K = {criteria.gear_ratios}", 0.0, "kinematics", -np.inf, 0)
-        step = StepModel(pt, ModeMatrices.build(design, pt.inertias, criteria.gear_ratios, D))
+            return _result(False, f"kinematics of {item!r} singular at K = {ratios}", 0.0, "kinematics", -np.inf, 0)
+        step = StepModel(pt, ModeMatrices.build(design, pt.inertias, ratios, D))
         if abs(step.M[1, 3]) < 1e-12 * np.abs(step.M).max():
             return _result(False, f"MG2 torque cannot act on the output in {item!r} (M[out, MG2] = 0)", 0.0, "mg2_torque", -np.inf, 0)
         steps.append(step)

@@ -44,10 +44,11 @@ def analysis_columns(a: ModeAnalysis) -> dict:
 
 def check_design(code: str, criteria: ScreeningCriteria) -> dict:
     design = Design.parse(code)
+    ratios = criteria.ratios_for(design.n_pgs)
     try:
-        a = analyze_mode(design, criteria.gear_ratios)
+        a = analyze_mode(design, ratios)
     except SingularDesignError as exc:
-        return {"passed": False, "reason": f"singular at K = {criteria.gear_ratios}: {exc}", "mp_mg1": "", "mp_mg2": "",
+        return {"passed": False, "reason": f"singular at K = {ratios}: {exc}", "mp_mg1": "", "mp_mg2": "",
                 "alpha": "", "beta": "", "split_type": "", "launch_mp": ""}
     launch = criteria.mechanical_point.launch
     hits = [mp for mp in a.mechanical_points if in_range(mp, launch)]

@@ -115,7 +115,7 @@ def judge(candidate: SecondMode, mode1: ModeAnalysis, ratios, cruise) -> Candida
 
 def check_design(code: str, criteria: ScreeningCriteria) -> dict:
     design = Design.parse(code)
-    ratios = criteria.gear_ratios
+    ratios = criteria.ratios_for(design.n_pgs)
     cruise = criteria.mechanical_point.cruise
     base = {k: "" for k in COLUMNS}
     base["published"] = _published(design.code, design.code)

@@ -16,7 +16,9 @@ from splitsearch.design.catalog import identify
 from splitsearch.design.codes import Design, D_to_text, gear_substitutions
 from splitsearch.design.model import ev_speed_matrix, mechanical_points, mg_speed_matrix
 from splitsearch.design.rank import check_design
+from splitsearch.design.pg_space import check_pgs
 from splitsearch.design.space import enumerate_designs, space_summary
+from splitsearch.design.space_table import design_tables
 from splitsearch.dp import TABLE_COLUMNS as DDP_COLUMNS
 from splitsearch.dp import CHARGE_METHODS, DDPResult, Grids, solve
 from splitsearch.errors import ConfigError, SingularDesignError
@@ -43,7 +45,13 @@ REQUIRED_COLUMNS = ("design_id", "design", "kind")  # what a stage reads from it
 
 
 def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
-    """Enumerate the design space (section 4.1) into ``run_dir/enumerate.{parquet,csv}``."""
+    """Enumerate the design space (section 4.1) into ``run_dir/enumerate.{parquet,csv}``.
+
+    Three PGs (issue 16): the space of permanent connections, with its rank stage (two-DOF for
+    generic K and the power split, decided exactly) run at once: ``enumerate.*`` and ``rank.*``
+    (the columns of the two-PG rank table), the counts per step in ``summary.json``."""
+    if check_pgs(pgs) == 3:
+        return _enumerate_three_pg(run_dir)
     run_dir = report.prepare_run_dir(run_dir)
     start = time.perf_counter()
     table = enumerate_designs(pgs)
@@ -52,6 +60,23 @@ def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
     with report.Generation(run_dir) as gen:
         gen.write_table(table, "enumerate")
         gen.update_summary("enumerate", summary)
+    return table, summary
+
+
+def _enumerate_three_pg(run_dir: Path) -> tuple[pd.DataFrame, dict]:
+    run_dir = report.prepare_run_dir(run_dir)
+    start = time.perf_counter()
+    table, rank, summary = design_tables(3)
+    info = _stage_info(rank, summary["seconds"]["rank_and_power_split"], 1, "enumerate")
+    info.update({k: summary[k] for k in ("two_dof", "power_split", "reasons", "singular_at_screening_K", "screening_K")})
+    info["passed_but_singular_at_some_ratios"] = int((rank.loc[rank["passed"], "singular_when"] != "").sum())
+    with report.Generation(run_dir) as gen:
+        gen.write_table(table, "enumerate")
+        gen.write_table(rank, "rank")
+        summary["seconds"]["total_with_writing"] = round(time.perf_counter() - start, 3)
+        gen.update_summary("enumerate", summary)
+        gen.update_summary("rank", info)
+        gen.update_summary("funnel", funnel_rows(gen.summary()))
     return table, summary
 
 
