@@ -347,7 +347,7 @@ def gear_substitutions(design: Design, ratios: list | tuple) -> dict:
     for j, ((ring, sun), kind) in enumerate(zip(design.gear_symbols(), design.pg_kinds)):
         if not math.isfinite(float(ratios[j])):
             raise DesignCodeError(f"gear ratio K{j + 1} = {ratios[j]}: must be a finite number > 0")
-        k = sp.nsimplify(ratios[j], rational=True)
+        k = exact_rational(ratios[j])
         if not k.is_positive:
             raise DesignCodeError(f"gear ratio K{j + 1} = {ratios[j]} must be > 0")
         if kind == "p":
@@ -356,3 +356,12 @@ def gear_substitutions(design: Design, ratios: list | tuple) -> dict:
             subs[ring] = sp.Integer(1)
             subs[sun] = 1 / k
     return subs
+
+
+@functools.lru_cache(maxsize=4096)
+def exact_rational(value) -> sp.Rational:
+    """``sp.nsimplify(value, rational=True)`` (0.1 stays 1/10), cached: screening calls it per design
+    with the same few ratios and bounds, and nsimplify parses text (milliseconds a call)."""
+    if isinstance(value, sp.Rational):
+        return value
+    return sp.nsimplify(value, rational=True)

@@ -220,12 +220,17 @@ class ModeAnalysis:
         return [v for v in (self.mp_mg1, self.mp_mg2) if v is not None]
 
 
+def _exact(value) -> sp.Expr:
+    """An entry of an exact matrix as a rational (already one: as is; nsimplify costs milliseconds)."""
+    return value if isinstance(value, sp.Rational) else sp.nsimplify(value)
+
+
 def lever_lengths(N: sp.Matrix) -> list[sp.Rational | None]:
     """Appendix B, Eqs. (B.2)-(B.3): ω_MGi = (α/R_ia) ω_i + (1 − α) R_oa ω_o. With unit input and
     output gains, N[i] = (α K, (1 − α) K), so α = N[i,0] / (N[i,0] + N[i,1]); None when the sum is 0."""
     out = []
     for i in range(2):
-        a, b = sp.nsimplify(N[i, 0]), sp.nsimplify(N[i, 1])
+        a, b = _exact(N[i, 0]), _exact(N[i, 1])
         out.append(None if a + b == 0 else sp.Rational(a / (a + b)))
     return out
 
@@ -251,7 +256,7 @@ def analyze_mode(design: Design, ratios) -> ModeAnalysis:
     N = mg_speed_matrix(D)
     mps = []
     for i in range(2):
-        a, b = sp.nsimplify(N[i, 0]), sp.nsimplify(N[i, 1])
+        a, b = _exact(N[i, 0]), _exact(N[i, 1])
         mps.append(None if a == 0 else sp.Rational(-b / a))
     alpha, beta = lever_lengths(N)
     return ModeAnalysis(mps[0], mps[1], alpha, beta, classify_split(alpha, beta))

@@ -10,9 +10,8 @@ point inside the launch range (inclusive, exact comparison; default 1.5-4 after 
 from __future__ import annotations
 
 import pandas as pd
-import sympy as sp
 
-from splitsearch.design.codes import Design
+from splitsearch.design.codes import Design, exact_rational
 from splitsearch.errors import SingularDesignError
 from splitsearch.design.model import ModeAnalysis, analyze_mode
 from splitsearch.parallel import Runner
@@ -24,7 +23,7 @@ COLUMNS = ("passed", "reason", "mp_mg1", "mp_mg2", "alpha", "beta", "split_type"
 
 def in_range(value, r: Range) -> bool:
     """Inclusive and exact: the bounds are turned into rationals (1.5 stays 3/2)."""
-    return value is not None and sp.nsimplify(r.low, rational=True) <= value <= sp.nsimplify(r.high, rational=True)
+    return value is not None and exact_rational(r.low) <= value <= exact_rational(r.high)
 
 
 def fmt(value) -> str:
