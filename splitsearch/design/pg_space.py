@@ -137,8 +137,8 @@ def column_indices(design: Design) -> tuple[int, ...]:
     n = design.n_pgs
     if n not in SUPPORTED_PGS or design.mg2_on_output or set(design.pg_kinds) != {"p"} or design.n_free_rows != n - 2:
         raise DesignCodeError(
-            f"design code {design.code!r} is not in the {n}-PG space of permanent connections "
-            f"(plain PGs, MG2 on its own shaft, {max(n - 2, 0)} free-rolling shaft(s))"
+            f"design code {design.code!r} is not in the space of permanent connections "
+            "(2 or 3 plain PGs, MG2 on its own shaft, n - 2 free-rolling shafts)"
         )
     index = _column_index(n)
     return tuple(sorted(index["".join(row[j] for row in design.rows)] for j in range(n)))
