@@ -40,7 +40,7 @@ TABLE_3_1: tuple[PublishedDesign, ...] = (
 )
 
 
-def _relabellings(code: str) -> set[str]:
+def relabellings(code: str) -> set[str]:
     """The codes of the same design with its plain PGs in every order (PG relabellings)."""
     design = Design.parse(code)
     out = {design.code}
@@ -52,10 +52,10 @@ def _relabellings(code: str) -> set[str]:
 
 def identify(code: str) -> list[tuple[PublishedDesign, int]]:
     """Published designs one of whose modes is ``code`` up to relabelling the PGs: (design, mode number)."""
-    wanted = _relabellings(code)
+    wanted = relabellings(code)
     hits = []
     for published in TABLE_3_1:
         for mode, mode_code in enumerate(published.modes, start=1):
-            if wanted & _relabellings(mode_code):
+            if wanted & relabellings(mode_code):
                 hits.append((published, mode))
     return hits

@@ -35,6 +35,7 @@ minor times Π q_j > 0).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from fractions import Fraction
 from functools import lru_cache
@@ -84,15 +85,14 @@ def minor_coefficients(n_pgs: int, columns: np.ndarray) -> np.ndarray:
 
 
 def minors_at(coefficients: np.ndarray, ratios) -> np.ndarray:
-    """Every minor at gear ratios K_j (exact): int64 (designs, 6), each minor times Π q_j > 0 for
-    K_j = p_j/q_j, so signs, zeros and ratios of minors are exact."""
+    """Every minor at gear ratios K_j (exact): Python-int object array (designs, 6), each minor
+    times Π q_j > 0 for K_j = p_j/q_j, so signs, zeros and ratios of minors are exact (no overflow)."""
     n = int(np.log2(coefficients.shape[-1]))
-    ks = [Fraction(k).limit_denominator(10**6) if not isinstance(k, Fraction) else k for k in list(ratios)[:n]]
+    ks = [k if isinstance(k, Fraction) else Fraction(k).limit_denominator(10**6) for k in list(ratios)[:n]]
     if len(ks) < n or any(k <= 0 for k in ks):
         raise ValueError(f"need {n} gear ratios > 0, got {list(ratios)}")
-    weights = np.array([np.prod([k.numerator if (t >> j) & 1 else k.denominator for j, k in enumerate(ks)])
-                        for t in range(1 << n)], dtype=np.int64)
-    return coefficients @ weights
+    weights = [math.prod(k.numerator if (t >> j) & 1 else k.denominator for j, k in enumerate(ks)) for t in range(1 << n)]
+    return coefficients.astype(object) @ np.array(weights, dtype=object)
 
 
 def _nonzero(coefficients: np.ndarray, pair) -> np.ndarray:

@@ -140,12 +140,12 @@ def column_indices(design: Design) -> tuple[int, ...]:
             f"design code {design.code!r} is not in the space of permanent connections "
             "(2 or 3 plain PGs, MG2 on its own shaft, n - 2 free-rolling shafts)"
         )
-    index = _column_index(n)
+    index = column_index(n)
     return tuple(sorted(index["".join(row[j] for row in design.rows)] for j in range(n)))
 
 
 @functools.lru_cache(maxsize=None)
-def _column_index(n_pgs: int) -> dict[str, int]:
+def column_index(n_pgs: int) -> dict[str, int]:
     return {c: i for i, c in enumerate(pg_columns(n_pgs))}
 
 

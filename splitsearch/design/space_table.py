@@ -17,9 +17,9 @@ from collections import Counter
 import numpy as np
 import pandas as pd
 
-from splitsearch.design.catalog import TABLE_3_1, _relabellings
+from splitsearch.design.catalog import TABLE_3_1, relabellings
 from splitsearch.design.feasibility import PAIR_INDEX, E, O, MG1, MG2, check_space, minors_at, rank_columns
-from splitsearch.design.pg_space import _column_index, codes_for, enumerate_space, kind_of, pg_columns, shafts
+from splitsearch.design.pg_space import column_index, codes_for, enumerate_space, kind_of, pg_columns, shafts
 
 RULES = (
     "every node of every simple PG on exactly one shaft: engine, output, MG1, MG2, ground or a free-rolling shaft (Rule 5)",
@@ -45,7 +45,7 @@ def _D_text(n_pgs: int, columns: np.ndarray) -> list[str]:
 
 def _mg_swapped(n_pgs: int, columns: np.ndarray) -> list[str]:
     """Codes of the designs with MG1 and MG2 exchanged (each also in the table)."""
-    cols, index = pg_columns(n_pgs), _column_index(n_pgs)
+    cols, index = pg_columns(n_pgs), column_index(n_pgs)
     swap = np.array([index[c[:2] + c[3] + c[2] + c[4:]] for c in cols], dtype=np.int64)
     return codes_for(n_pgs, np.sort(swap[columns], axis=1))
 
@@ -54,7 +54,7 @@ def _published(codes: list[str]) -> list[str]:
     names: dict[str, list[str]] = {}
     for published in TABLE_3_1:
         for mode, code in enumerate(published.modes, start=1):
-            for relabelled in _relabellings(code):
+            for relabelled in relabellings(code):
                 names.setdefault(relabelled, []).append(f"{published.name} mode {mode}")
     return ["; ".join(names.get(c, [])) for c in codes]
 
