@@ -98,7 +98,7 @@ def _one_line_error(code, err):
         (["show", "C0 0C SO RS"], "digit 0"),
         (["show", "C0 CC S0 RS"], "one shaft only"),
         (["screen", "--stage", "warp"], "--stage"),
-        (["enumerate", "--pgs", "3"], "only 2 is supported"),
+        (["enumerate", "--pgs", "4"], "allowed: 2 or 3"),
         (["show", "C0 0C S0 RS", "--k1", "-2"], "must be > 0"),
         (["screen", "--stage", "rank", "--jobs", "0"], "must be >= 1"),
     ],
