@@ -17,6 +17,7 @@ import numpy as np
 import sympy as sp
 
 from splitsearch.design.codes import Design, gear_substitutions
+from splitsearch.design.kinematics import has_exact_route, kinematic_D_exact
 from splitsearch.errors import SingularDesignError
 
 NODE_ORDER = ("engine", "output", "MG1", "MG2")
@@ -219,12 +220,17 @@ class ModeAnalysis:
         return [v for v in (self.mp_mg1, self.mp_mg2) if v is not None]
 
 
+def _exact(value) -> sp.Expr:
+    """An entry of an exact matrix as a rational (already one: as is; nsimplify costs milliseconds)."""
+    return value if isinstance(value, sp.Rational) else sp.nsimplify(value)
+
+
 def lever_lengths(N: sp.Matrix) -> list[sp.Rational | None]:
     """Appendix B, Eqs. (B.2)-(B.3): ω_MGi = (α/R_ia) ω_i + (1 − α) R_oa ω_o. With unit input and
     output gains, N[i] = (α K, (1 − α) K), so α = N[i,0] / (N[i,0] + N[i,1]); None when the sum is 0."""
     out = []
     for i in range(2):
-        a, b = sp.nsimplify(N[i, 0]), sp.nsimplify(N[i, 1])
+        a, b = _exact(N[i, 0]), _exact(N[i, 1])
         out.append(None if a + b == 0 else sp.Rational(a / (a + b)))
     return out
 
@@ -243,19 +249,30 @@ def classify_split(alpha, beta) -> str:
 
 
 def analyze_mode(design: Design, ratios) -> ModeAnalysis:
-    """MPs (section 4.3, Eq. 4.8), lever lengths and split type (Appendix B) of a design's mode."""
-    D = design.D_kinematic().subs(gear_substitutions(design, ratios))
+    """MPs (section 4.3, Eq. 4.8), lever lengths and split type (Appendix B) of a design's mode.
+
+    Exact throughout; a three-PG design's D at K comes from :func:`kinematic_D_exact` (no symbolic reduction)."""
+    D = _D_at_exact(design, ratios)
     N = mg_speed_matrix(D)
     mps = []
     for i in range(2):
-        a, b = sp.nsimplify(N[i, 0]), sp.nsimplify(N[i, 1])
+        a, b = _exact(N[i, 0]), _exact(N[i, 1])
         mps.append(None if a == 0 else sp.Rational(-b / a))
     alpha, beta = lever_lengths(N)
     return ModeAnalysis(mps[0], mps[1], alpha, beta, classify_split(alpha, beta))
 
 
+def _D_at_exact(design: Design, ratios) -> sp.Matrix:
+    """The 4-shaft kinematic D at gear ratios K, exact (sympy rationals)."""
+    if has_exact_route(design):
+        return sp.Matrix([[sp.Rational(v.numerator, v.denominator) for v in row] for row in kinematic_D_exact(design, ratios)])
+    return design.D_kinematic().subs(gear_substitutions(design, ratios))
+
+
 def D_at(design: Design, ratios) -> np.ndarray:
     """The 4-shaft kinematic D at gear ratios K, as floats."""
+    if has_exact_route(design):
+        return np.array([[float(v) for v in row] for row in kinematic_D_exact(design, ratios)], dtype=float)
     return np.array(design.D_kinematic().subs(gear_substitutions(design, ratios)).evalf(), dtype=float)
 
 
