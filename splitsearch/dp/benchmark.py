@@ -10,7 +10,7 @@ import numpy as np
 import pandas as pd
 
 from splitsearch.dp.backward import backward_pass
-from splitsearch.dp.diagnosis import diagnose_step
+from splitsearch.dp.infeasibility import explain
 from splitsearch.dp.forward import DPResult, forward_pass
 from splitsearch.dp.problem import DPProblem, Grids
 from splitsearch.dp.soc_correction import describe as describe_correction
@@ -58,7 +58,7 @@ class DDPResult:
 DDPBenchmark = DDPResult  # the former name
 
 def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_target: float = 0.55,
-          soc_spread: float = 0.03, n_traces: int = 5, weight: float = 1e6, progress=None) -> DDPResult:
+          soc_spread: float = 0.03, n_traces: int = 5, weight: float = 1e6, progress=None, explain_infeasible: bool = True) -> DDPResult:
     """DDP benchmark (section 5.1) with a charge-sustaining method:
 
     * ``interpolate`` (the thesis's Figs. 5.3-5.4): one backward pass with the terminal penalty of
@@ -66,6 +66,11 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
       the fuel interpolated (least squares, linear) to zero SOC change;
     * ``hard``: SOC_N within one SOC grid step of SOC_0 = ``soc_target``;
     * ``penalty``: Eq. (5.11) alone, one trace from ``soc_target``.
+
+    Where the main trace cannot follow the cycle, ``summary["infeasibility"]`` says why
+    (:func:`splitsearch.dp.infeasibility.explain`: the first step no input sequence gets past and
+    whether that is physics); ``explain_infeasible=False`` skips that (a forward reachability pass and
+    a fine search at one step) and leaves it None.
     """
     start = time.perf_counter()
     problem = DPProblem.build(powertrain, cycle, grids)
@@ -77,22 +82,7 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
     traces = [forward_pass(problem, backward, s) for s in socs]
     main = min(traces, key=lambda r: abs(r.soc_start - soc_target))
     seconds = time.perf_counter() - start
-    diagnosis = None
-    if not main.feasible:
-        step = backward.blocked_step if backward.blocked_step is not None else main.infeasible_step
-        diagnosis = diagnose_step(problem, step, soc_target)
-        diagnosis["cause"] = backward.blocked_cause or "no path from this state"
-        hint = " (an engine-speed grid effect is likely: try --mg1-control next_speed)" if grids.mg1_control == "torque_grid" else ""
-        if backward.blocked_step is None:
-            # other states can finish the cycle, the trace's own state cannot (with the MG1 torque
-            # grid, typically an off-grid engine speed whose reachable next speeds miss the grid's)
-            diagnosis["binding_constraint"] = f"the state reached (SOC {main.soc_end:.3f}) has no feasible continuation{hint}"
-        elif diagnosis["cause"] == "no reachable continuation":
-            # inputs exist at this step, but none lands on a state from which the rest of the
-            # cycle can be driven (the limits bind over more than one step, or the grids do not
-            # reach each other)
-            diagnosis["binding_constraint"] = (f"reachability: every input lands where the rest of the cycle cannot be driven "
-                                               f"(the latest step with no way through; earlier steps can fail too){hint}")
+    diagnosis = explain(problem, backward, main, soc_target) if (explain_infeasible and not main.feasible) else None
     distance_m = float(np.trapezoid(problem.speeds_mps, dx=problem.dt_s))
     density = powertrain.engine.fuel_density_g_per_l
 
