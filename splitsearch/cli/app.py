@@ -16,6 +16,7 @@ from typer.core import TyperCommand, TyperGroup
 
 from splitsearch import __version__, memory
 from splitsearch.dp import CHARGE_METHODS
+from splitsearch.dp.infeasibility import describe as describe_infeasibility
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import DPGridSection
 from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS
@@ -157,9 +158,7 @@ def a_shifts(summary: dict) -> int:
 
 
 def _infeasible_text(diagnosis_json: str) -> str:
-    d = json.loads(diagnosis_json)
-    return (f"cannot follow the cycle: {d['cause']} at step {d['step']} (t = {d['time_s']:g} s, "
-            f"{d['speed_mps'][0]:.2f} -> {d['speed_mps'][1]:.2f} m/s), binding {d['binding_constraint']}")
+    return f"cannot follow the cycle: {describe_infeasibility(json.loads(diagnosis_json))}"
 
 
 def _status(label: str):

@@ -10,6 +10,7 @@ from typing import Annotated, Optional
 import typer
 
 from splitsearch.cli.app import Command, DEFAULT_CONFIG, DEFAULT_DDP_RUN, DEFAULT_SIMULATE_RUN, EXIT_NOTHING_BENCHMARKED, Charge, MG1Control, ModeRule, BatteryRuleOption, CycleOption, DesignOption, EndOption, JobsOption, K1Option, K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _infeasible_text, _overridden, _with_progress, _with_sweep_progress, a_shifts, app
+from splitsearch.dp.infeasibility import describe as describe_infeasibility
 from splitsearch.study.jobs import DDPJob, SimulationJob
 from splitsearch.study.pipeline import ddp_run, ddp_screen_run, simulate_run
 from splitsearch.study.compare import compare_run
@@ -161,13 +162,8 @@ def ddp_cli(
     job = replace(job, vehicle=_overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule))
     s = _with_progress("dynamic programming", lambda progress: ddp_run(job, progress)).summary
     if not s["feasible"]:
-        d = s["infeasibility"]
-        typer.echo(
-            f"error: {s['design']} cannot follow {s['cycle']}: {d['cause']} at step {d['step']} "
-            f"(t = {d['time_s']:g} s, {d['speed_mps'][0]:.2f} -> {d['speed_mps'][1]:.2f} m/s); binding: {d['binding_constraint']} "
-            f"(diagnostics kept in {run / 'ddp.json'})",
-            err=True,
-        )
+        typer.echo(f"error: {s['design']} cannot follow {s['cycle']}: {describe_infeasibility(s['infeasibility'])} "
+                   f"(diagnostics kept in {run / 'ddp.json'})", err=True)
         raise typer.Exit(2)
     modes = f" / {s['mode2']} ({a_shifts(s)} shifts)" if s["mode2"] else ""
     typer.echo(f"{s['vehicle']} | {s['design']}{modes} | {s['cycle']} | {s['grid']} | {s['charge_sustaining']}")

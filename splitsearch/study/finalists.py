@@ -20,6 +20,7 @@ import numpy as np
 import pandas as pd
 
 from splitsearch.design.codes import Design
+from splitsearch.dp.infeasibility import describe as describe_infeasibility
 from splitsearch.parallel import make_runner
 from splitsearch.powertrain.vehicle import load_vehicle_config
 from splitsearch.study import report
@@ -116,7 +117,7 @@ def benchmark_finalists(finalists: pd.DataFrame, template: DDPJob, cycles: list[
 
 def _reason(summary: dict) -> str:
     d = summary.get("infeasibility") or {}
-    return f"step {d.get('step')}: {d.get('binding_constraint', '')}".strip()
+    return describe_infeasibility(d) if d else "infeasible"
 
 
 # ----------------------------------------------------------------------------------- the report

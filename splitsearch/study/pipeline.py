@@ -19,6 +19,7 @@ from splitsearch.design.rank import check_design
 from splitsearch.design.space import enumerate_designs, space_summary
 from splitsearch.dp import TABLE_COLUMNS as DDP_COLUMNS
 from splitsearch.dp import CHARGE_METHODS, DDPResult, Grids, solve
+from splitsearch.dp.infeasibility import describe as describe_infeasibility
 from splitsearch.errors import ConfigError, SingularDesignError
 from splitsearch.memory import check_memory, ddp_bytes, launch_bytes
 from splitsearch.parallel import make_runner, workers
@@ -355,8 +356,7 @@ def ddp_row(bench: DDPResult) -> dict:
     if not bench.feasible:
         row.update(fuel_g=float("nan"), fuel_economy_mpg=float("nan"), soc_corrected_mpg=float("nan"))
         if d:
-            row["reason"] = (f"cannot follow the cycle: {d['cause']} at step {d['step']} (t = {d['time_s']:g} s), "
-                             f"binding {d['binding_constraint']}")
+            row["reason"] = f"cannot follow the cycle: {describe_infeasibility(d)}"
             row["infeasibility"] = json.dumps(d)
     return row
 

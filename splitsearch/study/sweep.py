@@ -53,6 +53,7 @@ import pandas as pd
 from splitsearch import __version__
 from splitsearch.design.codes import Design
 from splitsearch.dp import Grids, solve
+from splitsearch.dp.infeasibility import describe as describe_infeasibility
 from splitsearch.errors import ConfigError
 from splitsearch.powertrain import cycles as cycle_registry
 from splitsearch.powertrain.components import BATTERIES, ENGINES, MACHINES
@@ -256,10 +257,7 @@ def ddp_point(vehicle, trace, charge: str, soc_target: float) -> dict:
     s, frame = bench.summary, bench.trajectory.frame
     feasible = bool(s["feasible"])
     d = s["infeasibility"] or {}
-    reason = "" if feasible else (
-        f"{d.get('cause', 'infeasible')} at step {d.get('step')} (t = {d.get('time_s', float('nan')):g} s, "
-        f"{d['speed_mps'][0]:.2f} -> {d['speed_mps'][1]:.2f} m/s); binding: {d.get('binding_constraint')}"
-        if d else "infeasible")
+    reason = "" if feasible else (describe_infeasibility(d) if d else "infeasible")
     return {
         "feasible": feasible,
         "soc_corrected_mpg": float(s["soc_corrected_mpg"]) if feasible else float("nan"),
