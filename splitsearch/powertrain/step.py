@@ -194,25 +194,34 @@ class StepModel:
 
     def _regen_limit(self, out: OutputMotion, engine_start_radps):
         """MG2's generating limit at the speed the brake rule judges by (start engine speed, mid output speed)."""
+        return self._brake_rule_limits(out, engine_start_radps)[0]
+
+    def _brake_rule_limits(self, out: OutputMotion, engine_start_radps):
+        """MG2's (min, max) torque at the speed the brake rule judges by (start engine speed, mid output speed)."""
         w2 = self.N[1, 0] * engine_start_radps + self.N[1, 1] * out.mid_radps
-        return self.powertrain.mg2.torque_limits(w2)[0]
+        return self.powertrain.mg2.torque_limits(w2)
 
     def mg2_with_brake(self, out: OutputMotion, engine_torque, mg1_torque, engine_start_radps, M=None):
         """MG2 torque for the imposed output acceleration; where it would regenerate beyond MG2's limit
-        while decelerating, MG2 stays at the limit and the friction brake (≤ 0) takes the rest.
-        Returns (T_MG2, T_brake)."""
+        while decelerating, MG2 stays at the limit and the friction brake (≤ 0) takes the rest. The
+        limit is the lower one where MG2 turns forwards and the upper one where it turns backwards
+        (a backwards-turning MG2 regenerates with a positive torque); a brake that would have to push
+        (> 0) is left for the limit check to reject. Returns (T_MG2, T_brake)."""
         M = self.M if M is None else M
         t2 = self.mg2_torque(out.accel_radps2, engine_torque, out.torque_nm, mg1_torque, M)
-        lo2 = self._regen_limit(out, engine_start_radps)
-        need = (t2 < lo2) & (out.accel_radps2 < 0)
-        t2b = np.where(need, lo2, t2)
+        lo2, hi2 = self._brake_rule_limits(out, engine_start_radps)
+        need_lo = (t2 < lo2) & (out.accel_radps2 < 0)
+        need_hi = (t2 > hi2) & (out.accel_radps2 < 0)
+        need = need_lo | need_hi
+        t2b = np.where(need_lo, lo2, np.where(need_hi, hi2, t2))
         rest = out.accel_radps2 - M[1, 0] * engine_torque - M[1, 1] * out.torque_nm - M[1, 2] * mg1_torque - M[1, 3] * t2b
         return t2b, np.where(need, rest / M[1, 1], 0.0)
 
     def landing_torques(self, out: OutputMotion, engine_accel, engine_torque, engine_start_radps):
         """MG1 and MG2 torques for imposed engine and output accelerations; where MG2 would regenerate
         beyond its limit while decelerating, MG2 stays at the limit and MG1 and the brake (≤ 0) are
-        solved instead. Returns (T_MG1, T_MG2, T_brake)."""
+        solved instead. Where that still leaves an MG torque out of its limits while decelerating,
+        the friction brake takes more of the deceleration (:meth:`least_brake`). Returns (T_MG1, T_MG2, T_brake)."""
         M = self.M
         r0 = engine_accel - M[0, 0] * engine_torque - M[0, 1] * out.torque_nm
         r1 = out.accel_radps2 - M[1, 0] * engine_torque - M[1, 1] * out.torque_nm
@@ -225,7 +234,43 @@ class StepModel:
             t1_b, brake = self.solve_rows(2, 1, r0 - M[0, 3] * t2, r1 - M[1, 3] * t2)  # unknowns T_MG1 and the brake
             t1 = np.where(need, t1_b, t1)
             t_brake = np.where(need, brake, 0.0)
+        if out.accel_radps2 < 0:
+            t1, t2, t_brake = self._more_brake(out, engine_accel, engine_start_radps, r0, r1, lo2, t1, t2, t_brake)
         return t1, t2, t_brake
+
+    def _more_brake(self, out: OutputMotion, engine_accel, engine_start_radps, r0, r1, lo2, t1, t2, t_brake):
+        """Where (t1, t2, t_brake) leaves an MG torque out of its limits, the least braking (closest to
+        0) that brings both within them, if any; elsewhere the torques are returned unchanged (bit for bit)."""
+        dt = (out.end_radps - out.start_radps) / out.accel_radps2
+        w_end = engine_start_radps + engine_accel * dt
+        w1_mid, w2_mid = self.mg_speeds(0.5 * (engine_start_radps + w_end), out.mid_radps)
+        lo1, hi1 = self.powertrain.mg1.torque_limits(w1_mid)
+        hi2 = self.powertrain.mg2.torque_limits(w2_mid)[1]
+        bad = (t1 < lo1 - 1e-9) | (t1 > hi1 + 1e-9) | (t2 > hi2 + 1e-9) | ((t2 < lo2 - 1e-9) & ~(t_brake < 0)) | (t_brake > 1e-9)
+        if not np.any(bad):
+            return t1, t2, t_brake
+        brake = self.least_brake(r0, r1, lo1, hi1, lo2, hi2)
+        use = bad & np.isfinite(brake)
+        b = np.where(use, brake, 0.0)
+        t1_b, t2_b = self.solve_rows(2, 3, r0 - self.M[0, 1] * b, r1 - self.M[1, 1] * b)
+        return np.where(use, t1_b, t1), np.where(use, t2_b, t2), np.where(use, b, t_brake)
+
+    def least_brake(self, r0, r1, lo1, hi1, lo2, hi2):
+        """The brake torque b ≤ 0 closest to 0 for which the MG torques solving rows 0-1 of Ω̇ = M T
+        (right-hand sides ``r0``, ``r1`` without the brake) are within [lo1, hi1] and [lo2, hi2];
+        NaN where none is. The torques are affine in b: T = T(0) + c b."""
+        M = self.M
+        t1_0, t2_0 = self.solve_rows(2, 3, r0, r1)
+        c1, c2 = self.solve_rows(2, 3, -M[0, 1], -M[1, 1])
+        b_lo, b_hi = np.full(np.shape(t1_0), -np.inf), np.zeros(np.shape(t1_0))
+        for t0, c, lo, hi in ((t1_0, c1, lo1, hi1), (t2_0, c2, lo2, hi2)):
+            if abs(c) < 1e-15:
+                ok = (t0 >= lo) & (t0 <= hi)
+                b_hi = np.where(ok, b_hi, -np.inf)
+                continue
+            u, v = (lo - t0) / c, (hi - t0) / c
+            b_lo, b_hi = np.maximum(b_lo, np.minimum(u, v)), np.minimum(b_hi, np.maximum(u, v))
+        return np.where(b_lo <= b_hi, b_hi, np.nan)
 
     def stopping_torques(self, out: OutputMotion, engine_accel, mg1_torque):
         """Engine torque (friction and clutch) and MG2 torque that impose both accelerations (engine stopping)."""

@@ -89,6 +89,8 @@ def test_hmmwv_two_mode_ddp_is_pinned(repo_root):
     s = bench.summary
     assert s["feasible"] and s["audit"]["balanced"]
     np.testing.assert_allclose((s["fuel_g"], s["fuel_economy_mpg"], s["soc_end"], s["interpolated_mpg"]),
-                               (108.93982630388575, 19.584545125457016, 0.5498881303191605, 18.78075681628618), rtol=REL, atol=0)
-    # SOC 0.55 -> 0.54989: the energy-equivalent correction moves 0.05 mpg; the interpolation moved 0.8
+                               (108.93982630388575, 19.584545125457016, 0.5498881303191605, 19.38869640385402), rtol=REL, atol=0)
+    # SOC 0.55 -> 0.54989: the energy-equivalent correction moves 0.05 mpg; the interpolation moved 0.8 (0.2 since the
+    # brake rule lets a backwards-turning MG2 regenerate up to its limit in mode 2: the traces from 0.535, 0.565 and
+    # 0.58 burn 4.6, 10.7 and 3.0 g less; the main trace is unchanged; interpolated 18.78 -> 19.39 mpg)
     np.testing.assert_allclose(s["soc_corrected_mpg"], 19.531409055237813, rtol=REL, atol=0)
