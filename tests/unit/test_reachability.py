@@ -1,0 +1,182 @@
+"""The forward reachability pass against a brute-force enumeration of every input sequence on a
+tiny case, and the capability search on cases with a known answer (issue 11 item 4)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from splitsearch.config import Grid
+from splitsearch.dp import DPProblem, Grids, all_transitions
+from splitsearch.dp.backward import speed_weights
+from splitsearch.dp.capability import SearchResolution, capability_at
+from splitsearch.dp.reachability import initial_states, reachability_pass
+from splitsearch.powertrain.cycles import Cycle
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def tiny(control, speeds, engine_off=True):
+    """The Prius on a very coarse grid (3 engine speeds, 2 throttles, 5 MG1 torques): few enough
+    inputs per step that every input sequence can be enumerated."""
+    config = load_vehicle_config(ROOT / "configs/prius_ths.toml")
+    pt = build_powertrain(config)
+    section = config.ddp.model_copy(update={
+        "engine_speed_rpm": Grid(start=1000, stop=1600, step=300),
+        "soc": Grid(start=0.55, stop=0.65, step=0.025),
+        "throttle": Grid(start=0.0, stop=1.0, step=1.0),
+        "mg1_torque_nm": Grid(start=-40, stop=40, step=20),
+        "engine_off": engine_off,
+        "mg1_control": control,
+    })
+    cycle = Cycle("tiny", np.arange(float(len(speeds))), np.asarray(speeds, dtype=float))
+    return DPProblem.build(pt, cycle, Grids.from_config(section))
+
+
+def brute_force(problem, soc0):
+    """Every input sequence from the initial state, one path at a time, with the battery evaluated at
+    each path's own SOC (Eqs. 2.12-2.13 through Battery.current; power limits at that SOC; next SOC
+    within the grid): per step boundary, the (mode, engine state) reached and the least and largest
+    SOC each is reached with; and the first step no path gets past."""
+    pt, g = problem.powertrain, problem.grids.soc
+    layer = [(int(s), float(soc0)) for s in initial_states(problem)]
+    seen = [dict()]
+    for s, soc in layer:
+        seen[0].setdefault(s, [soc, soc])
+    for k in range(problem.n_steps):
+        tr = all_transitions(problem, k)
+        i0, i1, f = speed_weights(problem, tr)
+        nxt_layer = []
+        for s, soc in layer:
+            p_lo, p_hi = pt.battery.power_limits(soc)
+            for r in np.flatnonzero(tr.src == s):
+                p = float(tr.battery_power_w[r])
+                if not p_lo - 1e-9 <= p <= p_hi + 1e-9:
+                    continue
+                soc_next = soc - float(pt.battery.current(soc, p)) * problem.dt_s / pt.battery.capacity_c
+                if not g[0] - 1e-12 <= soc_next <= g[-1] + 1e-12:
+                    continue
+                dests = ([int(i0[r])] if f[r] < 1.0 else []) + ([int(i1[r])] if f[r] > 0.0 else [])
+                nxt_layer += [(d, soc_next) for d in dests]
+        if not nxt_layer:
+            return seen, k
+        seen.append({})
+        for s, soc in nxt_layer:
+            lo_hi = seen[-1].setdefault(s, [soc, soc])
+            lo_hi[0], lo_hi[1] = min(lo_hi[0], soc), max(lo_hi[1], soc)
+        layer = nxt_layer
+    return seen, None
+
+
+@pytest.mark.parametrize("control", ["next_speed", "torque_grid"])
+@pytest.mark.parametrize("speeds, blocked", [
+    ([0.0, 1.0, 2.5, 4.0, 3.0, 1.0], None),
+    ([0.0, 1.0, 2.5, 30.0, 30.0, 30.0], 2),  # 2.5 -> 30 m/s in one second: nothing gets past step 2
+])
+def test_reachability_equals_brute_force(control, speeds, blocked):
+    problem = tiny(control, speeds)
+    seen, first_blocked = brute_force(problem, 0.6)
+    reach = reachability_pass(problem, 0.6)
+    assert first_blocked == blocked and reach.blocked_step == blocked
+    assert len(reach.soc_lo) == len(seen)
+    for k, states in enumerate(seen):
+        assert sorted(np.flatnonzero(reach.reachable(k)).tolist()) == sorted(states), k
+        for s, (lo, hi) in states.items():  # the interval is the hull of the SOCs the paths reach (no power limit binds here)
+            assert reach.soc_lo[k, s] == pytest.approx(lo, abs=1e-12) and reach.soc_hi[k, s] == pytest.approx(hi, abs=1e-12)
+    assert sum(len(s) for s in seen) > 2 * len(seen), "the case must branch"
+
+
+def test_reachability_never_loses_a_reachable_state_when_the_battery_binds():
+    """A 1.5 s-wide SOC window (the grid 0.55-0.56) cuts paths: the pass's set contains the brute force's."""
+    problem = tiny("next_speed", [0.0, 2.0, 4.0, 6.0, 4.0, 2.0])
+    problem = DPProblem(problem.powertrain, problem.speeds_mps, problem.dt_s,
+                        Grids(**{**problem.grids.__dict__, "soc": np.array([0.595, 0.6, 0.605])}), problem.modes)
+    seen, first_blocked = brute_force(problem, 0.6)
+    reach = reachability_pass(problem, 0.6)
+    if first_blocked is None:
+        assert reach.blocked_step is None
+    else:
+        assert reach.blocked_step is None or reach.blocked_step >= first_blocked
+    for k, states in enumerate(seen):
+        for s, (lo, hi) in states.items():
+            assert reach.soc_lo[k, s] <= lo + 1e-12 and reach.soc_hi[k, s] >= hi - 1e-12
+
+
+# ------------------------------------------------------------------------------------ capability
+def hmmwv(speeds, control="next_speed", **grid):
+    config = load_vehicle_config(ROOT / "configs/hmmwv.toml")
+    section = config.ddp.model_copy(update={"mg1_control": control, **grid})
+    pt = build_powertrain(config.model_copy(update={"ddp": section}), "C0 0C S0 RS", "C0 0C SR RS")
+    cycle = Cycle("step", np.arange(float(len(speeds))), np.asarray(speeds, dtype=float))
+    return DPProblem.build(pt, cycle, Grids.from_config(section))
+
+
+COARSE = SearchResolution(engine_speed_rpm=25.0, engine_accel_rpm_per_s=250.0, throttle_step=0.05, mg_torque_fraction=0.05)
+
+
+def witness_is_real(problem, cap, k=0):
+    """The fine search's best point re-evaluated through the step model: within every limit of
+    Eq. (5.12) and the battery's, and it drives the step with a brake of −(max − demand)."""
+    b = cap.best
+    pt = problem.powertrain
+    step = problem.steps[b["mode"] - 1]
+    out = step.output_over_step(problem.speeds_mps[k], problem.speeds_mps[k + 1], problem.dt_s)
+    w0 = (b["engine_speed_start_rpm"] or 0.0) * np.pi / 30
+    w1 = (b["engine_speed_end_rpm"] or 0.0) * np.pi / 30
+    surplus = cap.max_torque_nm - cap.demand_torque_nm
+    s = step.evaluate(out, w0, w1, b["engine_torque_nm"], b["mg1_torque_nm"], b["mg2_torque_nm"], -surplus)
+    M = step.M_locked if b["engine"] == "off" else step.M
+    acc = M @ np.array([b["engine_torque_nm"], out.torque_nm - surplus, b["mg1_torque_nm"], b["mg2_torque_nm"]])
+    assert acc[1] == pytest.approx(out.accel_radps2, abs=1e-6)
+    if b["engine"] != "off":
+        assert acc[0] == pytest.approx((w1 - w0) / problem.dt_s, abs=1e-6)
+    lo1, hi1 = s.mg1_limits_nm
+    lo2, hi2 = s.mg2_limits_nm
+    assert lo1 - 1e-6 <= b["mg1_torque_nm"] <= hi1 + 1e-6 and lo2 - 1e-6 <= b["mg2_torque_nm"] <= hi2 + 1e-6
+    w1_max, w2_max = step.mg_max_speed_radps
+    assert s.mg1_peak_speed_radps <= w1_max and s.mg2_peak_speed_radps <= w2_max
+    p_lo, p_hi = pt.battery.power_limits(problem.grids.soc)
+    assert p_lo.min() - 1e-6 <= float(s.battery_power_w()) <= p_hi.max() + 1e-6
+    assert float(s.battery_power_w()) == pytest.approx(b["battery_power_kw"] * 1e3, rel=1e-9)
+
+
+def test_a_demand_beyond_engine_and_both_mgs_is_physical():
+    """20 -> 30 m/s in one second (about 1.3 MW at the wheels) against a 180 kW engine and two 30 kW MGs."""
+    problem = hmmwv([20.0, 30.0, 30.0])
+    cap = capability_at(problem, 0, None, COARSE)
+    pt = problem.powertrain
+    assert cap.physical and cap.verdict == "physical"
+    assert cap.demand_power_kw > 1000
+    # power balance: no more than the engine's peak, the battery's largest discharge and the engine's
+    # kinetic energy at top speed released in one step
+    p_batt = float(pt.battery.power_limits(problem.grids.soc)[1].max())
+    release = 0.5 * pt.inertias[0] * pt.engine.max_speed_radps ** 2 / problem.dt_s
+    assert cap.max_power_kw * 1e3 <= pt.engine.rated_power_w + p_batt + release
+    assert cap.max_power_kw > 0.5 * pt.engine.rated_power_w / 1e3  # and it finds most of what the engine gives
+    assert cap.binding
+    witness_is_real(problem, cap)
+
+
+def test_a_demand_the_dp_grid_misses_is_not_physical():
+    """A gentle acceleration (10 -> 10.8 m/s) that a DP with only closed or full throttle and two engine
+    speeds cannot drive, but the fine search can: a grid effect, never reported as physics."""
+    grid = {"engine_speed_rpm": Grid(start=1000, stop=3000, step=2000), "throttle": Grid(start=0.0, stop=1.0, step=1.0),
+            "engine_off": False}
+    problem = hmmwv([10.0, 10.8, 10.8], **grid)
+    reach = reachability_pass(problem, 0.55)
+    assert reach.blocked_step == 0, "the coarse DP must be blocked"
+    cap = capability_at(problem, 0, reach, COARSE)
+    assert not cap.physical and cap.verdict == "grid or path effect" and cap.effect == "grid"
+    assert cap.max_torque_nm >= cap.demand_torque_nm
+    witness_is_real(problem, cap)
+
+
+def test_a_step_the_dp_drives_is_never_physical():
+    """Where the DP's own transitions drive a step, the fine search (a superset: its lattice holds the
+    grid's speeds, MG1's torque is exact at its limits) must meet the demand too."""
+    problem = hmmwv([12.0, 13.0, 13.0])
+    cap = capability_at(problem, 0, None, COARSE)
+    tr = all_transitions(problem, 0)
+    assert tr.src.size and cap.max_torque_nm >= cap.demand_torque_nm  # the DP drives it, so the search must
+    assert not cap.physical
