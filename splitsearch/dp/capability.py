@@ -87,6 +87,7 @@ class Capability:
     explanation: str
     best: dict = field(default_factory=dict)
     max_torque_nm_by_mode: dict = field(default_factory=dict)
+    mode_notes: dict = field(default_factory=dict)  # per mode without any operating point: the limits that exclude them all
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -322,7 +323,7 @@ def binding_limits(problem: DPProblem, c: Candidates | None, i: int, k: int, p_h
     pt, g = problem.powertrain, problem.grids
     if c is None:
         if not any(x.speed_ok.any() for x in cands):
-            return [f"{name}_speed (over its top speed at every engine speed, in every mode)" for name, attr in
+            return [f"{name}_speed (over its top speed at every engine speed)" for name, attr in
                     (("mg1", "mg1_speed_ok"), ("mg2", "mg2_speed_ok")) if not any(getattr(x, attr).any() for x in cands)] or [
                 "mg1_speed and mg2_speed (no engine speed keeps both MGs within their top speeds)"]
         return ["MG torque and battery power limits (no operating point within them at any engine speed)"]
@@ -365,6 +366,8 @@ def capability_at(problem: DPProblem, k: int, reach: Reachability | None = None,
     t_max = t_dem + x
     physical = not x >= 0.0
     by_mode = {str(m + 1): t_dem + _best([c_ for c_ in cands if c_.mode == m])[0] for m in range(problem.n_modes)}
+    notes = {m: "; ".join(binding_limits(problem, None, -1, k, p_hi, [c_ for c_ in cands if c_.mode == int(m) - 1]))
+             for m, t in by_mode.items() if not np.isfinite(t)}
     effect, why = "", ""
     if physical:
         why = ("no operating point of the fine search within every limit, in any mode" if c is None else
@@ -377,7 +380,7 @@ def capability_at(problem: DPProblem, k: int, reach: Reachability | None = None,
         max_power_kw=float(t_max * w_out / 1e3) if np.isfinite(t_max) else float("-inf"),
         physical=physical, verdict="physical" if physical else "grid or path effect", effect=effect,
         binding=binding_limits(problem, c, i, k, p_hi, cands), explanation=why, best=_point(problem, c, i, k),
-        max_torque_nm_by_mode=by_mode,
+        max_torque_nm_by_mode=by_mode, mode_notes=notes,
     )
 
 
@@ -461,8 +464,15 @@ def _reachable_effect(problem: DPProblem, k: int, cands, reach: Reachability, re
                        "limits the battery power (the SOC was exhausted earlier on every path)")
     x, c, i = _best(cands, grid_start)
     p = _point(problem, c, i, k)
+    row = int(_state_of(problem, c)[i])
+    ever = np.flatnonzero(reach.soc_lo[: k + 1, row] <= reach.soc_hi[: k + 1, row])
+    in_mode = (reach.soc_lo[: k + 1, c.mode * g.n_states:(c.mode + 1) * g.n_states]
+               <= reach.soc_hi[: k + 1, c.mode * g.n_states:(c.mode + 1) * g.n_states]).any(axis=1)
+    history = (f"that state was last reachable at step {int(ever[-1])}" if ever.size else
+               f"mode {c.mode + 1} was last reachable at step {int(np.flatnonzero(in_mode)[-1])}" if in_mode.any() else
+               f"no path reaches mode {c.mode + 1} by this step (no synchronous shift on any path)")
     return "path", (f"only states not reachable by this step deliver the demand (e.g. mode {p['mode']}, engine {p['engine']} at "
-                    f"{_rpm(p['engine_speed_start_rpm'])}): earlier steps could not leave the engine or the mode there")
+                    f"{_rpm(p['engine_speed_start_rpm'])}): {history}")
 
 
 def _rpm(v):

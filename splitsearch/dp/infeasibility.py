@@ -43,7 +43,7 @@ def explain(problem: DPProblem, backward, trajectory, soc0: float, resolution: S
         "effect": cap.effect,
         "demand_kw": cap.demand_power_kw, "demand_nm": cap.demand_torque_nm,
         "max_kw": cap.max_power_kw, "max_nm": cap.max_torque_nm,
-        "binding_constraint": ", ".join(cap.binding) if cap.physical else f"not physics: {cap.effect} ({cap.explanation})",
+        "binding_constraint": ", ".join(cap.binding) if cap.physical else f"{cap.effect} effect (not physics)",
         "explanation": cap.explanation,
         "capability": cap.to_dict(),
         "reachability": {
@@ -69,5 +69,8 @@ def describe(d: dict) -> str:
     max_nm = d.get("max_nm")
     max_text = f"{d['max_kw']:.1f} kW ({max_nm:.0f} N·m)" if max_nm is not None and math.isfinite(max_nm) else "nothing (no operating point within the limits)"
     verdict = "physical" if d["verdict"] == "physical" else f"not physical ({d['effect']} effect)"
-    return (f"{where}; {verdict}: wheel demand {d['demand_kw']:.1f} kW ({d['demand_nm']:.0f} N·m at the output shaft) vs max {max_text}; "
-            f"binding: {d['binding_constraint']}")
+    cap = d.get("capability") or {}
+    several = len(cap.get("max_torque_nm_by_mode", {})) > 1
+    notes = "".join(f"; mode {m} has no operating point: {note}" for m, note in cap.get("mode_notes", {}).items()) if several else ""
+    tail = f"binding: {d['binding_constraint']}" if d["verdict"] == "physical" else d.get("explanation", "")
+    return f"{where}; {verdict}: wheel demand {d['demand_kw']:.1f} kW ({d['demand_nm']:.0f} N·m at the output shaft) vs max {max_text}; {tail}{notes}"

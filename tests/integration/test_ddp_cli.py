@@ -92,11 +92,15 @@ def test_ddp_infeasible_cycle_names_the_step(tmp_path, capsys, control):
                  "--mg1-control", control])
     err = capsys.readouterr().err
     assert code == 2 and "step 0" in err and "binding: mg1_speed" in err, err  # the same limit whichever control parametrisation
+    # the first step no input sequence gets past, proved physical: demand vs max (nothing runs: every engine speed overspeeds MG1)
+    assert "no input sequence gets past this step" in err and "; physical: wheel demand" in err and " kW (" in err and err.count("\n") == 1, err
     assert (run / "ddp.json").is_file()  # diagnostics kept
     row = pd.read_csv(run / "ddp.csv", keep_default_na=False).iloc[0]
     assert row["design_id"] == Design.parse("C0 0C S0 RS").design_id
     assert row["fuel_g"] == "" and row["soc_corrected_mpg"] == ""  # not 0.0 g: no fuel figure for an infeasible design
-    assert "cannot follow the cycle" in row["reason"] and "mg1_speed" in row["reason"]
+    assert "cannot follow the cycle" in row["reason"] and "mg1_speed" in row["reason"] and "physical: wheel demand" in row["reason"]
+    info = json.loads((run / "ddp.json").read_text())["infeasibility"]
+    assert info["verdict"] == "physical" and info["reachability"]["first_blocked_step"] == 0 and info["demand_kw"] > 0
 
 
 def test_ddp_from_screen_exits_3_when_nothing_is_benchmarked(tmp_path, capsys):

@@ -180,3 +180,25 @@ def test_a_step_the_dp_drives_is_never_physical():
     tr = all_transitions(problem, 0)
     assert tr.src.size and cap.max_torque_nm >= cap.demand_torque_nm  # the DP drives it, so the search must
     assert not cap.physical
+
+
+def test_hmmwv_gm_two_mode_30kw_ftp75_first_blocked_step():
+    """The HMMWV's GM two-mode at 30 kW (next_speed, engine-off state) on FTP75's first 230 s: the
+    first step no input sequence gets past is 217 (21.68 -> 21.95 m/s), where the input-split mode
+    has no operating point and only mode 2, which no path is in after step 192, could deliver the
+    47 kW: a path effect, not physics (the backward pass alone names step 1564 of the whole cycle)."""
+    from splitsearch.powertrain import cycles
+
+    config = load_vehicle_config(ROOT / "configs/hmmwv.toml")
+    section = config.ddp.model_copy(update={"mg1_control": "next_speed"})
+    pt = build_powertrain(config.model_copy(update={"ddp": section}), "C0 0C S0 RS", "C0 0C SR RS")
+    problem = DPProblem.build(pt, cycles.load("FTP75").truncated(230), Grids.from_config(section))
+    reach = reachability_pass(problem, 0.55)
+    assert reach.blocked_step == 217
+    n = problem.grids.n_states
+    in_mode2 = (reach.soc_lo[:, n:] <= reach.soc_hi[:, n:]).any(axis=1)
+    assert in_mode2[192] and not in_mode2[193:].any()  # mode 2 is left for good at 11 m/s (step 192)
+    cap = capability_at(problem, 217, reach, COARSE)
+    assert not cap.physical and cap.effect == "path"
+    assert cap.demand_power_kw == pytest.approx(47.3, abs=0.1) and cap.max_power_kw > cap.demand_power_kw
+    assert cap.max_torque_nm_by_mode["1"] == -np.inf and "mode 2" in cap.explanation and "last reachable at step 19" in cap.explanation
