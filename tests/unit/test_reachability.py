@@ -11,6 +11,7 @@ from splitsearch.dp import DPProblem, Grids, all_transitions
 from splitsearch.dp.backward import speed_weights
 from splitsearch.dp.capability import SearchResolution, capability_at
 from splitsearch.dp.reachability import initial_states, reachability_pass
+from splitsearch.powertrain import cycles
 from splitsearch.powertrain.cycles import Cycle
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
@@ -187,8 +188,6 @@ def test_hmmwv_gm_two_mode_30kw_ftp75_first_blocked_step():
     first step no input sequence gets past is 217 (21.68 -> 21.95 m/s), where the input-split mode
     has no operating point and only mode 2, which no path is in after step 192, could deliver the
     47 kW: a path effect, not physics (the backward pass alone names step 1564 of the whole cycle)."""
-    from splitsearch.powertrain import cycles
-
     config = load_vehicle_config(ROOT / "configs/hmmwv.toml")
     section = config.ddp.model_copy(update={"mg1_control": "next_speed"})
     pt = build_powertrain(config.model_copy(update={"ddp": section}), "C0 0C S0 RS", "C0 0C SR RS")
