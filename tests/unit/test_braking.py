@@ -17,6 +17,7 @@ import pytest
 
 from splitsearch.dp import DPProblem, Grids, TransitionKind, all_transitions
 from splitsearch.dp.backward import soc_step
+from splitsearch.dp.transitions import limits_ok
 from splitsearch.powertrain.cycles import Cycle
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
@@ -24,9 +25,13 @@ ROOT = Path(__file__).resolve().parents[2]
 DESIGNS = {"GM": ("C0 0C S0 RS", "C0 0C SR RS"), "Timken": ("R0 CC S0 0S", "R0 CC SR 0S")}
 STEPS = {"cruise braking": (14.17, 12.79), "hard stop": (3.0, 0.0)}
 TORQUE_GRID_MODE2 = pytest.mark.xfail(strict=True, reason=(
-    "grid effect of Table 5.2's control, not a bug: in the compound-split mode 2 one 15 N·m step of the MG1 torque "
-    "grid moves the engine acceleration by ~800 rad/s² (GM), wider than the ±314 rad/s² limit, so no grid torque "
-    "holds the engine; mg1_control next_speed solves MG1's torque and does"))
+    "dp/transitions.py _on_to_on_torque_grid's cheap first pass: while decelerating it keeps candidates within a band of "
+    "(w_hi - w_lo) + acc_lim*dt, assuming braking moves the engine acceleration by a bounded amount; in mode 2 MG2 turns "
+    "backwards and the brake rule (MG2 at its upper regeneration limit, the brake beyond) moves it further, so it drops "
+    "~800 of the ~2900 in-range candidates that limits_ok accepts (GM, 14.17 -> 12.79 m/s). With the band unbounded "
+    "while decelerating, every admissible state but a few (GM 1000-1150 rpm, Timken 1000-1050 and, at 14 m/s, "
+    "1350-1700 rpm) has a transition; those remain a grid effect of Table 5.2's 15 N·m MG1 grid (one step moves the "
+    "engine by ~800 rad/s² in mode 2), which mg1_control next_speed does not have"))
 
 
 def problem_for(design, control, rule, speeds, mode_rule_speed=10.0):
@@ -145,3 +150,24 @@ def test_braking_at_the_top_of_the_soc_window_engine_off():
     tr = all_transitions(problem, 0)
     _, ok = soc_step(problem, tr, np.array([g.soc[-1]]))
     assert (ok[:, 0] & (tr.src == g.n_on) & (tr.kind == TransitionKind.OFF_OFF)).any()
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "dp/transitions.py limits_ok: a braking candidate skips MG2's lower limit at mid-step speed (the brake rule judged "
+    "it at the start engine speed) but not its upper one, which is the regeneration limit of a backwards-turning MG2: "
+    "clamped at the upper limit at the start speed, it is rejected where the limit at mid-step speed is lower (1094 of "
+    "2794 such GM mode-2 candidates at 14.17 -> 12.79 m/s). Fix: ((t2 <= hi2 + 1e-9) | braking) as for the lower limit"))
+def test_limits_ok_keeps_what_the_brake_rule_clamps_at_mg2s_upper_limit():
+    problem = problem_for("GM", "torque_grid", "optimal", STEPS["cruise braking"])
+    g, step = problem.grids, problem.steps[1]
+    out = step.output_over_step(14.17, 12.79, 1.0)
+    w0, t_e, t1 = g.engine_speed_radps[:, None, None], problem.grid_engine_torque_nm[:, :, None], g.mg1_torque_nm[None, None, :]
+    t2, brake = step.mg2_with_brake(out, t_e, t1, w0)
+    w1 = w0 + problem.dt_s * step.engine_accel(t_e, out.torque_nm + brake, t1, t2)
+    s = step.evaluate(out, w0, w1, t_e, t1, t2, brake)
+    hi_clamped = (brake < 0) & (np.abs(t2 - step._brake_rule_limits(out, w0)[1]) < 1e-12)
+    lo1, hi1 = s.mg1_limits_nm
+    w1_max, w2_max = step.mg_max_speed_radps
+    otherwise_fine = ((t1 >= lo1 - 1e-9) & (t1 <= hi1 + 1e-9) & (s.mg1_peak_speed_radps <= w1_max) & (s.mg2_peak_speed_radps <= w2_max))
+    assert (hi_clamped & otherwise_fine).sum() > 100
+    assert limits_ok(s)[hi_clamped & otherwise_fine].all()
