@@ -420,7 +420,7 @@ def classify(problem: DPProblem, k: int, cands: list[Candidates], reach: Reachab
                         f"{c.mode + 1}); from every grid speed the fine search falls short by {-x_grid:.0f} N·m or more")
     if reach is None:
         return "grid or path", "the fine search meets the demand from a grid state; the reachable states were not computed"
-    return _reachable_effect(problem, k, cands, reach, res, grid_start)
+    return _reachable_effect(problem, k, cands, reach, res, grid_start, p_bounds)
 
 
 def _state_of(problem: DPProblem, c: Candidates) -> np.ndarray:
@@ -433,7 +433,7 @@ def _state_of(problem: DPProblem, c: Candidates) -> np.ndarray:
     return np.where(d.min(axis=1) <= 1e-9, c.mode * g.n_states + e, -1)
 
 
-def _reachable_effect(problem: DPProblem, k: int, cands, reach: Reachability, res, grid_start) -> tuple[str, str]:
+def _reachable_effect(problem: DPProblem, k: int, cands, reach: Reachability, res, grid_start, p_bounds) -> tuple[str, str]:
     """Grid effect (a reachable state can deliver with controls between the DP's grid points), SOC
     (the reachable engine states could, at a SOC the path did not keep) or path (only unreachable states can)."""
     pt = problem.powertrain
@@ -471,6 +471,15 @@ def _reachable_effect(problem: DPProblem, k: int, cands, reach: Reachability, re
     history = (f"that state was last reachable at step {int(ever[-1])}" if ever.size else
                f"mode {c.mode + 1} was last reachable at step {int(np.flatnonzero(in_mode)[-1])}" if in_mode.any() else
                f"no path reaches mode {c.mode + 1} by this step (no synchronous shift on any path)")
+    if in_mode.any() and not in_mode[k]:  # why the paths left the mode: could it drive the step where they did?
+        j = int(np.flatnonzero(in_mode)[-1])
+        _, t_dem_j, _ = demand(problem, j)
+        x_j = _best([search_pairs(problem, c.mode, kind, w0, w1, p_bounds, res, j) for kind, w0, w1 in engine_pairs(problem, res)]
+                    + ([search_locked(problem, c.mode, p_bounds, res, j)] if g.engine_off else []))[0]
+        history += (f"; mode {c.mode + 1} was left at step {j} ({problem.speeds_mps[j]:.2f} -> {problem.speeds_mps[j + 1]:.2f} m/s), whose "
+                    f"demand of {t_dem_j:.0f} N·m it cannot deliver (max {t_dem_j + x_j:.0f} N·m: physical there), and no path shifted back")
+        if not x_j < 0:
+            history = history.replace(f"it cannot deliver (max {t_dem_j + x_j:.0f} N·m: physical there)", f"it could deliver (max {t_dem_j + x_j:.0f} N·m)")
     return "path", (f"only states not reachable by this step deliver the demand (e.g. mode {p['mode']}, engine {p['engine']} at "
                     f"{_rpm(p['engine_speed_start_rpm'])}): {history}")
 
