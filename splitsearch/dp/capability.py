@@ -42,6 +42,7 @@ from splitsearch.units import RADPS_PER_RPM, RPM_PER_RADPS
 
 CHUNK_ELEMENTS = 400_000  # candidates per vectorised batch (memory: ~30 arrays of this size)
 ACTIVE = 0.01  # a limit within 1 % of its range at the best point is named as binding
+NEAR = 0.02  # a physical shortfall under 2 % of the demand is flagged as near the search's resolution
 
 
 @dataclass(frozen=True)
@@ -372,6 +373,8 @@ def capability_at(problem: DPProblem, k: int, reach: Reachability | None = None,
     if physical:
         why = ("no operating point of the fine search within every limit, in any mode" if c is None else
                f"the best operating point of the fine search (mode {c.mode + 1}, engine {c.kind}) falls short by {-x:.0f} N·m")
+        if c is not None and -x < NEAR * abs(t_dem):
+            why += f" (within {NEAR:.0%} of the demand: near the search's resolution, a finer search could still meet it)"
     else:
         effect, why = classify(problem, k, cands, reach, res, (p_lo, p_hi))
     return Capability(
