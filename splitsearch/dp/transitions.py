@@ -39,7 +39,8 @@ class StepTransitions:
 
     src: np.ndarray  # source engine-speed state (0..n_on-1 on, n_on = off)
     throttle_idx: np.ndarray  # -1 where the throttle is not used (engine off / cranking / stopping)
-    mg1_idx: np.ndarray  # MG1 grid index; with mg1_control next_speed, on->on and cranking: the next engine-speed index
+    mg1_idx: np.ndarray  # MG1 grid index (engine off or stopping: G + i where MG2 takes grid value i and MG1 is solved);
+    # with mg1_control next_speed, on->on and cranking: the next engine-speed index
     kind: np.ndarray  # TransitionKind values
     dest_speed: np.ndarray  # next engine speed (rad/s), 0 for off
     fuel_g: np.ndarray
@@ -98,7 +99,7 @@ def limits_ok(s) -> np.ndarray:
         (s.mg1_peak_speed_radps <= w1_max)
         & (s.mg2_peak_speed_radps <= w2_max)
         & (t1 >= lo1 - 1e-9) & (t1 <= hi1 + 1e-9)
-        & ((t2 >= lo2 - 1e-9) | braking) & (t2 <= hi2 + 1e-9)
+        & ((t2 >= lo2 - 1e-9) | braking) & ((t2 <= hi2 + 1e-9) | braking)  # braking: judged by the brake rule (either sign of MG2)
         & (s.brake_torque_nm <= 1e-9)
     )
 
@@ -173,8 +174,9 @@ def _on_to_on_torque_grid(problem, step, out, on_speeds, t_e_grid, batches):
     r = M[0, 3] / M[1, 3]
     A = (M[0, 0] - r * M[1, 0]) * t_e_grid + (M[0, 1] - r * M[1, 1]) * out.torque_nm + r * out.accel_radps2
     B = M[0, 2] - r * M[1, 2]
-    margin = (w_hi - w_lo) + acc_lim * dt  # braking changes ω̇_e by a bounded amount; keep a wide band
-    band = margin if out.accel_radps2 < 0 else 1e-6  # no braking while the vehicle does not decelerate (1e-6: rounding slack)
+    # braking can move ω̇_e by any amount (a backwards-turning MG2 at its regeneration limit plus the brake), so
+    # while decelerating every candidate is solved; otherwise there is no braking (1e-6: rounding slack)
+    band = np.inf if out.accel_radps2 < 0 else 1e-6
     lo = ((w_lo - band - on_speeds[:, None]) / dt - A)[:, :, None]
     hi = ((w_hi + band - on_speeds[:, None]) / dt - A)[:, :, None]
     x = (B * t1_all)[None, None, :]
@@ -200,6 +202,16 @@ def _from_off(problem, step, out, batches):
     zeros = np.zeros(G)
     t2, t_brake = step.mg2_with_brake(out, zeros, t1_all, zeros, M=step.M_locked)
     batches.add(np.full(G, OFF), np.full(G, -1), mg1_order, TransitionKind.OFF_OFF, zeros, zeros, zeros, t1_all, t2, t_brake, False)
+    # the same one DOF parametrised by MG2's torque on the grid (MG1 solved), so that the engine-off
+    # decisions do not depend on which machine is called MG1 (MG-relabelled twins agree)
+    w2_mid = step.mg_speeds(0.0, out.mid_radps)[1]
+    lo2, hi2 = problem.powertrain.mg2.torque_limits(w2_mid)
+    mine = np.flatnonzero((t1_all >= lo2 - 1e-9) & (t1_all <= hi2 + 1e-9))  # MG2 within its limits (limits_ok skips it when braking)
+    if abs(step.M_locked[1, 2]) <= 1e-12 * abs(step.M_locked[1, 3]):  # MG1 cannot move the output with the engine held
+        mine = mine[:0]
+    t1m, brake_m = step.mg1_with_brake(out, zeros[mine], t1_all[mine], zeros[mine], M=step.M_locked)
+    batches.add(np.full(mine.size, OFF), np.full(mine.size, -1), G + mg1_order[mine], TransitionKind.OFF_OFF, zeros[mine], zeros[mine],
+                zeros[mine], t1m, t1_all[mine], brake_m, False)
     if g.mg1_control == "next_speed":
         # crank the unfuelled engine onto each grid speed (MG1 torque solved)
         w1 = g.engine_speed_radps
@@ -233,6 +245,14 @@ def _stopping(problem, step, out, on_speeds, batches):
     sel = np.flatnonzero((t_e <= 1e-9) & (np.abs(dw_e) <= g.engine_accel_limit_radps2))
     n = sel.size
     batches.add(src[sel], np.full(n, -1), mg1_order[mg1_pos][sel], TransitionKind.STOP, w0[sel], np.zeros(n), t_e[sel], t1[sel], t2[sel], np.zeros(n), False)
+    # mirrored: MG2's torque on the grid, the engine torque and MG1 solved (MG1 index G + grid index)
+    if not step.solvable(0, 2):
+        return
+    t_e, t1m = step.stopping_torques_given_mg2(out, dw_e, t1)
+    sel = np.flatnonzero((t_e <= 1e-9) & (np.abs(dw_e) <= g.engine_accel_limit_radps2))
+    n = sel.size
+    batches.add(src[sel], np.full(n, -1), G + mg1_order[mg1_pos][sel], TransitionKind.STOP, w0[sel], np.zeros(n), t_e[sel], t1m[sel], t1[sel],
+                np.zeros(n), False)
 
 
 def with_shifts(problem: DPProblem, k: int, tr: StepTransitions, mode: int, src_offset: int = 0) -> StepTransitions:

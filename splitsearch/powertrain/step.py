@@ -278,6 +278,26 @@ class StepModel:
         return self.solve_rows(0, 3, engine_accel - M[0, 1] * out.torque_nm - M[0, 2] * mg1_torque,
                                out.accel_radps2 - M[1, 1] * out.torque_nm - M[1, 2] * mg1_torque)
 
+    def stopping_torques_given_mg2(self, out: OutputMotion, engine_accel, mg2_torque):
+        """:meth:`stopping_torques` with MG2's torque given: the engine torque and MG1's torque."""
+        M = self.M
+        return self.solve_rows(0, 2, engine_accel - M[0, 1] * out.torque_nm - M[0, 3] * mg2_torque,
+                               out.accel_radps2 - M[1, 1] * out.torque_nm - M[1, 3] * mg2_torque)
+
+    def mg1_with_brake(self, out: OutputMotion, engine_torque, mg2_torque, engine_start_radps, M=None):
+        """:meth:`mg2_with_brake` with the machines' roles swapped: MG1's torque for the imposed output
+        acceleration given MG2's, held at MG1's limit (at the brake rule's speed) with the friction brake
+        taking the rest where it would regenerate beyond it while decelerating. Returns (T_MG1, T_brake)."""
+        M = self.M if M is None else M
+        t1 = (out.accel_radps2 - M[1, 0] * engine_torque - M[1, 1] * out.torque_nm - M[1, 3] * mg2_torque) / M[1, 2]
+        w1 = self.N[0, 0] * engine_start_radps + self.N[0, 1] * out.mid_radps
+        lo1, hi1 = self.powertrain.mg1.torque_limits(w1)
+        need_lo = (t1 < lo1) & (out.accel_radps2 < 0)
+        need_hi = (t1 > hi1) & (out.accel_radps2 < 0)
+        t1b = np.where(need_lo, lo1, np.where(need_hi, hi1, t1))
+        rest = out.accel_radps2 - M[1, 0] * engine_torque - M[1, 1] * out.torque_nm - M[1, 2] * t1b - M[1, 3] * mg2_torque
+        return t1b, np.where(need_lo | need_hi, rest / M[1, 1], 0.0)
+
     # ---- 4. the whole step
     def evaluate(self, out: OutputMotion, engine_start_radps, engine_end_radps, engine_torque, mg1_torque, mg2_torque,
                  brake_torque=0.0) -> StepState:

@@ -93,7 +93,7 @@ class DaskEngine:
 
         if self.local_workers:
             cluster = LocalCluster(n_workers=self.local_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None, memory_limit=self.memory_limit, silence_logs=50)
+                                   dashboard_address=":0", memory_limit=self.memory_limit, silence_logs=50)
             return Client(cluster), cluster
         try:
             return Client(self.address, timeout=30), None

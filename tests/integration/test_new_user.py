@@ -45,8 +45,8 @@ def test_help_names_every_command_and_lists_choices(capsys):
     assert "splitsearch simulate" in run_help and "splitsearch ddp" in run_help
     assert main(["ddp", "--help"]) == 0
     ddp_help = capsys.readouterr().out
-    assert "<optimal|thesis>" in ddp_help and "<torque_grid|next_speed>" in ddp_help.replace("│", "").replace(" ", "").replace("\n", "") or \
-        "torque_grid|next_spe" in ddp_help
+    assert "<optimal|thesis>" in ddp_help and "<next_speed|torque_grid>" in ddp_help.replace("│", "").replace(" ", "").replace("\n", "") or \
+        "next_speed|torque_gr" in ddp_help
     assert "<interpolate|hard|pena" in ddp_help
     assert "FTP75_SOAK" in ddp_help.replace("\n", "").replace("│", "").replace(" ", "")
     for command in ([], ["ddp"], ["simulate"], ["show"], ["screen"], ["run"], ["sweep"], ["compare"], ["modes"], ["enumerate"]):

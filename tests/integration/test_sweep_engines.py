@@ -49,7 +49,7 @@ def test_parity_jobs_1_jobs_2_local_cluster_and_scheduler_address(tmp_path):
     # an existing cluster by its address (what `dask scheduler` + `dask worker` give)
     from distributed import LocalCluster
 
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=":0",
                       memory_limit="1GiB", silence_logs=50) as cluster:
         assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
         tables["address"] = run_sweep(path, tmp_path / "address", scheduler=cluster.scheduler_address, reports=False).table

@@ -25,13 +25,9 @@ ROOT = Path(__file__).resolve().parents[2]
 DESIGNS = {"GM": ("C0 0C S0 RS", "C0 0C SR RS"), "Timken": ("R0 CC S0 0S", "R0 CC SR 0S")}
 STEPS = {"cruise braking": (14.17, 12.79), "hard stop": (3.0, 0.0)}
 TORQUE_GRID_MODE2 = pytest.mark.xfail(strict=True, reason=(
-    "dp/transitions.py _on_to_on_torque_grid's cheap first pass: while decelerating it keeps candidates within a band of "
-    "(w_hi - w_lo) + acc_lim*dt, assuming braking moves the engine acceleration by a bounded amount; in mode 2 MG2 turns "
-    "backwards and the brake rule (MG2 at its upper regeneration limit, the brake beyond) moves it further, so it drops "
-    "~800 of the ~2900 in-range candidates that limits_ok accepts (GM, 14.17 -> 12.79 m/s). With the band unbounded "
-    "while decelerating, every admissible state but a few (GM 1000-1150 rpm, Timken 1000-1050 and, at 14 m/s, "
-    "1350-1700 rpm) has a transition; those remain a grid effect of Table 5.2's 15 N·m MG1 grid (one step moves the "
-    "engine by ~800 rad/s² in mode 2), which mg1_control next_speed does not have"))
+    "Table 5.2's 15 N·m MG1 grid (torque_grid only): in the Timken two-mode's mode 2 at 14 m/s one MG1 grid step moves "
+    "the engine by ~800 rad/s², so from a few grid speeds (1000-1050 and 1350-1700 rpm) no MG1 grid torque holds it "
+    "within the grid while the vehicle brakes; mg1_control next_speed (the default) has no such gap"))
 
 
 def problem_for(design, control, rule, speeds, mode_rule_speed=10.0):
@@ -61,7 +57,8 @@ def cases():
             for rule in ("optimal", "thesis"):
                 for name in STEPS:
                     for mode in (0, 1):
-                        marks = [TORQUE_GRID_MODE2] if (control == "torque_grid" and mode == 1) else []
+                        grid_gap = control == "torque_grid" and mode == 1 and design == "Timken" and name == "cruise braking"
+                        marks = [TORQUE_GRID_MODE2] if grid_gap else []
                         yield pytest.param(design, control, rule, name, mode, marks=marks, id=f"{design}-{control}-{rule}-{name}-mode{mode + 1}")
 
 
@@ -152,11 +149,6 @@ def test_braking_at_the_top_of_the_soc_window_engine_off():
     assert (ok[:, 0] & (tr.src == g.n_on) & (tr.kind == TransitionKind.OFF_OFF)).any()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "dp/transitions.py limits_ok: a braking candidate skips MG2's lower limit at mid-step speed (the brake rule judged "
-    "it at the start engine speed) but not its upper one, which is the regeneration limit of a backwards-turning MG2: "
-    "clamped at the upper limit at the start speed, it is rejected where the limit at mid-step speed is lower (1094 of "
-    "2794 such GM mode-2 candidates at 14.17 -> 12.79 m/s). Fix: ((t2 <= hi2 + 1e-9) | braking) as for the lower limit"))
 def test_limits_ok_keeps_what_the_brake_rule_clamps_at_mg2s_upper_limit():
     problem = problem_for("GM", "torque_grid", "optimal", STEPS["cruise braking"])
     g, step = problem.grids, problem.steps[1]

@@ -84,6 +84,7 @@ def slow_backward(problem, pt, soc_final, weight):
     n_on, n_st = g.n_on, g.n_states
     states = list(range(n_on)) + ([n_on] if g.engine_off else [])
     t1_order = sorted(range(len(g.mg1_torque_nm)), key=lambda i: abs(g.mg1_torque_nm[i]))
+    G = len(g.mg1_torque_nm)  # engine off and stopping: MG1 index G + i where MG2 takes grid value i (mirrored rows)
     w_lo, w_hi = g.engine_speed_radps[0], g.engine_speed_radps[-1]
     cost_to_go = np.zeros((problem.n_steps + 1, n_modes * n_st, len(g.soc)))
     violation = np.zeros_like(cost_to_go)  # V_N = 0: no terminal constraint with the penalty
@@ -119,19 +120,46 @@ def slow_backward(problem, pt, soc_final, weight):
                     w0 = g.engine_speed_radps[s]
                     for h, thr in enumerate(g.throttle):
                         for i in (range(n_on) if landing else t1_order):
-                            candidates.append((0, h, i, w0, float(pt.engine.torque_from_throttle(thr, w0)), None if landing else g.mg1_torque_nm[i]))
+                            candidates.append((0, h, i, w0, float(pt.engine.torque_from_throttle(thr, w0)), None if landing else g.mg1_torque_nm[i], None))
                     if g.engine_off:
                         for i in t1_order:
-                            candidates.append((3, -1, i, w0, None, g.mg1_torque_nm[i]))
+                            candidates.append((3, -1, i, w0, None, g.mg1_torque_nm[i], None))
+                        for i in t1_order:  # mirrored: MG2 on the grid, MG1 solved
+                            candidates.append((3, -1, G + i, w0, None, None, g.mg1_torque_nm[i]))
                 else:
                     for i in t1_order:
-                        candidates.append((1, -1, i, 0.0, 0.0, g.mg1_torque_nm[i]))
+                        candidates.append((1, -1, i, 0.0, 0.0, g.mg1_torque_nm[i], None))
+                    for i in t1_order:
+                        candidates.append((1, -1, G + i, 0.0, 0.0, None, g.mg1_torque_nm[i]))
                     for i in (range(n_on) if landing else t1_order):
-                        candidates.append((2, -1, i, 0.0, 0.0, None if landing else g.mg1_torque_nm[i]))
+                        candidates.append((2, -1, i, 0.0, 0.0, None if landing else g.mg1_torque_nm[i], None))
                 results = []
-                for kind, h, i, w0, t_e, t1 in candidates:
+                for kind, h, i, w0, t_e, t1, t2_given in candidates:
                     Dk = D_locked if kind == 1 else D
-                    if t1 is None:  # land on grid speed i: solve MG1 and MG2 (or MG1 and the brake)
+                    if t2_given is not None and kind == 3:  # stop with MG2 given: unknowns T_e and T_MG1
+                        t2 = t2_given
+                        base = slow_accelerations(Dk, J, np.array([0.0, -t_road, 0.0, t2]))
+                        de = slow_accelerations(Dk, J, np.array([1.0, 0.0, 0.0, 0.0]))
+                        d1 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 1.0, 0.0]))
+                        t_e, t1 = np.linalg.solve(np.array([[de[0], d1[0]], [de[1], d1[1]]]), np.array([-w0 / dt - base[0], dw_out - base[1]]))
+                        t_brake = 0.0
+                        if t_e > 1e-9:
+                            continue
+                    elif t2_given is not None:  # engine held, MG2 given: MG1 from the output row, braked at its limit
+                        t2 = t2_given
+                        lo2m, hi2m = pt.mg2.torque_limits(Nm[1, 1] * w_out_mid)
+                        if not (lo2m - 1e-9 <= t2 <= hi2m + 1e-9):
+                            continue
+                        base = slow_accelerations(Dk, J, np.array([0.0, -t_road, 0.0, t2]))
+                        d1 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 1.0, 0.0]))
+                        t1 = (dw_out - base[1]) / d1[1]
+                        lo1s, hi1s = pt.mg1.torque_limits(Nm[0, 1] * w_out_mid)
+                        t_brake = 0.0
+                        if (t1 < lo1s or t1 > hi1s) and dw_out < 0:
+                            t1 = float(lo1s) if t1 < lo1s else float(hi1s)
+                            rest = slow_accelerations(Dk, J, np.array([0.0, -t_road, t1, t2]))
+                            t_brake = (dw_out - rest[1]) / slow_accelerations(Dk, J, np.array([0.0, 1.0, 0.0, 0.0]))[1]
+                    elif t1 is None:  # land on grid speed i: solve MG1 and MG2 (or MG1 and the brake)
                         w_target = g.engine_speed_radps[i]
                         if abs(w_target - w0) / dt > g.engine_accel_limit_radps2:
                             continue
@@ -187,7 +215,8 @@ def slow_backward(problem, pt, soc_final, weight):
                     lo2, hi2 = pt.mg2.torque_limits(wm2)
                     if max(abs(wm1_0), abs(wm1_1)) > pt.mg_max_speed_radps(1) or max(abs(wm2_0), abs(wm2_1)) > pt.mg_max_speed_radps(2):
                         continue
-                    if not (lo1 - 1e-9 <= t1 <= hi1 + 1e-9) or t2 > hi2 + 1e-9 or (t2 < lo2 - 1e-9 and not t_brake < 0) or t_brake > 1e-9:
+                    mg2_checked = t2_given is not None or not t_brake < 0  # braking: MG2 judged by the brake rule
+                    if not (lo1 - 1e-9 <= t1 <= hi1 + 1e-9) or ((t2 > hi2 + 1e-9 or t2 < lo2 - 1e-9) and mg2_checked) or t_brake > 1e-9:
                         continue
                     fuel = float(pt.engine.fuel_rate(0.5 * (w0 + w1), t_e)) * dt if kind == 0 else 0.0
                     p = float(pt.mg1.electrical_power(wm1, t1) + pt.mg2.electrical_power(wm2, t2)) + pt.vehicle.accessory_power_w
@@ -262,12 +291,7 @@ def tiny_dual_mode(control="torque_grid"):
 
 @pytest.mark.parametrize("control", [
     "next_speed",
-    pytest.param("torque_grid", marks=pytest.mark.xfail(strict=True, reason=(
-        "dp/transitions.py _on_to_on_torque_grid: the cheap first pass keeps candidates within a band of "
-        "(w_hi - w_lo) + acc_lim*dt around the speed range while decelerating, assuming braking moves the engine "
-        "acceleration by a bounded amount; a backwards-turning MG2 at its (upper) regeneration limit plus the brake "
-        "moves it further, so feasible candidates are dropped (with band = inf while decelerating the twin matches "
-        "to 4.5e-13 g)"))),
+    "torque_grid",
 ])
 def test_vectorised_dual_mode_dp_equals_nested_loops(control):
     """Parity for a dual-mode design: the mode as a decision, shifts only where synchronous."""

@@ -19,7 +19,7 @@ def prius_problem(repo_root):
     section = config.ddp.model_copy(update={
         "engine_speed_rpm": Grid(start=1000, stop=3000, step=250),
         "throttle": Grid(start=0.0, stop=1.0, step=0.25),
-        "mg1_torque_nm": Grid(start=-40, stop=40, step=10),
+        "mg1_torque_nm": Grid(start=-40, stop=40, step=10), "mg1_control": "torque_grid",  # the consumers share the MG1-grid input
     })
     # step 1 is at constant speed (10 m/s), so an instantaneous sample (drivability) and a step agree
     cycle = Cycle("const", np.arange(4.0), np.array([8.0, 10.0, 10.0, 9.0]))

@@ -107,7 +107,7 @@ def test_keys_change_with_every_input_and_not_otherwise(tmp_path, monkeypatch):
         "cycle": variant("cycle", text.replace("end_s = 30", "end_s = 31")),
         "charge": variant("charge", text.replace("end_s = 30", 'end_s = 30\ncharge = "penalty"')),
         "soc": variant("soc", text.replace("end_s = 30", "end_s = 30\nsoc_target = 0.6")),
-        "control": variant("control", text.replace("end_s = 30", 'end_s = 30\nmg1_control = "next_speed"')),
+        "control": variant("control", text.replace("end_s = 30", 'end_s = 30\nmg1_control = "torque_grid"')),
         "engine_off": variant("engine_off", text.replace("end_s = 30", "end_s = 30\nengine_off = false")),
         "grid": variant("grid", new_vehicle=vehicle_text.replace("step = 0.01 }", "step = 0.02 }")),
         "vehicle": variant("vehicle", new_vehicle=vehicle_text.replace("mass_kg = 5112", "mass_kg = 5113")),
