@@ -63,7 +63,7 @@ def test_ddp_command_outputs(tmp_path, capsys):
         (COARSE.replace("step = 0.25", "step = 5"), [], "step 5.0 exceeds the range 0.0..1.0"),
         (COARSE, ["--charge", "magic"], "'magic' is not one of 'interpolate', 'hard', 'penalty'"),
         (COARSE, ["--soc-target", "0.9"], "must lie inside the SOC grid"),
-        (COARSE, ["--mg1-control", "speedy"], "'--mg1-control': 'speedy' is not one of 'torque_grid', 'next_speed'"),
+        (COARSE, ["--mg1-control", "speedy"], "'--mg1-control': 'speedy' is not one of 'next_speed', 'torque_grid'"),
         (COARSE, ["--mode-rule", "fastest"], "'--mode-rule': 'fastest' is not one of 'optimal', 'thesis'"),
     ],
 )
