@@ -39,7 +39,7 @@ class StepTransitions:
 
     src: np.ndarray  # source engine-speed state (0..n_on-1 on, n_on = off)
     throttle_idx: np.ndarray  # -1 where the throttle is not used (engine off / cranking / stopping)
-    mg1_idx: np.ndarray  # MG1 grid index (engine off or stopping: G + i where MG2 takes grid value i and MG1 is solved);
+    mg1_idx: np.ndarray  # MG1 grid index (engine off or stopping: G + i where MG2 takes grid value i and MG1 is solved; 2G: brake only);
     # with mg1_control next_speed, on->on and cranking: the next engine-speed index
     kind: np.ndarray  # TransitionKind values
     dest_speed: np.ndarray  # next engine speed (rad/s), 0 for off
@@ -212,6 +212,11 @@ def _from_off(problem, step, out, batches):
     t1m, brake_m = step.mg1_with_brake(out, zeros[mine], t1_all[mine], zeros[mine], M=step.M_locked)
     batches.add(np.full(mine.size, OFF), np.full(mine.size, -1), G + mg1_order[mine], TransitionKind.OFF_OFF, zeros[mine], zeros[mine],
                 zeros[mine], t1m, t1_all[mine], brake_m, False)
+    if out.accel_radps2 < 0:  # braking on the friction brake alone, both machines idle (MG1 index 2G): drivable whatever the SOC
+        M = step.M_locked
+        brake = np.array([(out.accel_radps2 - M[1, 1] * out.torque_nm) / M[1, 1]])
+        z = np.zeros(1)
+        batches.add(np.full(1, OFF), np.full(1, -1), np.full(1, 2 * G), TransitionKind.OFF_OFF, z, z, z, z, z, brake, False)
     if g.mg1_control == "next_speed":
         # crank the unfuelled engine onto each grid speed (MG1 torque solved)
         w1 = g.engine_speed_radps

@@ -136,12 +136,8 @@ def test_least_brake_is_the_brake_closest_to_zero_within_the_limits():
         assert lo1[j] - 1e-9 <= t1f <= hi1[j] + 1e-9 and lo2[j] - 1e-9 <= t2f <= hi2[j] + 1e-9
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "dp/transitions.py: a decelerating step offers only the brake rule's one split (MG2 regenerating up to its "
-    "limit, the brake beyond); at the top of the SOC window the battery cannot take that charge, and no candidate "
-    "lets the brake take it all (MG2 idle). Fix: add, for decelerating steps, a copy of each off->off (and on->on) "
-    "candidate with MG2's regeneration cut to what keeps the battery power >= 0 and the brake taking the rest"))
 def test_braking_at_the_top_of_the_soc_window_engine_off():
+    """A full battery cannot take the regenerated charge: the friction brake alone (both machines idle) must remain."""
     problem = problem_for("Timken", "next_speed", "optimal", STEPS["cruise braking"])
     g = problem.grids
     tr = all_transitions(problem, 0)

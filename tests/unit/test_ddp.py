@@ -131,12 +131,18 @@ def slow_backward(problem, pt, soc_final, weight):
                         candidates.append((1, -1, i, 0.0, 0.0, g.mg1_torque_nm[i], None))
                     for i in t1_order:
                         candidates.append((1, -1, G + i, 0.0, 0.0, None, g.mg1_torque_nm[i]))
+                    if dw_out < 0:  # the friction brake alone, both machines idle
+                        candidates.append((1, -1, 2 * G, 0.0, 0.0, 0.0, "brake only"))
                     for i in (range(n_on) if landing else t1_order):
                         candidates.append((2, -1, i, 0.0, 0.0, None if landing else g.mg1_torque_nm[i], None))
                 results = []
                 for kind, h, i, w0, t_e, t1, t2_given in candidates:
                     Dk = D_locked if kind == 1 else D
-                    if t2_given is not None and kind == 3:  # stop with MG2 given: unknowns T_e and T_MG1
+                    if t2_given == "brake only":
+                        t2 = 0.0
+                        base = slow_accelerations(Dk, J, np.array([0.0, -t_road, 0.0, 0.0]))
+                        t_brake = (dw_out - base[1]) / slow_accelerations(Dk, J, np.array([0.0, 1.0, 0.0, 0.0]))[1]
+                    elif t2_given is not None and kind == 3:  # stop with MG2 given: unknowns T_e and T_MG1
                         t2 = t2_given
                         base = slow_accelerations(Dk, J, np.array([0.0, -t_road, 0.0, t2]))
                         de = slow_accelerations(Dk, J, np.array([1.0, 0.0, 0.0, 0.0]))
