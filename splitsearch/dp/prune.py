@@ -24,7 +24,7 @@ from splitsearch.dp.kernel import (
     FEASIBLE_TOL, P_HI, P_LO, POWER_TOL_W, R_CHG, R_DIS, VOC, _njit, cell_interp, narrow_power_band, next_soc, soc_cell, soc_violation,
 )
 
-BLOCK = 16  # SOC points per block: a pair is evaluated block by block
+BLOCK = 16  # SOC points per block: a pair is evaluated block by block (two 8-byte words of flags)
 MARGIN = 1e-9  # relative rounding margin of the lower bound
 SAMPLE_STRIDE = 2  # candidate upper bounds are searched at every SAMPLE_STRIDE-th grid SOC
 
@@ -191,6 +191,10 @@ def needed_blocks(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J
                 W[q, j] = ub[s, j] - j_low[d, j] if v <= FEASIBLE_TOL else -np.inf
                 if (v < ub_v[s, j]) | ((v <= ub_v[s, j]) & (ub[s, j] == np.inf)):
                     v_need[q, j // BLOCK] = True
+    # the cost test of every SOC into one flag byte each (a loop that compiles to vector instructions),
+    # then a block is needed where any of its 16 bytes is set: two 8-byte words per block
+    flags = np.zeros(n_blocks * BLOCK, dtype=np.uint8)
+    words = flags.view(np.uint64)
     for r in range(n_rows):
         if not eligible[r]:
             continue
@@ -199,12 +203,9 @@ def needed_blocks(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J
         Wq = W[q]
         base = fuel_g[r] * (1.0 - MARGIN)
         ul, uh = u_lo[r], u_hi[r]
+        for j in range(n):
+            a, c = ul * Dd[j], uh * Dd[j]
+            flags[j] = np.uint8(base <= Wq[j] + (a if a > c else c))
         for b in range(n_blocks):
-            if v_need[q, b]:
-                continue
-            hit = 0
-            for j in range(b * BLOCK, min((b + 1) * BLOCK, n)):
-                a, c = ul * Dd[j], uh * Dd[j]
-                hit += base <= Wq[j] + (a if a > c else c)
-            needed[r, b] = hit > 0
+            needed[r, b] = v_need[q, b] or (words[2 * b] | words[2 * b + 1]) != 0
     return needed
