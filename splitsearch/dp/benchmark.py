@@ -11,7 +11,7 @@ import pandas as pd
 
 from splitsearch.dp.backward import backward_pass
 from splitsearch.dp.infeasibility import explain
-from splitsearch.dp.forward import DPResult, forward_pass
+from splitsearch.dp.forward import DPResult, forward_passes
 from splitsearch.dp.problem import DPProblem, Grids
 from splitsearch.dp.soc_correction import describe as describe_correction
 from splitsearch.dp.soc_correction import soc_corrected_fuel_g
@@ -79,7 +79,7 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
         raise ConfigError(f"charge {charge!r}: allowed: {', '.join(CHARGE_METHODS)}")
     backward = backward_pass(problem, terminal, soc_target, weight, progress)
     socs = [soc_target] if charge != "interpolate" else list(np.linspace(soc_target - soc_spread, soc_target + soc_spread, n_traces))
-    traces = [forward_pass(problem, backward, s) for s in socs]
+    traces = forward_passes(problem, backward, socs)  # in step, sharing the transitions of the states they share
     main = min(traces, key=lambda r: abs(r.soc_start - soc_target))
     seconds = time.perf_counter() - start
     diagnosis = explain(problem, backward, main, soc_target) if (explain_infeasible and not main.feasible) else None

@@ -34,6 +34,37 @@ class DPResult:
 def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0: bool = False) -> DPResult:
     """Follow the optimum from (engine off, or running at its best grid speed, SOC0), re-optimising
     each step against the interpolated cost-to-go from the actual (off-grid) state."""
+    return forward_passes(problem, backward, [soc0], engine_on0)[0]
+
+
+def forward_passes(problem: DPProblem, backward: Backward, socs, engine_on0: bool = False) -> list[DPResult]:
+    """:func:`forward_pass` from each initial SOC, the traces advanced step by step together so that
+    a (step, mode, engine state) that several of them reach has its transitions evaluated once (the
+    same function of the same inputs: each trace is what it would be alone)."""
+    traces = [_trace(problem, backward, float(s), engine_on0) for s in socs]
+    requests = [next(t) for t in traces]
+    results: list = [None] * len(traces)
+    while any(r is None for r in results):
+        k = min(req[0] for req, r in zip(requests, results) if r is None)
+        step_cache: dict = {}
+        for i, trace in enumerate(traces):
+            if results[i] is not None or requests[i][0] != k:
+                continue
+            key = requests[i]
+            if key not in step_cache:
+                _, mode, on, w_e = key
+                step_cache[key] = with_shifts(problem, k, stage_transitions(problem, k, source_speeds=[w_e] if on else [], from_off=not on,
+                                                                            mode=mode), mode)
+            try:
+                requests[i] = trace.send(step_cache[key])
+            except StopIteration as done:
+                results[i] = done.value
+    return results
+
+
+def _trace(problem: DPProblem, backward: Backward, soc0: float, engine_on0: bool):
+    """One forward trace as a generator: yields (step, mode, engine on, engine speed) and receives
+    that step's transitions; returns the :class:`DPResult`."""
     g, pt = problem.grids, problem.powertrain
     on = engine_on0 or not g.engine_off
     soc = float(soc0)
@@ -53,7 +84,7 @@ def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0
     rows = []
     infeasible = None
     for k in range(problem.n_steps):
-        tr = with_shifts(problem, k, stage_transitions(problem, k, source_speeds=[w_e] if on else [], from_off=not on, mode=mode), mode)
+        tr = yield (k, mode, on, w_e)
         if tr.src.size == 0:
             infeasible = k
             break

@@ -49,12 +49,15 @@ def prius_ddp_grids(config):
 # cycle, end_s: fuel_g, fuel_economy_mpg, soc_end, interpolated_mpg (the thesis's interpolation, the former
 # soc_corrected_mpg), steps with the engine not on->on; then the energy-equivalent soc_corrected_mpg (issue 10)
 DDP = {
-    ("FTP75", 300): (113.63185522677486, 59.07069746580041, 0.5979962065295139, 58.56084917084588, 150),
-    ("HWFET", 200): (101.25292364098446, 64.6174769685939, 0.5980194596894561, 64.03620650587328, 13),
+    ("FTP75", 300): (113.576521905385, 59.09947610625147, 0.5980187870414742, 58.64828908166906, 151),
+    ("HWFET", 200): (101.21591198338471, 64.6411056637828, 0.5980262592063013, 64.08838237333208, 15),
 }
+# Re-pinned deliberately (issue 11): the engine-off and stopping decisions are also parametrised by MG2's torque
+# (MG-relabelled twins agree) and a braking step may use the friction brake alone; more candidates, so the optimum
+# can only fall: FTP75 113.632 -> 113.577 g, HWFET 101.253 -> 101.216 g.
 
 
-DDP_CORRECTED = {("FTP75", 300): 58.55303881192356, ("HWFET", 200): 63.95175288768752}
+DDP_CORRECTED = {("FTP75", 300): 58.58701896675279, ("HWFET", 200): 63.9766636638556}
 
 
 @pytest.mark.parametrize("cycle,end_s", sorted(DDP))
@@ -89,8 +92,9 @@ def test_hmmwv_two_mode_ddp_is_pinned(repo_root):
     s = bench.summary
     assert s["feasible"] and s["audit"]["balanced"]
     np.testing.assert_allclose((s["fuel_g"], s["fuel_economy_mpg"], s["soc_end"], s["interpolated_mpg"]),
-                               (108.93982630388575, 19.584545125457016, 0.5498881303191605, 19.38869640385402), rtol=REL, atol=0)
-    # SOC 0.55 -> 0.54989: the energy-equivalent correction moves 0.05 mpg; the interpolation moved 0.8 (0.2 since the
-    # brake rule lets a backwards-turning MG2 regenerate up to its limit in mode 2: the traces from 0.535, 0.565 and
-    # 0.58 burn 4.6, 10.7 and 3.0 g less; the main trace is unchanged; interpolated 18.78 -> 19.39 mpg)
-    np.testing.assert_allclose(s["soc_corrected_mpg"], 19.531409055237813, rtol=REL, atol=0)
+                               (105.51177948115846, 20.220841262457252, 0.5500217063437206, 19.07915945725733), rtol=REL, atol=0)
+    # Re-pinned deliberately (issue 11): 108.94 -> 105.51 g. Under Table 5.2's control the pre-filter now solves every
+    # candidate while decelerating and limits_ok judges a braking MG2 by the brake rule at either limit (a
+    # backwards-turning MG2 in mode 2 regenerates with a positive torque), the engine-off decisions are parametrised
+    # by either machine and the brake alone is a candidate: more braking transitions, so the optimum can only fall.
+    np.testing.assert_allclose(s["soc_corrected_mpg"], 20.23153141994922, rtol=REL, atol=0)
