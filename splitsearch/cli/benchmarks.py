@@ -125,8 +125,10 @@ def ddp_cli(
     from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Benchmark every survivor of this screening run folder.")] = None,
     mode_rule: Annotated[Optional[ModeRule], typer.Option("--mode-rule", help="Dual mode: optimal (a DP decision, synchronous shifts) or thesis (from speed and power).")] = None,
     mg1_control: Annotated[Optional[MG1Control], typer.Option("--mg1-control", help=(
-        "Engine-on control: torque_grid (MG1 torque from the \\[ddp] grid, Table 5.2) or next_speed (the MG1 torque "
-        "that lands the engine exactly on each grid speed: no engine-speed interpolation, slower)."))] = None,
+        "Engine-on control (default: the vehicle file's \\[ddp] mg1_control, next_speed in the shipped files): next_speed "
+        "(the next grid engine speed is the decision and MG1's torque is solved to land on it: no engine-speed "
+        "interpolation, no grid dead ends) or torque_grid (MG1 torque from the \\[ddp] grid, Table 5.2, the thesis's "
+        "control; faster, can dead-end on grid effects)."))] = None,
     k1: K1Option = None,
     k2: K2Option = None,
     mg1_kw: Mg1KwOption = None,

@@ -23,7 +23,7 @@ class Grids:
     mg1_torque_nm: np.ndarray
     engine_off: bool
     engine_accel_limit_radps2: float
-    mg1_control: str = "torque_grid"  # or "next_speed": MG1 torque solved to land on each grid engine speed
+    mg1_control: str = "next_speed"  # MG1 torque solved to land on each grid engine speed; or "torque_grid" (Table 5.2)
 
     @classmethod
     def from_config(cls, section) -> "Grids":
