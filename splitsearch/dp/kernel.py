@@ -49,18 +49,24 @@ def battery_columns(battery, soc) -> np.ndarray:
 
 
 @_njit(inline="always")
+def battery_current_a(power_w, voc, r):
+    """Battery current (A) of Eq. (2.13): I = (V_oc − sqrt(V_oc² − 4PR)) / 2R, the physical root
+    (the discriminant clamped at 0)."""
+    disc = voc * voc - 4.0 * power_w * r
+    if disc < 0.0:
+        disc = 0.0
+    return (voc - math.sqrt(disc)) / (2.0 * r)
+
+
+@_njit(inline="always")
 def next_soc(power_w, soc, cols, j, dt_per_capacity):
     """(next SOC, power feasible) for battery power ``power_w`` (W, > 0 discharging) from SOC ``soc``
     (column ``j`` of ``cols``): I = (V_oc − sqrt(V_oc² − 4PR)) / 2R (Eq. 2.13), SOC' = SOC − I·Δt/Q
     (Eq. 2.12); infeasible outside the battery's power limits at this SOC."""
     if power_w < cols[P_LO, j] - POWER_TOL_W or power_w > cols[P_HI, j] + POWER_TOL_W:
         return soc, False
-    voc = cols[VOC, j]
     r = cols[R_DIS, j] if power_w >= 0.0 else cols[R_CHG, j]
-    disc = voc * voc - 4.0 * power_w * r
-    if disc < 0.0:
-        disc = 0.0
-    return soc - (voc - math.sqrt(disc)) / (2.0 * r) * dt_per_capacity, True
+    return soc - battery_current_a(power_w, cols[VOC, j], r) * dt_per_capacity, True
 
 
 @_njit(inline="always")

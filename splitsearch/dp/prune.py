@@ -16,26 +16,15 @@ pairs are skipped at a typical step (``benchmarks/ddp_ftp75.py``).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from splitsearch.dp.kernel import (
-    FEASIBLE_TOL, P_HI, P_LO, POWER_TOL_W, R_CHG, R_DIS, VOC, _njit, cell_interp, narrow_power_band, next_soc, soc_cell, soc_violation,
+    FEASIBLE_TOL, P_HI, P_LO, POWER_TOL_W, R_CHG, R_DIS, VOC, _njit, battery_current_a, cell_interp, narrow_power_band, next_soc, soc_cell, soc_violation,
 )
 
 BLOCK = 16  # SOC points per block: a pair is evaluated block by block (two 8-byte words of flags)
 MARGIN = 1e-9  # relative rounding margin of the lower bound
 SAMPLE_STRIDE = 2  # candidate upper bounds are searched at every SAMPLE_STRIDE-th grid SOC
-
-
-@_njit(inline="always")
-def _current_a(p, voc, r):
-    """Battery current (A) of Eq. (2.13), as :func:`splitsearch.dp.kernel.next_soc` computes it."""
-    disc = voc * voc - 4.0 * p * r
-    if disc < 0.0:
-        disc = 0.0
-    return (voc - math.sqrt(disc)) / (2.0 * r)
 
 
 @_njit()
@@ -51,9 +40,9 @@ def shift_bounds(power_w, cols, scale):
     for r in range(n):
         p = power_w[r]
         if p >= 0.0:
-            a, b = _current_a(p, v_max, rd_min) * scale, _current_a(p, v_min, rd_max) * scale
+            a, b = battery_current_a(p, v_max, rd_min) * scale, battery_current_a(p, v_min, rd_max) * scale
         else:
-            a, b = _current_a(p, v_min, rc_min) * scale, _current_a(p, v_max, rc_max) * scale
+            a, b = battery_current_a(p, v_min, rc_min) * scale, battery_current_a(p, v_max, rc_max) * scale
         widen = 1e-9 * (abs(a) + abs(b)) + 1e-12
         lo[r], hi[r] = a - widen, b + widen
     return lo, hi

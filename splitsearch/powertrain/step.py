@@ -207,15 +207,23 @@ class StepModel:
         limit is the lower one where MG2 turns forwards and the upper one where it turns backwards
         (a backwards-turning MG2 regenerates with a positive torque); a brake that would have to push
         (> 0) is left for the limit check to reject. Returns (T_MG2, T_brake)."""
+        return self._machine_with_brake(1, out, engine_torque, mg1_torque, engine_start_radps, M)
+
+    def _machine_with_brake(self, which: int, out: OutputMotion, engine_torque, other_torque, engine_start_radps, M=None):
+        """The brake rule for MG ``which + 1`` (0: MG1, 1: MG2), the other machine's torque given: its
+        torque from the output row, held at its limit (at the start engine speed and mid-step output
+        speed) with the brake taking the rest where it would regenerate beyond it while decelerating."""
         M = self.M if M is None else M
-        t2 = self.mg2_torque(out.accel_radps2, engine_torque, out.torque_nm, mg1_torque, M)
-        lo2, hi2 = self._brake_rule_limits(out, engine_start_radps)
-        need_lo = (t2 < lo2) & (out.accel_radps2 < 0)
-        need_hi = (t2 > hi2) & (out.accel_radps2 < 0)
-        need = need_lo | need_hi
-        t2b = np.where(need_lo, lo2, np.where(need_hi, hi2, t2))
-        rest = out.accel_radps2 - M[1, 0] * engine_torque - M[1, 1] * out.torque_nm - M[1, 2] * mg1_torque - M[1, 3] * t2b
-        return t2b, np.where(need, rest / M[1, 1], 0.0)
+        this, other = 2 + which, 3 - which
+        t = (out.accel_radps2 - M[1, 0] * engine_torque - M[1, 1] * out.torque_nm - M[1, other] * other_torque) / M[1, this]
+        w = self.N[which, 0] * engine_start_radps + self.N[which, 1] * out.mid_radps
+        lo, hi = (self.powertrain.mg1 if which == 0 else self.powertrain.mg2).torque_limits(w)
+        need_lo = (t < lo) & (out.accel_radps2 < 0)
+        need_hi = (t > hi) & (out.accel_radps2 < 0)
+        tb = np.where(need_lo, lo, np.where(need_hi, hi, t))
+        t_mg = (other_torque, tb) if which == 1 else (tb, other_torque)
+        rest = out.accel_radps2 - M[1, 0] * engine_torque - M[1, 1] * out.torque_nm - M[1, 2] * t_mg[0] - M[1, 3] * t_mg[1]
+        return tb, np.where(need_lo | need_hi, rest / M[1, 1], 0.0)
 
     def landing_torques(self, out: OutputMotion, engine_accel, engine_torque, engine_start_radps):
         """MG1 and MG2 torques for imposed engine and output accelerations; where MG2 would regenerate
@@ -288,15 +296,7 @@ class StepModel:
         """:meth:`mg2_with_brake` with the machines' roles swapped: MG1's torque for the imposed output
         acceleration given MG2's, held at MG1's limit (at the brake rule's speed) with the friction brake
         taking the rest where it would regenerate beyond it while decelerating. Returns (T_MG1, T_brake)."""
-        M = self.M if M is None else M
-        t1 = (out.accel_radps2 - M[1, 0] * engine_torque - M[1, 1] * out.torque_nm - M[1, 3] * mg2_torque) / M[1, 2]
-        w1 = self.N[0, 0] * engine_start_radps + self.N[0, 1] * out.mid_radps
-        lo1, hi1 = self.powertrain.mg1.torque_limits(w1)
-        need_lo = (t1 < lo1) & (out.accel_radps2 < 0)
-        need_hi = (t1 > hi1) & (out.accel_radps2 < 0)
-        t1b = np.where(need_lo, lo1, np.where(need_hi, hi1, t1))
-        rest = out.accel_radps2 - M[1, 0] * engine_torque - M[1, 1] * out.torque_nm - M[1, 2] * t1b - M[1, 3] * mg2_torque
-        return t1b, np.where(need_lo | need_hi, rest / M[1, 1], 0.0)
+        return self._machine_with_brake(0, out, engine_torque, mg2_torque, engine_start_radps, M)
 
     # ---- 4. the whole step
     def evaluate(self, out: OutputMotion, engine_start_radps, engine_end_radps, engine_torque, mg1_torque, mg2_torque,
