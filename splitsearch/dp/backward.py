@@ -13,7 +13,7 @@ import numpy as np
 
 from splitsearch.dp.kernel import FEASIBLE_TOL, battery_columns, best_transitions, soc_steps
 from splitsearch.dp.problem import DPProblem, Grids
-from splitsearch.dp.prune import BLOCK, needed_blocks
+from splitsearch.dp.prune import needed_pairs
 from splitsearch.dp.transitions import StepTransitions, TransitionKind, all_transitions
 from splitsearch.errors import ConfigError
 
@@ -109,37 +109,44 @@ def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_
     J_next, V_next = np.ascontiguousarray(J_next), np.ascontiguousarray(V_next)
     needed = None
     if prune and soc is g.soc and len(soc) >= 3:  # the backward pass, on the SOC grid
-        needed = needed_blocks(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, J_next, V_next, n_states)
+        needed = needed_pairs(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, J_next, V_next, n_states)
     return best_transitions(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, g.soc, J_next, V_next, n_states,
-                            BIG, DEAD_VIOLATION, VIOLATION_COST_G, True, needed, BLOCK)
+                            BIG, DEAD_VIOLATION, VIOLATION_COST_G, True, needed)
 
 
 class StepCache:
     """The SOC-independent transitions of a step depend only on the cycle speeds at its two ends
     (and the thesis's mode rule there): steps that repeat them (FTP75: 335 of 1874 steps stand
-    still, 996 distinct steps in all) reuse one evaluation. An entry is kept until the backward
-    pass has passed its last use, at most ``limit`` entries at a time."""
+    still, 996 distinct steps in all) reuse one evaluation. At most ``limit`` entries are held; when
+    one more would not fit, the entry whose next use lies furthest back in the pass is dropped
+    (Belady's rule: the order of use is known in advance, so no other rule keeps more hits; FTP75:
+    1,371 evaluations for 1,874 steps with 32 entries, against 1,705 when the first 32 repeating
+    steps held their places). ``evaluations`` counts the steps evaluated."""
 
     def __init__(self, problem: DPProblem, limit: int = 32):
         v, rule = problem.speeds_mps, problem.rule_modes
         self.problem, self.limit, self.entries = problem, limit, {}
         self.keys = [(v[k], v[k + 1]) + ((int(rule[k]), int(rule[k + 1])) if rule is not None else ()) for k in range(problem.n_steps)]
-        self.first_use = {}
+        self.next_use = [None] * problem.n_steps  # the next step (going backwards) with the same key
+        last = {}
         for k, key in enumerate(self.keys):
-            self.first_use.setdefault(key, k)  # the backward pass meets it last
-        self.hits = 0
+            self.next_use[k] = last.get(key)
+            last[key] = k
+        self.evaluations = 0
 
     def transitions(self, k: int) -> StepTransitions:
         key = self.keys[k]
-        tr = self.entries.get(key)
-        if tr is None:
+        held = self.entries.pop(key, None)
+        if held is None:
             tr = all_transitions(self.problem, k, detail=False)
-            if self.first_use[key] < k and len(self.entries) < self.limit:
-                self.entries[key] = tr
+            self.evaluations += 1
         else:
-            self.hits += 1
-        if self.first_use[key] == k:
-            self.entries.pop(key, None)
+            tr = held[0]
+        if self.next_use[k] is not None:
+            self.entries[key] = (tr, self.next_use[k])
+            if len(self.entries) > self.limit:
+                furthest = min(self.entries, key=lambda kk: self.entries[kk][1])
+                del self.entries[furthest]
         return tr
 
 

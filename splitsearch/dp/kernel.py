@@ -101,21 +101,27 @@ def cell_interp(table, i0, i1, f, j0, h):
 
 
 @_njit(inline="always")
-def _consider(r, s, j, fuel, nxt, a0, a1, w, soc_grid, inv_dsoc, J_next, V_next, best_cost, best_row, best_next, least_v, least_v_cost):
-    """One (transition, SOC) pair of :func:`best_transitions`: its violation and cost at the next
-    state, kept where it is the least violation or the cheapest feasible pair so far."""
+def _pair_value(nxt, a0, a1, w, soc_grid, inv_dsoc, J_next, V_next):
+    """One (transition, SOC) pair of :func:`best_transitions` at its next SOC ``nxt``: its violation
+    max(SOC violation, V_{k+1}) and its cost fuel-free part J_{k+1}, both interpolated at the next
+    state. A value function, no stores: numba keeps a function that writes several arrays it is
+    given from being cheap inside a loop (reference counting on every call: ~100 ns per pair
+    instead of ~10 ns), so the callers keep the least (:func:`_keep`)."""
     j0, h = soc_cell(nxt, soc_grid[0], inv_dsoc, soc_grid.shape[0])
     v = max(soc_violation(nxt, soc_grid[0], soc_grid[-1]), cell_interp(V_next, a0, a1, w, j0, h))
-    if v > FEASIBLE_TOL and v >= least_v[s, j]:
-        return  # neither feasible nor less violating: its cost is not needed
-    c = fuel + cell_interp(J_next, a0, a1, w, j0, h)
-    if v < least_v[s, j]:
-        least_v[s, j] = v
-        least_v_cost[s, j] = c
-    if v <= FEASIBLE_TOL and c < best_cost[s, j]:
-        best_cost[s, j] = c
-        best_row[s, j] = r
-        best_next[s, j] = nxt
+    return v, cell_interp(J_next, a0, a1, w, j0, h)
+
+
+@_njit(inline="always")
+def _keep(v, c, r, nxt, lv, lvc, bc, br, bn):
+    """The (least violation, its cost, best cost, its row, its next SOC) of a (state, SOC) after one
+    more pair of violation ``v`` and cost ``c``: the least violation so far, and the cheapest
+    feasible pair so far (ties to the first)."""
+    if v < lv:
+        lv, lvc = v, c
+    if v <= FEASIBLE_TOL and c < bc:
+        bc, br, bn = c, r, nxt
+    return lv, lvc, bc, br, bn
 
 
 @_njit(inline="always")
@@ -133,7 +139,7 @@ def narrow_power_band(cols, soc_grid, dt_per_capacity):
 
 @_njit(inline="always")
 def _interior_row(r, p, fuel, J0, J1, V0, V1, w, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, bc, br, bn, lv, lvc, j_lo, j_hi):
-    """:func:`_consider` for one transition of narrow battery power (:func:`narrow_power_band`) at
+    """:func:`_pair_value` for one transition of narrow battery power (:func:`narrow_power_band`) at
     every interior grid SOC, written branch-free so that it compiles to vector instructions: the
     next SOC's cell is j − 1 or j, so J and V are read at j − 1, j, j + 1 and selected. The
     arithmetic is that of :func:`next_soc`, :func:`soc_cell` and :func:`cell_interp` term by term,
@@ -167,9 +173,30 @@ def _interior_row(r, p, fuel, J0, J1, V0, V1, w, soc, cols, dt_per_capacity, soc
         bn[j] = nxt if take else bn[j]
 
 
+@_njit(inline="always")
+def _row_block(r, j_lo, j_hi, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
+               p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost):
+    """Transition ``r`` at the current SOCs j_lo ≤ j < j_hi for :func:`best_transitions`: the
+    vectorised :func:`_interior_row` where its battery power is narrow, :func:`_pair_value` elsewhere."""
+    n_soc = soc.shape[0]
+    s, a0, a1, w, p, fuel = src[r], i0[r], i1[r], f[r], power_w[r], fuel_g[r]
+    fast = p_lo < p < p_hi
+    if fast:
+        _interior_row(r, p, fuel, J_next[a0], J_next[a1], V_next[a0], V_next[a1], w, soc, cols, dt_per_capacity, soc_grid,
+                      inv_dsoc, best_cost[s], best_row[s], best_next[s], least_v[s], least_v_cost[s], j_lo, j_hi)
+    for j in range(j_lo, j_hi):
+        if fast and 0 < j < n_soc - 1:
+            continue
+        nxt, ok = next_soc(p, soc[j], cols, j, dt_per_capacity)
+        if ok:
+            v, c = _pair_value(nxt, a0, a1, w, soc_grid, inv_dsoc, J_next, V_next)
+            least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j] = _keep(
+                v, fuel + c, r, nxt, least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j])
+
+
 @_njit(error_model="numpy")
 def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, J_next, V_next, n_states,
-                     dead_cost, dead_violation, violation_cost, vector=True, needed=None, block=1):
+                     dead_cost, dead_violation, violation_cost, vector=True, needed=None):
     """One step of the DP (Eq. 5.8) with a level-set feasibility test, for every (source state, SOC).
 
     A transition is feasible where its next SOC is within the grid's range and the interpolated
@@ -188,9 +215,9 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
     forward pass); ``cols`` their battery columns; ``soc_grid`` the grid J and V live on. In the
     backward pass, a transition whose battery power moves the SOC by less than a grid cell
     (almost all) takes the vectorised :func:`_interior_row` at the interior SOCs (4x faster on the
-    HMMWV, bit-identical); every other pair goes through :func:`_consider` (``vector=False``: all
-    of them, the twin the tests compare against). ``needed`` (rows × blocks of ``block`` SOCs, from
-    :func:`splitsearch.dp.prune.needed_blocks`) skips the (transition, SOC block) pairs that provably
+    HMMWV, bit-identical); every other pair goes through :func:`_pair_value` (``vector=False``: all
+    of them, the twin the tests compare against). ``needed`` (the flat indices, row × n_SOC + SOC, of the (transition, SOC) pairs to
+    evaluate, in row order: :func:`splitsearch.dp.prune.needed_pairs`) leaves out those that provably
     cannot change any output (bit-identical results); ``None``: every pair.
     """
     n_rows, n_soc = src.shape[0], soc.shape[0]
@@ -205,25 +232,20 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
         if on_grid and soc[j] != soc_grid[j]:
             on_grid = False
     p_lo, p_hi = narrow_power_band(cols, soc_grid, dt_per_capacity) if on_grid else (np.inf, -np.inf)
-    block = block if needed is not None else n_soc
-    n_blocks = (n_soc + block - 1) // block
-    for r in range(n_rows):
-        s, a0, a1, w, p, fuel = src[r], i0[r], i1[r], f[r], power_w[r], fuel_g[r]
-        fast = p_lo < p < p_hi
-        for b in range(n_blocks):
-            if needed is not None and not needed[r, b]:
-                continue
-            j_lo, j_hi = b * block, min((b + 1) * block, n_soc)
-            if fast:
-                _interior_row(r, p, fuel, J_next[a0], J_next[a1], V_next[a0], V_next[a1], w, soc, cols, dt_per_capacity, soc_grid,
-                              inv_dsoc, best_cost[s], best_row[s], best_next[s], least_v[s], least_v_cost[s], j_lo, j_hi)
-            for j in range(j_lo, j_hi):
-                if fast and 0 < j < n_soc - 1:
-                    continue
-                nxt, ok = next_soc(p, soc[j], cols, j, dt_per_capacity)
-                if ok:
-                    _consider(r, s, j, fuel, nxt, a0, a1, w, soc_grid, inv_dsoc, J_next, V_next, best_cost, best_row, best_next,
-                              least_v, least_v_cost)
+    if needed is None:
+        for r in range(n_rows):
+            _row_block(r, 0, n_soc, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
+                       p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost)
+    else:
+        for pair in needed:  # (row, SOC) flat indices in row order: the scalar path, the same arithmetic
+            r = pair // n_soc
+            j = pair - r * n_soc
+            nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
+            if ok:
+                s = src[r]
+                v, c = _pair_value(nxt, i0[r], i1[r], f[r], soc_grid, inv_dsoc, J_next, V_next)
+                least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j] = _keep(
+                    v, fuel_g[r] + c, r, nxt, least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j])
     for s in range(n_states):
         for j in range(n_soc):
             if best_row[s, j] < 0:

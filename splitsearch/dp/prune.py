@@ -22,9 +22,9 @@ from splitsearch.dp.kernel import (
     FEASIBLE_TOL, P_HI, P_LO, POWER_TOL_W, R_CHG, R_DIS, VOC, _njit, battery_current_a, cell_interp, narrow_power_band, next_soc, soc_cell, soc_violation,
 )
 
-BLOCK = 16  # SOC points per block: a pair is evaluated block by block (two 8-byte words of flags)
+BLOCK = 16  # SOC points per block of the first, coarse cost test
 MARGIN = 1e-9  # relative rounding margin of the lower bound
-SAMPLE_STRIDE = 2  # candidate upper bounds are searched at every SAMPLE_STRIDE-th grid SOC
+SAMPLE_STRIDE = 4  # candidate upper bounds are searched at every SAMPLE_STRIDE-th grid SOC
 
 
 @_njit()
@@ -137,17 +137,28 @@ def upper_bounds(src, fuel_g, power_w, dest, eligible, u_lo, u_hi, soc, cols, dt
 
 
 @_njit()
-def needed_blocks(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next, n_states):
-    """(rows × blocks of :data:`BLOCK` SOCs): whether the kernel must evaluate the transition in that
-    block of grid SOCs. False only where it provably changes no output: the transition lands on a
-    grid row of J_{k+1} (f ∈ {0, 1}) with a narrow battery power (its next SOC within a cell), and in
-    every SOC of the block it is either sure to be infeasible (V bound > 0) or its cost lower bound
-    is above the feasible upper bound (never tied), and its violation bound is not below the
-    violation upper bound (nor tied where nothing is feasible there, where the least violation's cost is
-    the result). Skipping such a pair changes no minimum, no first-of-ties row, and no least violation."""
+def _grown(buf):
+    """``buf`` with twice the room (its contents kept)."""
+    bigger = np.empty(2 * buf.shape[0], dtype=buf.dtype)
+    bigger[: buf.shape[0]] = buf
+    return bigger
+
+
+@_njit()
+def needed_pairs(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next, n_states):
+    """The (transition, grid SOC) pairs the kernel must evaluate, as flat indices row × n_SOC + SOC in
+    row order. A pair is left out only where it provably changes no output: the transition lands on
+    a grid row of J_{k+1} (f ∈ {0, 1}) with a narrow battery power (its next SOC within a cell), and
+    at that SOC it is either sure to be infeasible (V bound > 0) or its cost lower bound is above the
+    feasible upper bound (never tied), and its violation bound is not below the violation upper
+    bound (nor tied where nothing is feasible there, where the least violation's cost is the
+    result). Leaving out such a pair changes no minimum, no first-of-ties row, and no least violation.
+
+    The cost test runs per block of :data:`BLOCK` SOCs first: W is at most its block maximum and u·D
+    at most the largest product of u's and D's bounds over the block, so a transition failing that
+    fails at every SOC of the block; only the blocks that pass it are tested SOC by SOC."""
     n_rows, n = src.shape[0], soc.shape[0]
     n_blocks = (n + BLOCK - 1) // BLOCK
-    needed = np.ones((n_rows, n_blocks), dtype=np.bool_)
     p_lo, p_hi = narrow_power_band(cols, soc, dt_per_capacity)
     eligible = np.empty(n_rows, dtype=np.bool_)
     dest = i0.copy()
@@ -160,7 +171,7 @@ def needed_blocks(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J
     ub, ub_v = upper_bounds(src, fuel_g, power_w, dest, eligible, u_lo, u_hi, soc, cols, dt_per_capacity, J_next, V_next,
                             d_dis, d_chg, j_low, v_low, n_states)
     # per (state, destination) pair: W = ub − J_low where the pair can be feasible (else −inf), so that
-    # the cost test of a transition is base ≤ W + max(u_lo·D, u_hi·D); and the violation test per block
+    # the cost test of a transition is base ≤ W + max(u_lo·D, u_hi·D); and the violation test per SOC
     n_dest = J_next.shape[0]
     pair = np.full((n_states, n_dest), -1, dtype=np.int64)
     n_pairs = 0
@@ -169,32 +180,53 @@ def needed_blocks(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J
             pair[src[r], dest[r]] = n_pairs
             n_pairs += 1
     W = np.empty((n_pairs, n))
-    v_need = np.zeros((n_pairs, n_blocks), dtype=np.bool_)
+    W_max = np.full((n_pairs, n_blocks), -np.inf)
+    v_need = np.zeros((n_pairs, n), dtype=np.bool_)
+    v_any = np.zeros((n_pairs, n_blocks), dtype=np.bool_)
     for s in range(n_states):
         for d in range(n_dest):
             q = pair[s, d]
             if q < 0:
                 continue
-            for j in range(n):
-                v = v_low[d, j]
-                W[q, j] = ub[s, j] - j_low[d, j] if v <= FEASIBLE_TOL else -np.inf
-                if (v < ub_v[s, j]) | ((v <= ub_v[s, j]) & (ub[s, j] == np.inf)):
-                    v_need[q, j // BLOCK] = True
-    # the cost test of every SOC into one flag byte each (a loop that compiles to vector instructions),
-    # then a block is needed where any of its 16 bytes is set: two 8-byte words per block
-    flags = np.zeros(n_blocks * BLOCK, dtype=np.uint8)
-    words = flags.view(np.uint64)
+            Wq, vq, ubs, ubvs, jl, vl = W[q], v_need[q], ub[s], ub_v[s], j_low[d], v_low[d]
+            for j in range(n):  # branch-free: vector instructions
+                Wq[j] = ubs[j] - jl[j] if vl[j] <= FEASIBLE_TOL else -np.inf
+                vq[j] = (vl[j] < ubvs[j]) | ((vl[j] <= ubvs[j]) & (ubs[j] == np.inf))
+            for b in range(n_blocks):
+                for j in range(b * BLOCK, min((b + 1) * BLOCK, n)):
+                    W_max[q, b] = max(W_max[q, b], Wq[j])
+                    v_any[q, b] |= vq[j]
+    D_lo, D_hi = np.full((2, n_dest, n_blocks), np.inf), np.full((2, n_dest, n_blocks), -np.inf)
+    for d in range(n_dest):
+        for j in range(n):
+            b = j // BLOCK
+            D_lo[0, d, b], D_hi[0, d, b] = min(D_lo[0, d, b], d_dis[d, j]), max(D_hi[0, d, b], d_dis[d, j])
+            D_lo[1, d, b], D_hi[1, d, b] = min(D_lo[1, d, b], d_chg[d, j]), max(D_hi[1, d, b], d_chg[d, j])
+    out = np.empty(max(4 * n_rows, 1024), dtype=np.int64)
+    n_out = 0
     for r in range(n_rows):
         if not eligible[r]:
+            if n_out + n > out.shape[0]:
+                out = _grown(out)
+            for j in range(n):
+                out[n_out + j] = r * n + j
+            n_out += n
             continue
         q, p = pair[src[r], dest[r]], power_w[r]
+        side = 0 if p >= 0.0 else 1
         Dd = d_dis[dest[r]] if p >= 0.0 else d_chg[dest[r]]
-        Wq = W[q]
+        Wq, vq = W[q], v_need[q]
         base = fuel_g[r] * (1.0 - MARGIN)
         ul, uh = u_lo[r], u_hi[r]
-        for j in range(n):
-            a, c = ul * Dd[j], uh * Dd[j]
-            flags[j] = np.uint8(base <= Wq[j] + (a if a > c else c))
         for b in range(n_blocks):
-            needed[r, b] = v_need[q, b] or (words[2 * b] | words[2 * b + 1]) != 0
-    return needed
+            lo, hi = D_lo[side, dest[r], b], D_hi[side, dest[r], b]
+            reach = max(max(ul * lo, ul * hi), max(uh * lo, uh * hi))
+            if not (v_any[q, b] or base <= W_max[q, b] + reach):
+                continue
+            if n_out + BLOCK > out.shape[0]:
+                out = _grown(out)
+            for j in range(b * BLOCK, min((b + 1) * BLOCK, n)):
+                a, c = ul * Dd[j], uh * Dd[j]
+                out[n_out] = r * n + j
+                n_out += np.int64(vq[j] or base <= Wq[j] + (a if a > c else c))  # branch-free: kept where needed
+    return out[:n_out].copy()

@@ -58,29 +58,28 @@ class _Batches:
     def add(self, src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, fuel_gps=None):
         """Queue candidates; ``fuel_gps`` (their fuel rates, when known) marks them as already checked
         against every limit (:func:`limits_ok`), so :meth:`check` only costs them."""
-        n = np.size(src)
-        checked = fuel_gps is not None
-        fuel = fuel_gps if checked else np.full(n, np.nan)
-        self.parts.append((src, thr, mg1i, np.full(n, int(kind)), w_e0, w_e1, t_e, t1, t2, t_brake, np.full(n, bool(fuel_on)),
-                           np.full(n, checked), fuel))
+        self.parts.append((src, thr, mg1i, int(kind), w_e0, w_e1, t_e, t1, t2, t_brake, bool(fuel_on), fuel_gps))
 
     def check(self, dt: float, detail: bool = True) -> StepTransitions:
-        """Eq. (5.12) on every candidate not checked yet (:func:`limits_ok`); fuel and battery power of
-        those kept (and, with ``detail``, their torques and mid-step speeds)."""
-        src, thr, mg1i, kinds, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, checked, fuel = (np.concatenate(c) for c in zip(*self.parts))
-        todo = np.flatnonzero(~checked)
-        ok = checked.copy()
-        if todo.size:
-            ok[todo] = limits_ok(self.step.evaluate(self.out, w_e0[todo], w_e1[todo], t_e[todo], t1[todo], t2[todo], t_brake[todo]))
-        keep = np.flatnonzero(ok)
-        s = self.step.evaluate(self.out, w_e0[keep], w_e1[keep], t_e[keep], t1[keep], t2[keep], t_brake[keep])
-        fuel = fuel[keep]
+        """Eq. (5.12) on every candidate not checked yet (:func:`limits_ok`, batch by batch); fuel and
+        battery power of those kept (and, with ``detail``, their torques and mid-step speeds)."""
+        kept = []
+        for src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, fuel in self.parts:
+            arrays = [np.broadcast_to(x, np.shape(src)) for x in (src, thr, mg1i, w_e0, w_e1, t_e, t1, t2, t_brake)]
+            if fuel is None:
+                rows = np.flatnonzero(limits_ok(self.step.evaluate(self.out, *arrays[3:])))
+                arrays = [x[rows] for x in arrays]
+                fuel = np.full(rows.size, np.nan)
+            n = arrays[0].size
+            kept.append(arrays[:3] + [np.full(n, kind)] + arrays[3:] + [np.full(n, fuel_on), fuel])
+        src, thr, mg1i, kinds, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, fuel = (np.concatenate(c) for c in zip(*kept))
+        s = self.step.evaluate(self.out, w_e0, w_e1, t_e, t1, t2, t_brake)
         unknown = np.isnan(fuel)
         if unknown.any():
             fuel[unknown] = s.subset(np.flatnonzero(unknown)).fuel_rate_gps()
-        fuel = np.where(fuel_on[keep], fuel, 0.0)
+        fuel = np.where(fuel_on, fuel, 0.0)
         return StepTransitions(
-            src=src[keep], throttle_idx=thr[keep], mg1_idx=mg1i[keep], kind=kinds[keep], dest_speed=w_e1[keep],
+            src=src, throttle_idx=thr, mg1_idx=mg1i, kind=kinds, dest_speed=w_e1,
             fuel_g=fuel * dt, battery_power_w=s.battery_power_w(),
             detail={"t_e": s.engine_torque_nm, "t1": s.mg1_torque_nm, "t2": s.mg2_torque_nm, "t_brake": s.brake_torque_nm,
                     "w_e_mid": s.engine_mid_radps, "w1_mid": s.mg1_mid_radps, "w2_mid": s.mg2_mid_radps} if detail else {},
@@ -150,12 +149,15 @@ def _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, grid_sou
     t1, t2, t_brake = step.landing_torques(out, dw_e, t_e, w0)  # (E, H, n)
     state = step.evaluate(out, w0, w1, t_e, t1, t2, t_brake)
     ok = limits_ok(state) & (np.abs(dw_e) <= g.engine_accel_limit_radps2)
-    src, thr_i, nxt = np.nonzero(ok)  # row-major: the (source, throttle, next speed) order
-    fuel = problem.landing_fuel_gps[src, thr_i, nxt] if grid_sources else None
+    E, H, n = ok.shape
+    at = np.flatnonzero(ok)  # row-major: the (source, throttle, next speed) order
+    src, rest = np.divmod(at, H * n)
+    thr_i, nxt = np.divmod(rest, n)
+    fuel = problem.landing_fuel_gps.reshape(-1)[at] if grid_sources else None
     w0f, w1f = on_speeds[src], g.engine_speed_radps[nxt]
-    t_ef = t_e_grid[src, thr_i]
-    batches.add(src, thr_i, nxt, TransitionKind.ON_ON, w0f, w1f, t_ef, t1[src, thr_i, nxt], t2[src, thr_i, nxt],
-                t_brake[src, thr_i, nxt], True, fuel)
+    t_ef = t_e_grid.reshape(-1)[src * H + thr_i]
+    pick = lambda x: np.broadcast_to(x, ok.shape).reshape(-1)[at]  # noqa: E731
+    batches.add(src, thr_i, nxt, TransitionKind.ON_ON, w0f, w1f, t_ef, pick(t1), pick(t2), pick(t_brake), True, fuel)
 
 
 def _on_to_on_torque_grid(problem, step, out, on_speeds, t_e_grid, batches):

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from splitsearch.powertrain.interp import bilinear  # noqa: F401  (re-exported: the maps' interpolation)
+from splitsearch.powertrain.interp import bilinear, electrical_power as _electrical_power  # bilinear re-exported: the maps' interpolation
 
 from splitsearch.config import read_text
 from splitsearch.errors import ConfigError
@@ -360,9 +360,7 @@ class MotorGenerator:
 
     def electrical_power(self, speed_radps, torque_nm):
         """Eq. (2.10): P = T·ω·η^k, k = −1 motoring (T·ω > 0), +1 generating. W, > 0 drawn."""
-        mech = np.asarray(torque_nm) * np.asarray(speed_radps)
-        eta = self.efficiency(speed_radps, torque_nm)
-        return np.where(mech > 0, mech / eta, mech * eta)
+        return _electrical_power(self.speed_radps, self.torque_nm, self.efficiency_map, speed_radps, torque_nm, self.speed_radps[0] >= 0)
 
 
 # ----------------------------------------------------------------------------------- battery

@@ -29,19 +29,42 @@ def _cell(axis, v, inv_step):
     return i
 
 
+@njit_cached(inline="always")
+def _bilinear_at(x_axis, y_axis, table, xv, yv, extrapolate_y_low, inv_x, inv_y):
+    """The bilinear value at one point (x clamped; y clamped, or extrapolated below the first column)."""
+    xc = min(max(xv, x_axis[0]), x_axis[-1])
+    ix = _cell(x_axis, xc, inv_x)
+    fx = (xc - x_axis[ix]) / (x_axis[ix + 1] - x_axis[ix])
+    yc = min(yv, y_axis[-1]) if extrapolate_y_low else min(max(yv, y_axis[0]), y_axis[-1])
+    iy = _cell(y_axis, yc, inv_y)
+    fy = (yc - y_axis[iy]) / (y_axis[iy + 1] - y_axis[iy])
+    return (1 - fx) * ((1 - fy) * table[ix, iy] + fy * table[ix, iy + 1]) + fx * ((1 - fy) * table[ix + 1, iy] + fy * table[ix + 1, iy + 1])
+
+
 @njit_cached()
 def _bilinear_flat(x_axis, y_axis, table, x, y, extrapolate_y_low):
     out = np.empty(x.shape[0])
-    x0, x1, y0, y1 = x_axis[0], x_axis[-1], y_axis[0], y_axis[-1]
-    inv_x, inv_y = (x_axis.shape[0] - 1) / (x1 - x0), (y_axis.shape[0] - 1) / (y1 - y0)
+    inv_x, inv_y = (x_axis.shape[0] - 1) / (x_axis[-1] - x_axis[0]), (y_axis.shape[0] - 1) / (y_axis[-1] - y_axis[0])
     for k in range(x.shape[0]):
-        xc = min(max(x[k], x0), x1)
-        ix = _cell(x_axis, xc, inv_x)
-        fx = (xc - x_axis[ix]) / (x_axis[ix + 1] - x_axis[ix])
-        yc = min(y[k], y1) if extrapolate_y_low else min(max(y[k], y0), y1)
-        iy = _cell(y_axis, yc, inv_y)
-        fy = (yc - y_axis[iy]) / (y_axis[iy + 1] - y_axis[iy])
-        out[k] = (1 - fx) * ((1 - fy) * table[ix, iy] + fy * table[ix, iy + 1]) + fx * ((1 - fy) * table[ix + 1, iy] + fy * table[ix + 1, iy + 1])
+        out[k] = _bilinear_at(x_axis, y_axis, table, x[k], y[k], extrapolate_y_low, inv_x, inv_y)
+    return out
+
+
+@njit_cached()
+def _electrical_power_flat(speed_axis, torque_axis, efficiency_map, speed, torque, mirror):
+    """Eq. (2.10) per point: P = T·ω·η^k (k = −1 motoring, +1 generating), η from the map at
+    (|ω|, ±T) where the map covers forward speeds only (``mirror``: a backwards-turning machine is
+    the mirror image of a forwards-turning one)."""
+    out = np.empty(speed.shape[0])
+    inv_x = (speed_axis.shape[0] - 1) / (speed_axis[-1] - speed_axis[0])
+    inv_y = (torque_axis.shape[0] - 1) / (torque_axis[-1] - torque_axis[0])
+    for k in range(speed.shape[0]):
+        w, t = speed[k], torque[k]
+        mech = t * w
+        if mirror and w < 0:
+            w, t = -w, -t
+        eta = _bilinear_at(speed_axis, torque_axis, efficiency_map, w, t, False, inv_x, inv_y)
+        out[k] = mech / eta if mech > 0 else mech * eta
     return out
 
 
@@ -57,4 +80,16 @@ def bilinear(x_axis, y_axis, table, x, y, extrapolate_y_low: bool = False):
     out = _bilinear_flat(np.ascontiguousarray(x_axis, dtype=float), np.ascontiguousarray(y_axis, dtype=float),
                          np.ascontiguousarray(table, dtype=float), np.ascontiguousarray(x).ravel(), np.ascontiguousarray(y).ravel(),
                          bool(extrapolate_y_low))
+    return out.reshape(shape) if shape else out[0]
+
+
+def electrical_power(speed_axis, torque_axis, efficiency_map, speed, torque, mirror: bool):
+    """Eq. (2.10) for arrays that broadcast together (see :func:`_electrical_power_flat`): one
+    compiled pass, the same arithmetic as the numpy expression
+    ``where(T·ω > 0, T·ω / η, T·ω · η)`` with η from :func:`bilinear` (bit-identical)."""
+    x, y = np.broadcast_arrays(np.asarray(speed, dtype=float), np.asarray(torque, dtype=float))
+    shape = x.shape
+    out = _electrical_power_flat(np.ascontiguousarray(speed_axis, dtype=float), np.ascontiguousarray(torque_axis, dtype=float),
+                                 np.ascontiguousarray(efficiency_map, dtype=float), np.ascontiguousarray(x).ravel(),
+                                 np.ascontiguousarray(y).ravel(), bool(mirror))
     return out.reshape(shape) if shape else out[0]

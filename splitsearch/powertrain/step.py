@@ -257,11 +257,18 @@ class StepModel:
         bad = (t1 < lo1 - 1e-9) | (t1 > hi1 + 1e-9) | (t2 > hi2 + 1e-9) | ((t2 < lo2 - 1e-9) & ~(t_brake < 0)) | (t_brake > 1e-9)
         if not np.any(bad):
             return t1, t2, t_brake
-        brake = self.least_brake(r0, r1, lo1, hi1, lo2, hi2)
-        use = bad & np.isfinite(brake)
+        # solved where it is needed only (elementwise, so the same values as over the whole array)
+        shape = np.broadcast_shapes(np.shape(bad), np.shape(t1), np.shape(t2), np.shape(t_brake))
+        at = np.flatnonzero(np.broadcast_to(bad, shape))
+        pick = lambda x: np.broadcast_to(x, shape).ravel()[at]  # noqa: E731
+        r0_b, r1_b = pick(r0), pick(r1)
+        brake = self.least_brake(r0_b, r1_b, pick(lo1), pick(hi1), pick(lo2), pick(hi2))
+        use = np.isfinite(brake)
         b = np.where(use, brake, 0.0)
-        t1_b, t2_b = self.solve_rows(2, 3, r0 - self.M[0, 1] * b, r1 - self.M[1, 1] * b)
-        return np.where(use, t1_b, t1), np.where(use, t2_b, t2), np.where(use, b, t_brake)
+        t1_b, t2_b = self.solve_rows(2, 3, r0_b - self.M[0, 1] * b, r1_b - self.M[1, 1] * b)
+        t1, t2, t_brake = (np.array(np.broadcast_to(x, shape), dtype=float).ravel() for x in (t1, t2, t_brake))
+        t1[at], t2[at], t_brake[at] = np.where(use, t1_b, t1[at]), np.where(use, t2_b, t2[at]), np.where(use, b, t_brake[at])
+        return t1.reshape(shape), t2.reshape(shape), t_brake.reshape(shape)
 
     def least_brake(self, r0, r1, lo1, hi1, lo2, hi2):
         """The brake torque b ≤ 0 closest to 0 for which the MG torques solving rows 0-1 of Ω̇ = M T

@@ -62,6 +62,28 @@ def test_compiled_bilinear_is_bit_identical_to_the_numpy_expression(extrapolate)
     assert np.ndim(scalar) == 0 and scalar == numpy_bilinear(e.speed_radps, e.torque_nm, e.fuel_rate_gps, 300.0, 50.0, extrapolate)
 
 
+@pytest.mark.parametrize("name", ["MC_PM49", "MC_PRIUS_JPN"])
+def test_compiled_electrical_power_is_bit_identical_to_the_numpy_expression(name):
+    """Eq. (2.10) compiled in one pass against the numpy expression it replaced: η from the
+    efficiency map at (|ω|, ±T) (a forward-only map mirrored), P = T·ω/η motoring, T·ω·η
+    generating — both signs of speed and torque, off the map, broadcast shapes and scalars."""
+    mg = MotorGenerator.load(name)
+    rng = np.random.default_rng(7)
+    w = np.r_[rng.uniform(-1.2, 1.2, 400) * mg.speed_radps[-1], 0.0, -mg.speed_radps[1], mg.speed_radps[2]]
+    t = np.r_[rng.uniform(-1.3, 1.3, 400) * mg.torque_nm.max(), 5.0, -7.0, 0.0]
+
+    def numpy_power(speed, torque):
+        mech = np.asarray(torque) * np.asarray(speed)
+        flip = (np.asarray(speed) < 0) & (mg.speed_radps[0] >= 0)
+        eta = numpy_bilinear(mg.speed_radps, mg.torque_nm, mg.efficiency_map, np.where(flip, -speed, speed), np.where(flip, -torque, torque))
+        return np.where(mech > 0, mech / eta, mech * eta)
+
+    assert np.array_equal(mg.electrical_power(w, t), numpy_power(w, t))
+    grid = mg.electrical_power(w[:6, None], t[None, :4])
+    assert grid.shape == (6, 4) and np.array_equal(grid, numpy_power(w[:6, None], t[None, :4]))
+    assert np.ndim(mg.electrical_power(-300.0, 40.0)) == 0 and mg.electrical_power(-300.0, 40.0) == numpy_power(-300.0, 40.0)
+
+
 def test_prius_engine_figures_from_provenance():
     e = Engine.load("FC_PRIUS_JPN")
     assert e.rated_power_w == pytest.approx(42714, abs=1)

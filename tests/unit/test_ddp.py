@@ -548,7 +548,7 @@ def test_pruned_kernel_is_bit_identical_and_skips_most_pairs(random_tables, repo
     random J and V with feasible and infeasible neighbours (every branch)."""
     from splitsearch.dp import Grids, DPProblem
     from splitsearch.dp.backward import best_of_step, speed_weights
-    from splitsearch.dp.prune import needed_blocks
+    from splitsearch.dp.prune import needed_pairs
     from splitsearch.dp.transitions import all_transitions
     from splitsearch.powertrain import cycles
     from splitsearch.powertrain.sizing import with_mg_ratings
@@ -572,8 +572,9 @@ def test_pruned_kernel_is_bit_identical_and_skips_most_pairs(random_tables, repo
         for a, b in zip(fast, slow):
             assert np.array_equal(a, b)
         i0, i1, f = speed_weights(problem, tr)
-        needed = needed_blocks(np.ascontiguousarray(tr.src, dtype=np.int64), tr.fuel_g, tr.battery_power_w, i0, i1, f, grids.soc,
-                               problem.battery_cols, problem.dt_per_capacity, np.ascontiguousarray(J), np.ascontiguousarray(V), n_states)
-        needed_share.append(needed.mean())
+        needed = needed_pairs(np.ascontiguousarray(tr.src, dtype=np.int64), tr.fuel_g, tr.battery_power_w, i0, i1, f, grids.soc,
+                              problem.battery_cols, problem.dt_per_capacity, np.ascontiguousarray(J), np.ascontiguousarray(V), n_states)
+        assert np.all(np.diff(needed) > 0)  # row order, each pair once
+        needed_share.append(needed.size / (tr.src.size * grids.soc.size))
     if not random_tables:
-        assert max(needed_share) < 0.2, needed_share
+        assert max(needed_share) < 0.05, needed_share
