@@ -24,6 +24,7 @@ def run(config, design, cycle, section, soc, mode2=None):
     t0, c0 = time.perf_counter(), time.process_time()
     backward = backward_pass(problem, "penalty", soc, section.soc_weight)
     t1 = time.perf_counter()
+    run.stats = backward.stats
     run.cpu_s = time.process_time() - c0
     result = forward_pass(problem, backward, soc)
     return problem.n_steps, t1 - t0, time.perf_counter() - t1, result
@@ -32,7 +33,7 @@ def run(config, design, cycle, section, soc, mode2=None):
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--vehicle", default="configs/hmmwv.toml")
-    parser.add_argument("--design", default="C0 0C S0 RS")
+    parser.add_argument("--design", default=None, help="design code (default: the config's, else C0 0C S0 RS)")
     parser.add_argument("--mode2", default=None, help="second mode of a dual-mode design")
     parser.add_argument("--cycle", default="FTP75")
     parser.add_argument("--end", type=float, default=None)
@@ -49,20 +50,22 @@ def main() -> None:
         cycle = cycle.truncated(args.end)
     section = config.ddp.model_copy(update={"engine_off": not args.no_engine_off, **({"mg1_control": args.mg1_control} if args.mg1_control else {})})
     soc = config.battery.soc_initial
+    args.design = args.design or config.design.code or "C0 0C S0 RS"
     steps, back, fwd, result = run(config, args.design, cycle, section, soc, args.mode2)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(
         f"{config.vehicle.name} | {args.design}{' / ' + args.mode2 if args.mode2 else ''} | {cycle.name} | engine off {section.engine_off} | "
         f"{section.mg1_control}: {steps} steps, "
         f"backward {back:.1f} s wall, {run.cpu_s:.1f} s CPU ({1000 * back / steps:.1f} ms/step), forward {fwd:.1f} s, peak RSS {peak_mb:.0f} MB, "
-        f"feasible {result.feasible}, fuel {result.fuel_g:.1f} g"
+        f"feasible {result.feasible}, fuel {result.fuel_g:.1f} g; per step {run.stats['transitions'] / steps:.0f} feasible transitions, "
+        f"{run.stats['pairs'] / steps:.0f} (transition, SOC) pairs evaluated, {run.stats['steps_evaluated']} of {steps} steps' transitions evaluated"
     )
     if args.scaling:
         for name in ("engine_speed_rpm", "soc", "throttle", "mg1_torque_nm"):
             grid = getattr(section, name)
             coarser = section.model_copy(update={name: Grid(start=grid.start, stop=grid.stop, step=grid.step * 2)})
             s2, b2, _, _ = run(config, args.design, cycle, coarser, soc, args.mode2)
-            print(f"  {name} step x2 (about half the points): backward {b2:.1f} s ({b2 / back:.2f} of full)")
+            print(f"  {name} step x2 (about half the points): backward {b2:.1f} s wall, {run.cpu_s:.1f} s CPU ({b2 / back:.2f} of full)")
 
 
 if __name__ == "__main__":

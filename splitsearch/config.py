@@ -6,6 +6,8 @@ what is allowed: ``configs/default.toml: [run.jobs] 0: Input should be greater t
 
 from __future__ import annotations
 
+import math
+
 import difflib
 import re
 import tomllib
@@ -124,3 +126,16 @@ def load_model(path: Path, model: type[M]) -> M:
         return model.model_validate(data)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(str(path), exc, model)) from None
+
+
+GEAR_RATIO_RULE = "> 1 and finite (K = R/S: a simple PG's ring is larger than its sun)"
+
+
+def gear_ratio_ok(k) -> bool:
+    """Whether ``k`` is a valid PG ratio K = R/S (Eq. 5.13): a finite number > 1 (:data:`GEAR_RATIO_RULE`)."""
+    try:
+        value = float(k)
+    except (TypeError, ValueError):
+        return False
+    return math.isfinite(value) and value > 1.0
+

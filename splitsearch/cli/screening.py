@@ -12,6 +12,7 @@ import typer
 from splitsearch.cli.app import Command, DEFAULT_RUN, FromStep, JobsOption, RunOption, Stage, _previous, _status, app
 from splitsearch.design.codes import Design
 from splitsearch.design.clutch import Topology
+from splitsearch.config import GEAR_RATIO_RULE, gear_ratio_ok
 from splitsearch.errors import ConfigError
 from splitsearch.study.pipeline import describe_design, enumerate_run, screen_run
 from splitsearch.study.plots import plot_design
@@ -182,6 +183,9 @@ def show_cli(
     exactly at the given gear ratios.
     """
 
+    for name, value in (("--k1", k1), ("--k2", k2), ("--k3", k3)):
+        if not gear_ratio_ok(value):
+            raise ConfigError(f"{name} {value:g}: must be {GEAR_RATIO_RULE}")
     second = Design.parse(mode2) if mode2 else None
     if plot:
         check_plot_path(out)

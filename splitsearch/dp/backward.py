@@ -7,7 +7,7 @@ the battery (Eqs. 2.12-2.13) is broadcast over the SOC grid by one compiled kern
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -39,6 +39,7 @@ class Backward:
     policy: np.ndarray  # (N, n_modes·n_states, n_soc, 4): kind, throttle, MG1, next mode; -2 where infeasible
     blocked_step: int | None = None  # first step no input can drive, else the latest step no state can finish from
     blocked_cause: str | None = None
+    stats: dict = field(default_factory=dict)  # work done: transitions and (transition, SOC) pairs evaluated, steps evaluated
 
     def feasible(self, k: int) -> np.ndarray:
         """States (mode·state, SOC) at step k from which the rest of the cycle can be driven."""
@@ -92,11 +93,12 @@ def speed_weights(problem: DPProblem, tr: StepTransitions):
 
 
 def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_next: np.ndarray, n_states: int, soc=None, src=None,
-                 prune: bool = True):
+                 prune: bool = True, stats: dict | None = None):
     """Eq. (5.8) for one step (compiled kernel :func:`splitsearch.dp.kernel.best_transitions`): per
     (source state, current SOC) the cost, the first feasible transition that attains it (−1: none),
     its next SOC and the violation V. ``prune``: skip the pairs that provably change no result
-    (:mod:`splitsearch.dp.prune`; bit-identical either way)."""
+    (:mod:`splitsearch.dp.prune`; bit-identical either way); ``stats``: adds the pairs evaluated to its
+    ``"pairs"`` entry."""
     g = problem.grids
     if soc is None:
         soc, cols = g.soc, problem.battery_cols
@@ -110,6 +112,8 @@ def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_
     needed = None
     if prune and soc is g.soc and len(soc) >= 3:  # the backward pass, on the SOC grid
         needed = needed_pairs(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, J_next, V_next, n_states)
+    if stats is not None:
+        stats["pairs"] = stats.get("pairs", 0) + (src.size * len(soc) if needed is None else needed.size)
     return best_transitions(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, g.soc, J_next, V_next, n_states,
                             BIG, DEAD_VIOLATION, VIOLATION_COST_G, True, needed)
 
@@ -163,6 +167,7 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
     policy = np.full((n, n_states, n_soc, 4), -2, dtype=np.int16)
     locally_dead = []
     cache = StepCache(problem)
+    stats = {"transitions": 0, "pairs": 0}
     for k in range(n - 1, -1, -1):
         if not (V[k + 1] <= FEASIBLE_TOL).any():
             # no state at step k + 1 can finish the cycle, so none before it can: the cycle cannot be
@@ -177,7 +182,8 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
             J[k], V[k] = BIG, DEAD_VIOLATION
             locally_dead.append(k)
         else:
-            J[k], best_row, _, V[k] = best_of_step(problem, tr, J[k + 1], V[k + 1], n_states)
+            stats["transitions"] += tr.src.size
+            J[k], best_row, _, V[k] = best_of_step(problem, tr, J[k + 1], V[k + 1], n_states, stats=stats)
             has = best_row >= 0
             rows = np.where(has, best_row, 0)
             chosen = np.stack([tr.kind[rows], tr.throttle_idx[rows], tr.mg1_idx[rows], tr.dest_mode[rows]], axis=-1).astype(np.int16)
@@ -188,5 +194,6 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
     # the first step that no input can drive at all; else the latest step no state can finish from
     blocked = min(locally_dead) if locally_dead else (max(dead) if dead else None)
     cause = None if blocked is None else ("no feasible input" if locally_dead else "no reachable continuation")
-    return Backward(J, V, policy, blocked, cause)
+    stats["steps_evaluated"] = cache.evaluations
+    return Backward(J, V, policy, blocked, cause, stats)
 

@@ -20,7 +20,7 @@ from splitsearch.plotting import plot_ddp
 from splitsearch.units import fuel_economy_mpg
 
 CHARGE_METHODS = ("interpolate", "hard", "penalty")
-TABLE_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "engine_off", "charge_sustaining", "feasible",
+TABLE_COLUMNS = ("design", "mode2", "vehicle", "cycle", "mg1_kw", "mg2_kw", "gear_ratios_K", "grid", "engine_off", "charge_sustaining", "feasible",
                  "fuel_g", "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "solve_s")
 
 
@@ -105,6 +105,11 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
         "design": powertrain.design.code,
         "mode2": powertrain.mode2.code if powertrain.mode2 else None,
         "vehicle": powertrain.vehicle.name,
+        # the machines and ratios as built (the vehicle file's, or the command line's overrides)
+        "mg1_kw": round(powertrain.mg1.rated_power_w / 1e3, 3),
+        "mg2_kw": round(powertrain.mg2.rated_power_w / 1e3, 3),
+        "gear_ratios_K": " ".join(f"{k:g}" for k in powertrain.gear_ratios),
+        "powertrain": powertrain.describe(),
         "cycle": cycle.name,
         "grid": (
             f"w_e {len(grids.engine_speed_radps)} x SOC {len(grids.soc)} x throttle {len(grids.throttle)} x "

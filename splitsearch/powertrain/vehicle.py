@@ -17,7 +17,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from splitsearch.powertrain.components import Battery, Engine, MotorGenerator
-from splitsearch.config import Grid, Strict, load_model
+from splitsearch.config import GEAR_RATIO_RULE, Grid, Strict, gear_ratio_ok, load_model
 from splitsearch.design.codes import Design
 from splitsearch.errors import ConfigError, DesignCodeError, SingularDesignError
 from splitsearch.units import RADPS_PER_RPM
@@ -83,8 +83,8 @@ class DesignSection(Strict):
 
     @model_validator(mode="after")
     def _ratios(self):
-        if any(not k > 0 for k in self.gear_ratios):
-            raise ValueError(f"gear_ratios {self.gear_ratios}: every K must be > 0")
+        if not all(gear_ratio_ok(k) for k in self.gear_ratios):
+            raise ValueError(f"gear_ratios {self.gear_ratios}: every K must be {GEAR_RATIO_RULE}")
         return self
 
 

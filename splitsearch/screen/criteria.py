@@ -9,7 +9,7 @@ from typing import Literal, Optional
 
 from pydantic import Field, model_validator
 
-from splitsearch.config import Grid, Strict, load_model
+from splitsearch.config import GEAR_RATIO_RULE, Grid, Strict, gear_ratio_ok, load_model
 from splitsearch.errors import ConfigError
 from splitsearch.units import MPS_PER_MPH
 
@@ -95,8 +95,8 @@ class ScreeningCriteria(Strict):
 
     @model_validator(mode="after")
     def _ratios(self):
-        if any(not k > 0 for k in self.gear_ratios):
-            raise ValueError(f"gear_ratios {self.gear_ratios}: every K must be > 0")
+        if not all(gear_ratio_ok(k) for k in self.gear_ratios):
+            raise ValueError(f"gear_ratios {self.gear_ratios}: every K must be {GEAR_RATIO_RULE}")
         return self
 
     def ratios_for(self, n_pgs: int) -> list[float]:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from pydantic import Field
 
-from splitsearch.config import Strict, load_model
+from splitsearch.config import GEAR_RATIO_RULE, Strict, gear_ratio_ok, load_model
 from splitsearch.design.clutch import Topology
 from splitsearch.errors import ConfigError, DesignCodeError
 from splitsearch.parallel import make_runner
@@ -46,8 +46,8 @@ def describe_modes(topo: Topology, ratios: list[float]) -> list[dict]:
     """What ``splitsearch modes`` prints: one record per clutch state (Mode.to_dict)."""
     if len(ratios) < topo.n_pgs:
         raise ConfigError(f"--k: {topo.n_pgs} gear ratio(s) needed, got {len(ratios)}")
-    if any(not k > 0 for k in ratios):
-        raise ConfigError(f"--k {ratios}: every gear ratio K must be > 0")
+    if not all(gear_ratio_ok(k) for k in ratios):
+        raise ConfigError(f"--k {ratios}: every gear ratio K must be {GEAR_RATIO_RULE}")
     return [m.to_dict() for m in topo.modes(ratios)]
 
 

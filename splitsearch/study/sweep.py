@@ -54,6 +54,7 @@ from splitsearch import __version__
 from splitsearch.design.codes import Design
 from splitsearch.dp import Grids, solve
 from splitsearch.dp.infeasibility import describe as describe_infeasibility
+from splitsearch.config import GEAR_RATIO_RULE, gear_ratio_ok
 from splitsearch.errors import ConfigError
 from splitsearch.powertrain import cycles as cycle_registry
 from splitsearch.powertrain.components import BATTERIES, ENGINES, MACHINES
@@ -87,10 +88,12 @@ def apply_overrides(config, k1: float | None = None, k2: float | None = None, mg
     rated power; the same rule as the drivability stage's sizing). Raises
     :class:`ConfigError` naming the option, the value and what is allowed.
     """
-    for name, value, low in (("--k1", k1, 1.0), ("--k2", k2, 1.0), ("--mg1-kw", mg1_kw, 0.0), ("--mg2-kw", mg2_kw, 0.0)):
-        if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > low):
-            what = "> 1 (K = R/S, the ring is larger than the sun)" if low else "> 0 kW"
-            raise ConfigError(f"{name} {value!r}: must be {what}")
+    for name, value in (("--k1", k1), ("--k2", k2)):
+        if value is not None and not (isinstance(value, (int, float)) and gear_ratio_ok(value)):
+            raise ConfigError(f"{name} {value!r}: must be {GEAR_RATIO_RULE}")
+    for name, value in (("--mg1-kw", mg1_kw), ("--mg2-kw", mg2_kw)):
+        if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ConfigError(f"{name} {value!r}: must be > 0 kW")
     if battery not in BATTERY_RULES:
         raise ConfigError(f"--battery-rule {battery!r}: allowed: {', '.join(BATTERY_RULES)}")
     update = {}

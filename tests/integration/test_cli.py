@@ -99,7 +99,8 @@ def _one_line_error(code, err):
         (["show", "C0 CC S0 RS"], "one shaft only"),
         (["screen", "--stage", "warp"], "--stage"),
         (["enumerate", "--pgs", "4"], "allowed: 2 or 3"),
-        (["show", "C0 0C S0 RS", "--k1", "-2"], "must be > 0"),
+        (["show", "C0 0C S0 RS", "--k1", "-2"], "--k1 -2: must be > 1"),
+        (["show", "C0 0C S0 RS", "--k1", "0.5"], "--k1 0.5: must be > 1"),
         (["screen", "--stage", "rank", "--jobs", "0"], "must be >= 1"),
     ],
 )

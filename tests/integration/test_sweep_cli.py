@@ -29,6 +29,10 @@ def test_sweep_command_and_the_rerun_command_of_a_point(tmp_path, capsys, monkey
     alone = json.loads((tmp_path / "one" / "ddp.json").read_text())
     assert alone["soc_corrected_mpg"] == point["soc_corrected_mpg"]  # the same point, to the last digit
     assert alone["fuel_g"] == point["fuel_g"]
+    # the overrides are recorded with the result, in the json and the table (not only in the command)
+    assert (alone["mg1_kw"], alone["mg2_kw"], alone["gear_ratios_K"]) == (40, 20, "2.2 1.8")
+    row = pd.read_csv(tmp_path / "one" / "ddp.csv").iloc[0]
+    assert (row["mg1_kw"], row["mg2_kw"], row["gear_ratios_K"]) == (40, 20, "2.2 1.8")
     assert np.isfinite(point["engine_on_share"]) and 0 <= point["engine_on_share"] <= 1
 
 

@@ -61,7 +61,8 @@ def write(tmp_path, text, base=PRIUS):
         (lambda s: s.replace("soc_initial = 0.6", "soc_initial = 0.9"), "soc_initial 0.9 must lie in [soc_min, soc_max]"),
         (lambda s: s.replace("drag_coefficient = 0.3", "drag_coefficent = 0.3"), "[vehicle.drag_coefficent] unknown key; did you mean 'drag_coefficient'?"),
         (lambda s: s.replace('map = "FC_PRIUS_JPN"', 'map = "FC_PRIUS"'), "closest: FC_PRIUS_JPN"),
-        (lambda s: s.replace("gear_ratios = [2.6]", "gear_ratios = [-2.6]"), "every K must be > 0"),
+        (lambda s: s.replace("gear_ratios = [2.6]", "gear_ratios = [-2.6]"), "every K must be > 1"),
+        (lambda s: s.replace("gear_ratios = [2.6]", "gear_ratios = [0.8]"), "every K must be > 1"),
     ],
 )
 def test_config_errors_name_field_value_and_range(tmp_path, edit, message):
