@@ -109,13 +109,13 @@ def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_
     src = np.ascontiguousarray(tr.src if src is None else src, dtype=np.int64)
     fuel, power = np.ascontiguousarray(tr.fuel_g, dtype=float), np.ascontiguousarray(tr.battery_power_w, dtype=float)
     J_next, V_next = np.ascontiguousarray(J_next), np.ascontiguousarray(V_next)
-    needed = None
+    needed = full = None
     if prune and soc is g.soc and len(soc) >= 3:  # the backward pass, on the SOC grid
-        needed = needed_pairs(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, J_next, V_next, n_states)
+        needed, full = needed_pairs(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, J_next, V_next, n_states)
     if stats is not None:
-        stats["pairs"] = stats.get("pairs", 0) + (src.size * len(soc) if needed is None else needed.size)
+        stats["pairs"] = stats.get("pairs", 0) + (src.size * len(soc) if needed is None else needed.size + int(full.sum()) * len(soc))
     return best_transitions(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, g.soc, J_next, V_next, n_states,
-                            BIG, DEAD_VIOLATION, VIOLATION_COST_G, True, needed)
+                            BIG, DEAD_VIOLATION, VIOLATION_COST_G, True, needed, full)
 
 
 class StepCache:

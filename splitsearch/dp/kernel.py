@@ -113,6 +113,13 @@ def _pair_value(nxt, a0, a1, w, soc_grid, inv_dsoc, J_next, V_next):
 
 
 @_njit(inline="always")
+def _improves(v, c, lv, bc):
+    """Whether a pair of violation ``v`` and cost ``c`` changes what :func:`_keep` keeps (so that the
+    callers store only then)."""
+    return v < lv or (v <= FEASIBLE_TOL and c < bc)
+
+
+@_njit(inline="always")
 def _keep(v, c, r, nxt, lv, lvc, bc, br, bn):
     """The (least violation, its cost, best cost, its row, its next SOC) of a (state, SOC) after one
     more pair of violation ``v`` and cost ``c``: the least violation so far, and the cheapest
@@ -190,13 +197,15 @@ def _row_block(r, j_lo, j_hi, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per
         nxt, ok = next_soc(p, soc[j], cols, j, dt_per_capacity)
         if ok:
             v, c = _pair_value(nxt, a0, a1, w, soc_grid, inv_dsoc, J_next, V_next)
-            least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j] = _keep(
-                v, fuel + c, r, nxt, least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j])
+            c += fuel
+            if _improves(v, c, least_v[s, j], best_cost[s, j]):
+                least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j] = _keep(
+                    v, c, r, nxt, least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j])
 
 
 @_njit(error_model="numpy")
 def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, J_next, V_next, n_states,
-                     dead_cost, dead_violation, violation_cost, vector=True, needed=None):
+                     dead_cost, dead_violation, violation_cost, vector=True, needed=None, full=None):
     """One step of the DP (Eq. 5.8) with a level-set feasibility test, for every (source state, SOC).
 
     A transition is feasible where its next SOC is within the grid's range and the interpolated
@@ -217,8 +226,9 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
     (almost all) takes the vectorised :func:`_interior_row` at the interior SOCs (4x faster on the
     HMMWV, bit-identical); every other pair goes through :func:`_pair_value` (``vector=False``: all
     of them, the twin the tests compare against). ``needed`` (the flat indices, row × n_SOC + SOC, of the (transition, SOC) pairs to
-    evaluate, in row order: :func:`splitsearch.dp.prune.needed_pairs`) leaves out those that provably
-    cannot change any output (bit-identical results); ``None``: every pair.
+    evaluate, in row order) and ``full`` (rows to evaluate at every SOC), from
+    :func:`splitsearch.dp.prune.needed_pairs`, leave out the pairs that provably cannot change any
+    output (bit-identical results); ``None``: every pair.
     """
     n_rows, n_soc = src.shape[0], soc.shape[0]
     best_cost = np.full((n_states, n_soc), np.inf)
@@ -237,15 +247,25 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
             _row_block(r, 0, n_soc, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
                        p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost)
     else:
-        for pair in needed:  # (row, SOC) flat indices in row order: the scalar path, the same arithmetic
-            r = pair // n_soc
-            j = pair - r * n_soc
-            nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
-            if ok:
-                s = src[r]
-                v, c = _pair_value(nxt, i0[r], i1[r], f[r], soc_grid, inv_dsoc, J_next, V_next)
-                least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j] = _keep(
-                    v, fuel_g[r] + c, r, nxt, least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j])
+        # rows in order: a ``full`` row at every SOC on the whole-row path (vectorised where its battery
+        # power is narrow), then the row's listed (row, SOC) pairs on the scalar path, the same arithmetic
+        ptr, n_needed = 0, needed.shape[0]
+        for r in range(n_rows):
+            if full is not None and full[r]:
+                _row_block(r, 0, n_soc, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
+                           p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost)
+            end = (r + 1) * n_soc
+            while ptr < n_needed and needed[ptr] < end:
+                j = needed[ptr] - r * n_soc
+                ptr += 1
+                nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
+                if ok:
+                    s = src[r]
+                    v, c = _pair_value(nxt, i0[r], i1[r], f[r], soc_grid, inv_dsoc, J_next, V_next)
+                    c += fuel_g[r]
+                    if _improves(v, c, least_v[s, j], best_cost[s, j]):
+                        least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j] = _keep(
+                            v, c, r, nxt, least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j])
     for s in range(n_states):
         for j in range(n_soc):
             if best_row[s, j] < 0:

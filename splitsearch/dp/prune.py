@@ -146,8 +146,10 @@ def _grown(buf):
 
 @_njit()
 def needed_pairs(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next, n_states):
-    """The (transition, grid SOC) pairs the kernel must evaluate, as flat indices row × n_SOC + SOC in
-    row order. A pair is left out only where it provably changes no output: the transition lands on
+    """The (transition, grid SOC) pairs the kernel must evaluate: (pairs, full) with ``pairs`` the flat
+    indices row × n_SOC + SOC in row order, and ``full`` the rows to evaluate at every SOC (those the
+    bound does not cover, listed by row rather than pair by pair). A pair is left out only where it
+    provably changes no output: the transition lands on
     a grid row of J_{k+1} (f ∈ {0, 1}) with a narrow battery power (its next SOC within a cell), and
     at that SOC it is either sure to be infeasible (V bound > 0) or its cost lower bound is above the
     feasible upper bound (never tied), and its violation bound is not below the violation upper
@@ -204,13 +206,10 @@ def needed_pairs(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_
             D_lo[1, d, b], D_hi[1, d, b] = min(D_lo[1, d, b], d_chg[d, j]), max(D_hi[1, d, b], d_chg[d, j])
     out = np.empty(max(4 * n_rows, 1024), dtype=np.int64)
     n_out = 0
+    full = np.zeros(n_rows, dtype=np.bool_)
     for r in range(n_rows):
         if not eligible[r]:
-            if n_out + n > out.shape[0]:
-                out = _grown(out)
-            for j in range(n):
-                out[n_out + j] = r * n + j
-            n_out += n
+            full[r] = True
             continue
         q, p = pair[src[r], dest[r]], power_w[r]
         side = 0 if p >= 0.0 else 1
@@ -229,4 +228,4 @@ def needed_pairs(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_
                 a, c = ul * Dd[j], uh * Dd[j]
                 out[n_out] = r * n + j
                 n_out += np.int64(vq[j] or base <= Wq[j] + (a if a > c else c))  # branch-free: kept where needed
-    return out[:n_out].copy()
+    return out[:n_out].copy(), full

@@ -540,6 +540,36 @@ def test_vectorised_interior_path_is_bit_identical_to_the_scalar_path(control, r
     assert fast_rows > 1000  # the fast path was taken
 
 
+def test_pruned_kernel_with_full_rows_is_bit_identical(repo_root):
+    """The Prius's small battery moves the SOC by more than a grid cell at high power: those rows are
+    outside the linear bound and evaluated at every SOC (``full``), the others pair by pair; both
+    together must give the unpruned kernel's results bit for bit, in row order (ties to the first)."""
+    from splitsearch.dp import Grids, DPProblem
+    from splitsearch.dp.backward import best_of_step, speed_weights
+    from splitsearch.dp.prune import needed_pairs
+    from splitsearch.dp.transitions import all_transitions
+    from splitsearch.powertrain import cycles
+
+    config = load_vehicle_config(repo_root / "configs" / "prius_ths.toml")
+    pt = build_powertrain(config)
+    grids = Grids.from_config(config.ddp)
+    problem = DPProblem.build(pt, cycles.load("FTP75").truncated(60), grids)
+    n_states = grids.n_states * problem.n_modes
+    back = backward_pass(problem, "penalty", 0.55, config.ddp.soc_weight)
+    seen_full = seen_pairs = 0
+    for k in (22, 30, 45, 50):
+        tr = all_transitions(problem, k)
+        J, V = back.cost_to_go[k + 1], back.violation[k + 1]
+        fast, slow = best_of_step(problem, tr, J, V, n_states, prune=True), best_of_step(problem, tr, J, V, n_states, prune=False)
+        for a, b in zip(fast, slow):
+            assert np.array_equal(a, b)
+        i0, i1, f = speed_weights(problem, tr)
+        needed, full = needed_pairs(np.ascontiguousarray(tr.src, dtype=np.int64), tr.fuel_g, tr.battery_power_w, i0, i1, f, grids.soc,
+                                    problem.battery_cols, problem.dt_per_capacity, np.ascontiguousarray(J), np.ascontiguousarray(V), n_states)
+        seen_full, seen_pairs = seen_full + int(full.sum()), seen_pairs + needed.size
+    assert seen_full > 0 and seen_pairs > 0  # both paths were taken
+
+
 @pytest.mark.parametrize("random_tables", [False, True])
 def test_pruned_kernel_is_bit_identical_and_skips_most_pairs(random_tables, repo_root):
     """dp.prune skips (transition, SOC block) pairs by an exact lower bound against an exact upper
@@ -572,9 +602,10 @@ def test_pruned_kernel_is_bit_identical_and_skips_most_pairs(random_tables, repo
         for a, b in zip(fast, slow):
             assert np.array_equal(a, b)
         i0, i1, f = speed_weights(problem, tr)
-        needed = needed_pairs(np.ascontiguousarray(tr.src, dtype=np.int64), tr.fuel_g, tr.battery_power_w, i0, i1, f, grids.soc,
-                              problem.battery_cols, problem.dt_per_capacity, np.ascontiguousarray(J), np.ascontiguousarray(V), n_states)
+        needed, full = needed_pairs(np.ascontiguousarray(tr.src, dtype=np.int64), tr.fuel_g, tr.battery_power_w, i0, i1, f, grids.soc,
+                                    problem.battery_cols, problem.dt_per_capacity, np.ascontiguousarray(J), np.ascontiguousarray(V), n_states)
         assert np.all(np.diff(needed) > 0)  # row order, each pair once
-        needed_share.append(needed.size / (tr.src.size * grids.soc.size))
+        assert not np.isin(needed // grids.soc.size, np.flatnonzero(full)).any()  # a full row is not listed pair by pair
+        needed_share.append((needed.size + full.sum() * grids.soc.size) / (tr.src.size * grids.soc.size))
     if not random_tables:
         assert max(needed_share) < 0.05, needed_share
