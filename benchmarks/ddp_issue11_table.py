@@ -13,15 +13,13 @@ from pathlib import Path
 
 import pandas as pd
 
+from splitsearch.design.catalog import TWO_MODE_TWINS
 from splitsearch.dp import Grids, solve
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.sizing import with_mg_ratings
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
-DESIGNS = {
-    "GM": ("C0 0C S0 RS", "C0 0C SR RS"), "GM twin": ("C0 0C RS S0", "C0 0C RS SR"),
-    "Timken": ("R0 CC S0 0S", "R0 CC SR 0S"), "Timken twin": ("R0 CC 0S S0", "R0 CC 0S SR"),
-}
+DESIGNS = {label: codes for name, pair in TWO_MODE_TWINS.items() for label, codes in zip((name.split()[0], name.split()[0] + " twin"), pair)}
 
 
 def main() -> None:

@@ -59,3 +59,28 @@ def identify(code: str) -> list[tuple[PublishedDesign, int]]:
             if wanted & relabellings(mode_code):
                 hits.append((published, mode))
     return hits
+
+
+def published(name: str) -> PublishedDesign:
+    """The Table 3.1 entry whose name starts with ``name`` (e.g. "GM 2-PG two-mode", "Timken")."""
+    hits = [p for p in TABLE_3_1 if p.name.startswith(name)]
+    if len(hits) != 1:
+        raise KeyError(f"{name!r}: {'no' if not hits else 'more than one'} Table 3.1 design; names: {', '.join(p.name for p in TABLE_3_1)}")
+    return hits[0]
+
+
+def mg_twin(code: str) -> str:
+    """The MG-relabelled twin of a design: MG1 and MG2 exchanged, the PG order kept (so that the two
+    codes of a dual-mode design stay paired). With identical machines it is physically the same
+    vehicle, a check on any method that should not depend on which machine is called MG1."""
+    design = Design.parse(code)
+    rows = list(design.rows)
+    rows[2], rows[3] = rows[3], rows[2]
+    return Design(tuple(rows), design.mg2_on_output, design.kinds).code
+
+
+# The thesis's two chosen two-PG designs (section 5.2: PT1, PT2) and their MG-relabelled twins:
+# (mode 1, mode 2) codes, used by the DDP's twin tests and benchmarks.
+TWO_MODE = {"GM two-mode": published("GM 2-PG two-mode").modes, "Timken two-mode": published("Timken two-mode").modes}
+TWO_MODE_TWINS = {name: (modes, tuple(mg_twin(m) for m in modes)) for name, modes in TWO_MODE.items()}
+

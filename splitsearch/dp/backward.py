@@ -100,7 +100,8 @@ def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_
     (:mod:`splitsearch.dp.prune`; bit-identical either way); ``stats``: adds the pairs evaluated to its
     ``"pairs"`` entry."""
     g = problem.grids
-    if soc is None:
+    on_grid = soc is None  # the backward pass: the current SOCs are the grid's
+    if on_grid:
         soc, cols = g.soc, problem.battery_cols
     else:
         soc = np.atleast_1d(np.asarray(soc, dtype=float))
@@ -110,7 +111,7 @@ def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_
     fuel, power = np.ascontiguousarray(tr.fuel_g, dtype=float), np.ascontiguousarray(tr.battery_power_w, dtype=float)
     J_next, V_next = np.ascontiguousarray(J_next), np.ascontiguousarray(V_next)
     needed = full = None
-    if prune and soc is g.soc and len(soc) >= 3:  # the backward pass, on the SOC grid
+    if prune and on_grid and len(soc) >= 3:
         needed, full = needed_pairs(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, J_next, V_next, n_states)
     if stats is not None:
         stats["pairs"] = stats.get("pairs", 0) + (src.size * len(soc) if needed is None else needed.size + int(full.sum()) * len(soc))

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from splitsearch.design.catalog import TWO_MODE
 from splitsearch.dp import DPProblem, Grids, TransitionKind, all_transitions
 from splitsearch.dp.backward import soc_step
 from splitsearch.dp.transitions import limits_ok
@@ -22,7 +23,7 @@ from splitsearch.powertrain.cycles import Cycle
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
 ROOT = Path(__file__).resolve().parents[2]
-DESIGNS = {"GM": ("C0 0C S0 RS", "C0 0C SR RS"), "Timken": ("R0 CC S0 0S", "R0 CC SR 0S")}
+DESIGNS = {name.split()[0]: modes for name, modes in TWO_MODE.items()}
 STEPS = {"cruise braking": (14.17, 12.79), "hard stop": (3.0, 0.0)}
 TORQUE_GRID_MODE2 = pytest.mark.xfail(strict=True, reason=(
     "Table 5.2's 15 N·m MG1 grid (torque_grid only): in the Timken two-mode's mode 2 at 14 m/s one MG1 grid step moves "

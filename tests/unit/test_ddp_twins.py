@@ -8,15 +8,13 @@ import numpy as np
 import pytest
 
 from splitsearch.config import Grid
+from splitsearch.design.catalog import TWO_MODE_TWINS
 from splitsearch.dp import Grids, solve
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.sizing import with_mg_ratings
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 
-TWINS = {
-    "GM two-mode": (("C0 0C S0 RS", "C0 0C SR RS"), ("C0 0C RS S0", "C0 0C RS SR")),
-    "Timken two-mode": (("R0 CC S0 0S", "R0 CC SR 0S"), ("R0 CC 0S S0", "R0 CC 0S SR")),
-}
+TWINS = TWO_MODE_TWINS
 
 
 @pytest.mark.parametrize("name", sorted(TWINS))
