@@ -218,7 +218,9 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
     * the row that attains it among the feasible (−1: none; ties to the first row);
     * its next SOC;
     * V_k = the least violation max(SOC violation, V_{k+1}) over the transitions (``dead_violation``
-      where none exists); the state is feasible where V_k ≤ ``FEASIBLE_TOL``.
+      where none exists); the state is feasible where V_k ≤ ``FEASIBLE_TOL``, and a least violation
+      in (0, ``FEASIBLE_TOL``] (interpolation rounding at the boundary) is recorded as 0, so that a
+      state inside the feasible set has V = 0 exactly (with the penalty terminal, V ≥ 0 everywhere).
 
     ``soc`` are the current SOC values (the grid in the backward pass, the actual SOC in the
     forward pass); ``cols`` their battery columns; ``soc_grid`` the grid J and V live on. In the
@@ -274,6 +276,8 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
                     best_cost[s, j] += violation_cost * least_v[s, j]
             if least_v[s, j] == np.inf:
                 least_v[s, j] = dead_violation
+            elif 0.0 < least_v[s, j] <= FEASIBLE_TOL:
+                least_v[s, j] = 0.0  # feasible by the tolerance: recorded as on the boundary, not as rounding noise
     return best_cost, best_row, best_next, least_v
 
 

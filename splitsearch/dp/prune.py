@@ -193,7 +193,10 @@ def needed_pairs(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_
             Wq, vq, ubs, ubvs, jl, vl = W[q], v_need[q], ub[s], ub_v[s], j_low[d], v_low[d]
             for j in range(n):  # branch-free: vector instructions
                 Wq[j] = ubs[j] - jl[j] if vl[j] <= FEASIBLE_TOL else -np.inf
-                vq[j] = (vl[j] < ubvs[j]) | ((vl[j] <= ubvs[j]) & (ubs[j] == np.inf))
+                # the kernel records a least violation in (0, FEASIBLE_TOL] as 0: where a candidate is
+                # feasible only a pair below min(ub_v, 0) can change V
+                thr = min(ubvs[j], 0.0) if ubvs[j] <= FEASIBLE_TOL else ubvs[j]
+                vq[j] = (vl[j] < thr) | ((vl[j] <= ubvs[j]) & (ubs[j] == np.inf))
             for b in range(n_blocks):
                 for j in range(b * BLOCK, min((b + 1) * BLOCK, n)):
                     W_max[q, b] = max(W_max[q, b], Wq[j])

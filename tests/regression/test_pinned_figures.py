@@ -92,7 +92,12 @@ def test_hmmwv_two_mode_ddp_is_pinned(repo_root):
     s = bench.summary
     assert s["feasible"] and s["audit"]["balanced"]
     np.testing.assert_allclose((s["fuel_g"], s["fuel_economy_mpg"], s["soc_end"], s["interpolated_mpg"]),
-                               (105.51177948115846, 20.220841262457252, 0.5500217063437206, 19.07915945725733), rtol=REL, atol=0)
+                               (105.51177948115846, 20.220841262457252, 0.5500217063437206, 19.12649101891923), rtol=REL, atol=0)
+    # Re-pinned deliberately (issue 11, V recorded as 0 where feasible): interpolated 19.0792 -> 19.1265 mpg. The
+    # optimum from the grid SOC (fuel, mpg, SOC_end above) is unchanged to the last digit; two of the five traces from
+    # off-grid start SOCs (0.535, 0.58) changed, because the kernel now records a least violation in (0, 1e-12] —
+    # interpolation rounding, feasible by the tolerance — as 0 instead of carrying it, and the forward pass's
+    # feasibility test at an off-grid SOC had been reading that noise.
     # Re-pinned deliberately (issue 11): 108.94 -> 105.51 g. Under Table 5.2's control the pre-filter now solves every
     # candidate while decelerating and limits_ok judges a braking MG2 by the brake rule at either limit (a
     # backwards-turning MG2 in mode 2 regenerates with a positive torque), the engine-off decisions are parametrised
