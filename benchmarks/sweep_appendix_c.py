@@ -1,6 +1,6 @@
 """Wall time of the Appendix C sweep (thesis section 5.2): 250 DDP points on FTP75, and the 1 -> N worker speed-up.
 
-Run (heavy: ~10 s of one core per point):
+Run (heavy: 30-80 s of one core per feasible point under the default control, less for an infeasible one):
 ``nice -n 10 .venv/bin/python benchmarks/sweep_appendix_c.py [--jobs 2 | --scheduler local:2] [--run DIR]``
 for the full sweep (resumes in DIR unless ``--force``), or ``--subset`` for 12 points (PT1 and PT2 at
 MG1/MG2 = 20/40 kW, K1 in {1.6, 2.0, 2.4} x K2 in {1.6, 2.2}) run once with 1 worker and once with
