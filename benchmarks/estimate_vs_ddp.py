@@ -1,0 +1,134 @@
+"""Accuracy of the fuel estimator (``splitsearch estimate``) against the DDP (issue 16, item 4).
+
+Run (heavy: the DDP takes ~1-2 min of one core per two-mode FTP75 point; results are cached):
+``nice -n 15 .venv/bin/python benchmarks/estimate_vs_ddp.py [--cycle FTP75] [--ddp-only] [--out results/estimate_vs_ddp]``
+
+The points (``POINTS``): the four two-PG finalists of the design study (the GM and Timken two-modes
+and their MG-relabelled twins) at MG ratings 40-80 kW (both machines at the same rating, the pack by
+the ``carry-mg-power`` rule), a subset of the Appendix C sweep (PT1, PT2 at MG1 + MG2 = 60 kW and
+three K1/K2 pairs) and the two modes of the GM three-PG two-mode (Table 3.1) as single-mode designs.
+The DDP reference uses ``mg1_control = "next_speed"`` and the vehicle file's Table 5.2 grids,
+charge-sustained by ``interpolate`` (as ``splitsearch ddp`` does), and is cached per point as
+``OUT/ddp/<key>.json`` (key: sha256 of the point, the cycle and the DP grids). Prints Spearman's rank
+correlation and the mean absolute error (% of the DDP's SOC-corrected mpg) over the points both
+methods find feasible, writes ``OUT/estimate_vs_ddp.csv`` and the scatter plot ``OUT/estimate_vs_ddp.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import time
+from pathlib import Path
+
+from splitsearch.dp import Grids, solve
+from splitsearch.powertrain import cycles
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.study.sweep import apply_overrides
+
+VEHICLE = "configs/hmmwv.toml"
+FINALISTS = [
+    ("GM", "C0 0C S0 RS", "C0 0C SR RS"),
+    ("GM twin", "C0 0C RS S0", "C0 0C RS SR"),
+    ("Timken", "R0 CC S0 0S", "R0 CC SR 0S"),
+    ("Timken twin", "R0 CC 0S S0", "R0 CC 0S SR"),
+]
+APPENDIX_C = [("PT1", "C0 0C S0 RS", "C0 0C SR RS"), ("PT2", "R0 CC S0 0S", "R0 CC SR 0S")]
+THREE_PG = [("GM 3-PG mode 1", "R00 00C SR0 0SS CC0"), ("GM 3-PG mode 2", "R00 CCC SR0 0SS 00R")]
+
+
+def _points() -> list[dict]:
+    """Finalists at 60, 40 and 80 kW, the three-PG modes, the Appendix C subset, then the finalists at 50 kW
+    (in the order they are solved, so that an interrupted run has covered every group)."""
+
+    def finalists(kw):
+        return [{"group": "finalist", "name": name, "design": design, "mode2": mode2, "mg1_kw": kw, "mg2_kw": kw, "k": [2.0, 2.0]}
+                for name, design, mode2 in FINALISTS]
+
+    points = finalists(60) + finalists(40) + finalists(80)
+    for name, design in THREE_PG:
+        points.append({"group": "three_pg", "name": name, "design": design, "mode2": None, "mg1_kw": 60, "mg2_kw": 60, "k": [2.0, 2.0, 2.0]})
+    for mg1 in (10, 30, 50):
+        for k1, k2 in ((1.6, 2.4), (2.0, 2.0), (2.4, 1.6)):
+            for name, design, mode2 in APPENDIX_C:
+                points.append({"group": "appendix_c", "name": name, "design": design, "mode2": mode2, "mg1_kw": mg1, "mg2_kw": 60 - mg1,
+                               "k": [k1, k2]})
+    return points + finalists(50)
+
+
+POINTS = _points()
+
+
+def point_config(point: dict):
+    """The vehicle config of a point: the sweep's overrides (K, MG ratings, battery rule), three ratios for three PGs."""
+    config = apply_overrides(load_vehicle_config(Path(VEHICLE)), point["k"][0], point["k"][1], point["mg1_kw"], point["mg2_kw"], "carry-mg-power")
+    if len(point["k"]) > 2:
+        config = config.model_copy(update={"design": config.design.model_copy(update={"gear_ratios": list(point["k"])})})
+    return config
+
+
+def label(point: dict) -> str:
+    ks = "/".join(f"{k:g}" for k in point["k"])
+    return f"{point['name']} MG {point['mg1_kw']:g}/{point['mg2_kw']:g} kW K {ks}"
+
+
+def ddp_section(config):
+    return config.ddp.model_copy(update={"mg1_control": "next_speed"})
+
+
+def ddp_key(point: dict, cycle: str, section) -> str:
+    blob = json.dumps({"point": point, "cycle": cycle, "ddp": section.model_dump(mode="json"), "vehicle": VEHICLE}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def ddp_reference(point: dict, cycle_name: str, cache: Path) -> dict:
+    """The DDP's figures for a point, from the cache or solved (and cached, atomically)."""
+    config = point_config(point)
+    section = ddp_section(config)
+    path = cache / f"{ddp_key(point, cycle_name, section)}.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    powertrain = build_powertrain(config, point["design"], point["mode2"])
+    target = section.soc_final or config.battery.soc_initial
+    start = time.perf_counter()
+    result = solve(powertrain, cycles.load(cycle_name), Grids.from_config(section), "interpolate", target, weight=section.soc_weight)
+    s = result.summary
+    record = {"point": point, "cycle": cycle_name, "feasible": bool(s["feasible"]), "fuel_g": s["fuel_g"],
+              "fuel_economy_mpg": s["fuel_economy_mpg"], "soc_corrected_mpg": s["soc_corrected_mpg"],
+              "soc_start": s["soc_start"], "soc_end": s["soc_end"], "seconds": time.perf_counter() - start,
+              "infeasible_step": s["infeasible_step"]}
+    cache.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(record, indent=1, default=float))
+    tmp.replace(path)
+    return record
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--cycle", default="FTP75")
+    parser.add_argument("--out", default="results/estimate_vs_ddp")
+    parser.add_argument("--ddp-only", action="store_true", help="only fill the DDP cache")
+    parser.add_argument("--cached-only", action="store_true", help="compare on the points already in the DDP cache")
+    args = parser.parse_args()
+    out = Path(args.out)
+    cache = out / "ddp"
+    refs = []
+    for i, point in enumerate(POINTS):
+        config = point_config(point)
+        if args.cached_only and not (cache / f"{ddp_key(point, args.cycle, ddp_section(config))}.json").is_file():
+            continue
+        ref = ddp_reference(point, args.cycle, cache)
+        print(f"[{i + 1}/{len(POINTS)}] DDP {label(point)}: " + (f"{ref['soc_corrected_mpg']:.2f} mpg SOC-corrected"
+              if ref["feasible"] else f"infeasible at step {ref['infeasible_step']}") + f" ({ref['seconds']:.0f} s)", flush=True)
+        refs.append(ref)
+    if args.ddp_only:
+        return
+    from estimate_compare import compare  # the estimator half (benchmarks/estimate_compare.py)
+
+    compare(refs, args.cycle, out)
+
+
+if __name__ == "__main__":
+    main()

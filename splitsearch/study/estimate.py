@@ -1,0 +1,298 @@
+"""A near-optimal fuel estimate of one design on one cycle without dynamic programming (issue 16,
+item 4; in the spirit of Zhang and Peng's PEARS): rank many designs fast, leave the answer to the DDP.
+
+1. Every step's feasible operating options, their fuel and battery current
+   (:mod:`splitsearch.study.estimate_options`: quasi-static, one step model, the DP's limits).
+2. One equivalence factor s for the whole cycle: each step takes the option minimising
+
+       fuel_g + s · FC̄ · V_oc(SOC_0) · I · Δt,
+
+   the battery's chemical energy V_oc·I·Δt priced at the engine's mean fuel per shaft energy FC̄
+   (:func:`splitsearch.sim.ecms.fuel_factor_g_per_j`, Eq. 6.11) times s. With V_oc and R taken at
+   the start SOC, ΔSOC = −Σ I Δt / Q_max (Eq. 2.12 as a Coulomb count) is linear in the per-step
+   choices, so the cost is the Lagrangian of "least fuel subject to ΔSOC = 0": each step's choice
+   is a vertex of the lower convex hull of its options in the (current, fuel) plane and moves to
+   lower currents as s grows, ΔSOC(s) is non-decreasing and piecewise constant, and bisection on
+   s over the hulls' breakpoints finds the charge-balancing factor exactly (no tolerance).
+3. The chosen operating points are replayed through the battery model (Eqs. 2.12-2.13 at the
+   actual SOC) for the SOC trace, and the fuel is SOC-corrected exactly as the DDP's
+   (:func:`splitsearch.dp.soc_correction.soc_corrected_fuel_g`).
+
+Simplifications (stated; the DDP has none of them): no engine dynamics (any engine speed, and
+engine on/off, from one step to the next, at no cost); the mode of a dual-mode design is chosen
+per step with no synchronism check (the DDP shifts only where the joining MG is at rest); the
+battery's power limits at the start SOC and no SOC window within the cycle. The estimate is
+therefore optimistic; it is meant to rank designs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+from numba import njit
+
+from splitsearch.dp.soc_correction import describe as describe_correction
+from splitsearch.dp.soc_correction import soc_corrected_fuel_g
+from splitsearch.errors import ConfigError
+from splitsearch.powertrain.step import StepModel
+from splitsearch.sim.ecms import fuel_factor_g_per_j
+from splitsearch.study.estimate_options import EstimateGrid, OptionTable, binding_limit, build_options, output_motion
+from splitsearch.units import fuel_economy_mpg
+
+TABLE_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "feasible", "balanced", "equivalence_factor", "fuel_g",
+                 "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "reason", "seconds")
+
+
+@njit(cache=True)
+def lower_hulls(fuel_g, current_a):
+    """Per row (a step's options): the options that minimise fuel + λ·current for some λ ≥ 0 — the
+    lower-left convex hull in the (current, fuel) plane, walked from the least-fuel option (ties: the
+    least current) towards lower currents — and the λ from which each is chosen.
+
+    Returns (vertices, breaks, counts): ``vertices[u, i]`` is chosen for λ in
+    [``breaks[u, i]``, ``breaks[u, i + 1]``); rows are padded with −1 and +inf; a row with no
+    feasible option (fuel +inf everywhere) has count 0."""
+    U, O = fuel_g.shape
+    vertices = np.full((U, O), -1, np.int64)
+    breaks = np.full((U, O), np.inf)
+    counts = np.zeros(U, np.int64)
+    idx = np.empty(O, np.int64)  # the candidates still to the left of the walk (current below it)
+    for u in range(U):
+        n_c, cur = 0, -1
+        for j in range(O):
+            f = fuel_g[u, j]
+            if f < np.inf:
+                idx[n_c] = j
+                n_c += 1
+                if cur < 0 or f < fuel_g[u, cur] or (f == fuel_g[u, cur] and current_a[u, j] < current_a[u, cur]):
+                    cur = j
+        if cur < 0:
+            continue
+        n = 1
+        vertices[u, 0] = cur
+        breaks[u, 0] = 0.0
+        while True:
+            fc, ic = fuel_g[u, cur], current_a[u, cur]
+            nxt, slope, kept = -1, np.inf, 0
+            for c in range(n_c):
+                j = idx[c]
+                di = ic - current_a[u, j]
+                if di > 0.0:
+                    idx[kept] = j  # only options with less current than this vertex can follow it
+                    kept += 1
+                    s = (fuel_g[u, j] - fc) / di
+                    if s < slope or (s == slope and current_a[u, j] < current_a[u, nxt]):
+                        nxt, slope = j, s
+            n_c = kept
+            if nxt < 0:
+                break
+            vertices[u, n] = nxt
+            breaks[u, n] = max(slope, breaks[u, n - 1])
+            n += 1
+            cur = nxt
+        counts[u] = n
+    return vertices, breaks, counts
+
+
+@njit(cache=True)
+def integrate_soc(power_w, soc0, soc_axis, voc_v, r_dis_ohm, r_chg_ohm, dt_per_capacity):
+    """SOC at every step boundary for battery powers held over each step: Eqs. (2.12)-(2.13) with
+    the physical root I = (V_oc − sqrt(V_oc² − 4PR)) / 2R at the SOC of each step's start (as
+    :meth:`splitsearch.powertrain.components.Battery.current`)."""
+    n = power_w.size
+    soc = np.empty(n + 1)
+    soc[0] = soc0
+    for k in range(n):
+        voc = np.interp(soc[k], soc_axis, voc_v)
+        r = np.interp(soc[k], soc_axis, r_dis_ohm) if power_w[k] >= 0 else np.interp(soc[k], soc_axis, r_chg_ohm)
+        disc = max(voc * voc - 4.0 * power_w[k] * r, 0.0)
+        soc[k + 1] = soc[k] - (voc - np.sqrt(disc)) / (2.0 * r) * dt_per_capacity
+    return soc
+
+
+@dataclass
+class Hulls:
+    """Each distinct step's hull (:func:`lower_hulls`), trimmed to the longest."""
+
+    vertices: np.ndarray
+    breaks: np.ndarray
+    counts: np.ndarray
+
+    @classmethod
+    def of(cls, table: OptionTable) -> "Hulls":
+        v, b, c = lower_hulls(table.fuel_g, np.where(table.feasible, table.current_a, 0.0))
+        width = max(int(c.max()) if c.size else 1, 1)
+        return cls(v[:, :width], b[:, :width], c)
+
+    def choice(self, lam: float) -> np.ndarray:
+        """The option of each distinct step at λ (right-continuous at a breakpoint)."""
+        i = np.maximum((self.breaks <= lam).sum(axis=1) - 1, 0)
+        return self.vertices[np.arange(len(i)), i]
+
+
+def soc_change(table: OptionTable, choice: np.ndarray, weights: np.ndarray, dt_per_capacity: float) -> float:
+    """ΔSOC over the cycle for a choice per distinct step, by the Coulomb count at the start SOC."""
+    current = table.current_a[np.arange(len(choice)), choice]
+    return float(-dt_per_capacity * np.dot(weights, current))
+
+
+@dataclass
+class Balance:
+    """The charge-balancing bisection: λ (g per A over a step), ΔSOC there, and every probe."""
+
+    lam: float
+    soc_change: float
+    balanced: bool
+    reason: str
+    iterations: list = field(default_factory=list)
+
+
+def balance(table: OptionTable, hulls: Hulls, dt_per_capacity: float) -> Balance:
+    """Bisection on λ over the sorted breakpoints of every hull, where the choices change:
+    ΔSOC(λ) is non-decreasing and constant between breakpoints, so the result is the breakpoint
+    pair around ΔSOC = 0, the side nearer zero kept."""
+    weights = np.bincount(table.step_pair, minlength=len(table.pairs_mps)).astype(float)
+    history = []
+
+    def probe(lam):
+        d = soc_change(table, hulls.choice(lam), weights, dt_per_capacity)
+        history.append((float(lam), d))
+        return d
+
+    d0 = probe(0.0)
+    if d0 >= 0:
+        return Balance(0.0, d0, d0 == 0, "" if d0 == 0 else "ends above the start SOC even at the least fuel (the battery cannot be used more)", history)
+    cuts = np.unique(hulls.breaks[np.isfinite(hulls.breaks) & (hulls.breaks > 0)])
+    if not cuts.size or probe(cuts[-1]) < 0:
+        top = history[-1][1]
+        return Balance(float(cuts[-1]) if cuts.size else 0.0, top, False, f"cannot sustain the charge: at most a SOC change of {top:+.4f} over the cycle", history)
+    lo, hi = -1, cuts.size - 1  # ΔSOC < 0 at lo (index -1: λ = 0), ≥ 0 at hi
+    d_lo, d_hi = d0, history[-1][1]
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        d = probe(cuts[mid])
+        if d < 0:
+            lo, d_lo = mid, d
+        else:
+            hi, d_hi = mid, d
+    lam_lo = 0.0 if lo < 0 else float(cuts[lo])
+    lam, d = (float(cuts[hi]), d_hi) if abs(d_hi) <= abs(d_lo) else (lam_lo, d_lo)
+    return Balance(lam, d, True, "", history)
+
+
+@dataclass
+class EstimateResult:
+    """The estimate of one design on one cycle: ``summary`` (figures, the balance), ``frame`` (one row per step)."""
+
+    summary: dict
+    frame: pd.DataFrame
+    balance: Balance | None = None
+    table: OptionTable | None = field(default=None, repr=False)
+
+    @property
+    def feasible(self) -> bool:
+        return bool(self.summary["feasible"])
+
+    def to_pandas(self) -> pd.DataFrame:
+        return self.frame
+
+    def row(self) -> dict:
+        return {k: self.summary[k] for k in TABLE_COLUMNS}
+
+
+@dataclass
+class _Trace:
+    """What :func:`soc_corrected_fuel_g` reads from a DP trajectory."""
+
+    frame: pd.DataFrame
+    fuel_g: float
+    soc_start: float
+    soc_end: float
+
+
+def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: float = 1.0) -> EstimateResult:
+    """The estimator (module docstring) for ``powertrain`` (one or two modes) over ``cycle``."""
+    start = time.perf_counter()
+    if cycle.duration_s < 2 * dt_s:
+        raise ConfigError(f"cycle {cycle.name}: {cycle.duration_s:g} s is shorter than two steps of {dt_s:g} s")
+    if not 0 < soc_start < 1:
+        raise ConfigError(f"--soc-start {soc_start}: must be in (0, 1)")
+    n = int(np.floor(cycle.duration_s / dt_s + 1e-9))
+    speeds = cycle.speed_at(cycle.time_s[0] + dt_s * np.arange(n + 1))
+    table = build_options(powertrain, speeds, dt_s, grid, soc_start)
+    battery = powertrain.battery
+    dt_per_capacity = dt_s / battery.capacity_c
+    distance_m = float(np.trapezoid(speeds, dx=dt_s))
+    summary = {"design": powertrain.design.code, "mode2": powertrain.mode2.code if powertrain.mode2 else None,
+               "vehicle": powertrain.vehicle.name, "cycle": cycle.name, "grid": grid.describe(), "engine_off": grid.engine_off,
+               "n_steps": n, "n_distinct_steps": len(table.pairs_mps), "options_per_step": table.n_options, "soc_start": soc_start,
+               "feasible": False, "balanced": False, "equivalence_factor": float("nan"), "fuel_g": float("nan"),
+               "fuel_economy_mpg": float("nan"), "soc_end": float("nan"), "soc_corrected_mpg": float("nan"), "reason": "",
+               "infeasible_step": None, "binding_limit": None, "distance_m": distance_m}
+    hulls = Hulls.of(table)
+    dead = np.flatnonzero(hulls.counts[table.step_pair] == 0)
+    if dead.size:
+        k = int(dead[0])
+        limit, margin = binding_limit(powertrain, table.pairs_mps[table.step_pair[k]], dt_s, grid, soc_start)
+        summary.update(infeasible_step=k, binding_limit=limit, seconds=time.perf_counter() - start,
+                       reason=(f"no operating point drives step {k} (t = {k * dt_s:g} s, {speeds[k]:.2f} -> {speeds[k + 1]:.2f} m/s): "
+                               f"binding {limit} (best option's margin {margin:+.3f})"))
+        return EstimateResult(summary, pd.DataFrame(), None, table)
+    bal = balance(table, hulls, dt_per_capacity)
+    per_lam = fuel_factor_g_per_j(powertrain) * float(battery.voc(soc_start)) * dt_s  # λ = s · FC̄ · V_oc · Δt
+    summary.update(equivalence_factor=bal.lam / per_lam, balanced=bal.balanced, soc_change_coulomb=bal.soc_change,
+                   bisection_probes=len(bal.iterations))
+    if not bal.balanced and bal.soc_change < 0:
+        summary.update(reason=bal.reason, seconds=time.perf_counter() - start)
+        return EstimateResult(summary, pd.DataFrame(), bal, table)
+    option = hulls.choice(bal.lam)[table.step_pair]
+    frame = chosen_frame(powertrain, table, option, speeds, dt_s)
+    soc = integrate_soc(frame["battery_power_w"].to_numpy(), soc_start, battery.soc, battery.voc_v, battery.r_dis_ohm, battery.r_chg_ohm, dt_per_capacity)
+    frame["soc"], frame["soc_next"] = soc[:-1], soc[1:]
+    fuel = float(frame["fuel_g"].sum())
+    corrected, figures = soc_corrected_fuel_g(powertrain, _Trace(frame, fuel, soc_start, float(soc[-1])), dt_s)
+    density = powertrain.engine.fuel_density_g_per_l
+    summary.update(feasible=True, fuel_g=fuel, fuel_economy_mpg=fuel_economy_mpg(distance_m, fuel, density), soc_end=float(soc[-1]),
+                   soc_corrected_mpg=fuel_economy_mpg(distance_m, corrected, density), soc_correction=describe_correction(figures),
+                   reason=bal.reason, mode_changes=int((np.diff(frame["mode"].to_numpy()) != 0).sum()),
+                   engine_starts=int((np.diff(frame["engine_on"].to_numpy().astype(int)) > 0).sum()),
+                   seconds=time.perf_counter() - start)
+    return EstimateResult(summary, frame, bal, table)
+
+
+def chosen_frame(powertrain, table: OptionTable, option: np.ndarray, speeds_mps: np.ndarray, dt_s: float) -> pd.DataFrame:
+    """One row per step for the chosen options, their torques and mid-step speeds re-evaluated by the
+    step model (the same calls as the option table; the battery power must agree with it)."""
+    n = option.size
+    cols = {name: np.zeros(n) for name in ("engine_torque_nm", "mg1_torque_nm", "mg2_torque_nm", "brake_torque_nm",
+                                            "engine_speed_mid_radps", "mg1_speed_mid_radps", "mg2_speed_mid_radps", "battery_power_w")}
+    pairs = np.stack([speeds_mps[:-1], speeds_mps[1:]], axis=1)
+    for m, mode in enumerate(powertrain.modes):
+        step = StepModel(powertrain, mode)
+        for on in (True, False):
+            rows = np.flatnonzero((table.mode[option] == m) & (table.engine_on[option] == on))
+            if not rows.size:
+                continue
+            out = output_motion(powertrain, pairs[rows], dt_s, 1)
+            j = option[rows]
+            w_e, t_e = table.engine_speed_radps[j], table.engine_torque_nm[j]
+            if on:
+                t1, t2, t_b = step.landing_torques(out, 0.0, t_e, w_e)
+                state = step.evaluate(out, w_e, w_e, t_e, t1, t2, t_b)
+            else:
+                t1 = table.mg1_torque_nm[j]
+                t2, t_b = step.mg2_with_brake(out, 0.0, t1, 0.0, M=step.M_locked)
+                state = step.evaluate(out, w_e, w_e, t_e, t1, t2, t_b)
+            for name, value in (("engine_torque_nm", t_e), ("mg1_torque_nm", t1), ("mg2_torque_nm", t2), ("brake_torque_nm", t_b),
+                                ("engine_speed_mid_radps", state.engine_mid_radps), ("mg1_speed_mid_radps", state.mg1_mid_radps),
+                                ("mg2_speed_mid_radps", state.mg2_mid_radps), ("battery_power_w", state.battery_power_w())):
+                cols[name][rows] = value
+    pair_rows = table.step_pair
+    frame = pd.DataFrame({"step": np.arange(n), "time_s": dt_s * np.arange(n), "speed_mps": speeds_mps[:-1], "speed_next_mps": speeds_mps[1:],
+                          "mode": table.mode[option] + 1, "engine_on": table.engine_on[option], "option": option,
+                          "engine_speed_radps": table.engine_speed_radps[option], **cols,
+                          "fuel_g": table.fuel_g[pair_rows, option], "current_a": table.current_a[pair_rows, option]})
+    return frame

@@ -1,0 +1,198 @@
+"""The estimator's option table compiled (numba): the same arithmetic as the numpy step-model path
+of :mod:`splitsearch.study.estimate_options`, which stays the reference it must match
+(``tests/unit/test_estimate.py``, to 1e-9).
+
+Why compiled: on FTP75 (996 distinct steps) with the default grid (21 engine speeds × 21
+throttles + 21 engine-off MG1 torques, two modes: 924 options a step) the numpy path takes about
+0.5 s, 45 % of it in the MG efficiency maps' bilinear interpolation over every candidate; the
+kernel evaluates the speed-dependent terms once per (step, engine speed), skips the battery
+terms of mechanically infeasible options and needs no temporaries, for ≤ 20 ms per design and
+cycle (``benchmarks/estimate_speed.py``).
+
+The chain per option (thesis Eq. 3.4 with ω̇_e = 0 imposed, Eq. 4.8, Eq. 5.12's limits, Eq. 2.10,
+Eq. 2.13), as :meth:`StepModel.landing_torques` / :meth:`StepModel.mg2_with_brake`,
+:meth:`StepModel.evaluate`, :func:`splitsearch.dp.transitions.limits_ok`,
+:meth:`MotorGenerator.electrical_power` and :meth:`Battery.current`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+TORQUE_TOL_NM = 1e-9  # as limits_ok
+
+
+def _njit(fn=None, **options):
+    """``numba.njit`` with its on-disk cache where numba finds a writable place, else in memory."""
+
+    def decorate(f):
+        try:
+            return njit(cache=True, **options)(f)
+        except RuntimeError as exc:  # no cache locator (read-only install)
+            if "no locator available" not in str(exc):
+                raise
+            return njit(cache=False, **options)(f)
+
+    return decorate(fn) if fn is not None else decorate
+
+
+@_njit(inline="always")
+def _right(axis, x):
+    """np.searchsorted(axis, x, side="right") for a scalar (a bisection; numba's allocates)."""
+    lo, hi = 0, axis.size
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if x < axis[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@_njit(inline="always")
+def _interp(x, xp, fp):
+    """np.interp for a scalar on an increasing axis (clamped at both ends)."""
+    if x <= xp[0]:
+        return fp[0]
+    if x >= xp[-1]:
+        return fp[-1]
+    i = _right(xp, x) - 1
+    return fp[i] + (fp[i + 1] - fp[i]) * ((x - xp[i]) / (xp[i + 1] - xp[i]))
+
+
+@_njit(inline="always")
+def _curve(speed, axis, curve, mirrored):
+    return _interp(abs(speed) if mirrored else speed, axis, curve)
+
+
+@_njit(inline="always")
+def _torque_limits(speed, axis, motor, gen, mirrored):
+    """:meth:`MotorGenerator.torque_limits`: (min, max) at a speed."""
+    m = _curve(speed, axis, motor, mirrored)
+    g = _curve(speed, axis, gen, mirrored)
+    return (-g, m) if speed >= 0 else (-m, g)
+
+
+@_njit(inline="always")
+def _axis_cell(axis, x):
+    """Index and fraction on an axis, clamped (as :func:`components.bilinear`)."""
+    xc = min(max(x, axis[0]), axis[-1])
+    i = min(max(_right(axis, xc) - 1, 0), axis.size - 2)
+    return i, (xc - axis[i]) / (axis[i + 1] - axis[i])
+
+
+@_njit(inline="always")
+def _axis_cell_from(axis, x, i):
+    """:func:`_axis_cell` by walking from index ``i`` (the previous option's: torques move little between
+    neighbouring throttles), the same cell as the bisection."""
+    xc = min(max(x, axis[0]), axis[-1])
+    n = axis.size
+    i = min(max(i, 0), n - 2)
+    while i > 0 and xc < axis[i]:
+        i -= 1
+    while i < n - 2 and xc >= axis[i + 1]:
+        i += 1
+    return i, (xc - axis[i]) / (axis[i + 1] - axis[i])
+
+
+@_njit(inline="always")
+def _speed_cell(speed, speed_axis, mirrored):
+    """The speed half of :func:`_electrical` (shared by every torque at one speed): the flip sign, index, fraction."""
+    sign = -1.0 if (mirrored and speed < 0) else 1.0
+    ix, fx = _axis_cell(speed_axis, sign * speed)
+    return sign, ix, fx
+
+
+@_njit(inline="always")
+def _electrical(speed, torque, cell, torque_axis, eff, hint):
+    """Eq. (2.10): electrical power (W, > 0 drawn) at a speed (its :func:`_speed_cell`) and torque,
+    the efficiency bilinear on the map (mirrored, η(ω, T) = η(−ω, −T), for maps of speeds ≥ 0)."""
+    sign, ix, fx = cell
+    iy, fy = _axis_cell_from(torque_axis, sign * torque, hint)
+    eta = (1 - fx) * ((1 - fy) * eff[ix, iy] + fy * eff[ix, iy + 1]) + fx * ((1 - fy) * eff[ix + 1, iy] + fy * eff[ix + 1, iy + 1])
+    mech = torque * speed
+    return (mech / eta if mech > 0 else mech * eta), iy
+
+
+@_njit(inline="always")
+def _battery(p, battery):
+    """(within the power limits, current at the start SOC): Eq. (2.13)'s physical root."""
+    p_lo, p_hi, voc, r_dis, r_chg = battery[0], battery[1], battery[2], battery[3], battery[4]
+    r = r_dis if p >= 0 else r_chg
+    disc = max(voc * voc - 4.0 * p * r, 0.0)
+    return (p >= p_lo) and (p <= p_hi), (voc - np.sqrt(disc)) / (2.0 * r)
+
+
+@_njit
+def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_off_torque, engine_off,
+                  mg1_axes, mg1_eff, mg1_curves, mg2_axes, mg2_eff, mg2_curves, mirrored, mg_max_speed, battery, accessory_w,
+                  fuel_out, current_out, feasible_out):
+    """Fill (pair, option) rows of ``fuel_out`` (+inf infeasible), ``current_out`` (0 infeasible) and
+    ``feasible_out`` for every mode. ``out``: (U, 4) output start/end speed, acceleration, external
+    torque; ``M``/``M_locked``: (modes, 2, 4) rows 0-1 of Eq. 3.4; ``N``: (modes, 2, 2) of Eq. 4.8;
+    ``*_axes``: (speed axis, torque axis) and ``*_curves``: (motor, generator) limit curves;
+    ``battery``: p_lo, p_hi, V_oc, R_dis, R_chg at the start SOC."""
+    U = out.shape[0]
+    E, H = engine_torque.shape
+    G = mg1_off_torque.size if engine_off else 0
+    per_mode = E * H + G
+    a1, t1ax = mg1_axes[0], mg1_axes[1]
+    a2, t2ax = mg2_axes[0], mg2_axes[1]
+    for u in range(U):
+        w0, w1, acc, tout = out[u, 0], out[u, 1], out[u, 2], out[u, 3]
+        mid = 0.5 * (w0 + w1)
+        for m in range(M.shape[0]):
+            base = m * per_mode
+            n00, n01, n10, n11 = N[m, 0, 0], N[m, 0, 1], N[m, 1, 0], N[m, 1, 1]
+            r00, r01, r02, r03 = M[m, 0, 0], M[m, 0, 1], M[m, 0, 2], M[m, 0, 3]
+            r10, r11, r12, r13 = M[m, 1, 0], M[m, 1, 1], M[m, 1, 2], M[m, 1, 3]
+            l10, l11, l12, l13 = M_locked[m, 1, 0], M_locked[m, 1, 1], M_locked[m, 1, 2], M_locked[m, 1, 3]
+            det = r02 * r13 - r03 * r12
+            det_b = r02 * r11 - r01 * r12
+            for e in range(E + (1 if engine_off else 0)):
+                on = e < E
+                w = engine_speed[e] if on else 0.0
+                s1a, s1b = n00 * w + n01 * w0, n00 * w + n01 * w1
+                s2a, s2b = n10 * w + n11 * w0, n10 * w + n11 * w1
+                m1, m2 = 0.5 * (s1a + s1b), 0.5 * (s2a + s2b)
+                if max(abs(s1a), abs(s1b)) > mg_max_speed[0] or max(abs(s2a), abs(s2b)) > mg_max_speed[1]:
+                    continue  # every option at this engine speed breaks an MG speed limit (fuel stays +inf)
+                lo1, hi1 = _torque_limits(m1, a1, mg1_curves[0], mg1_curves[1], mirrored[0])
+                lo2, hi2 = _torque_limits(m2, a2, mg2_curves[0], mg2_curves[1], mirrored[1])
+                c1, c2 = _speed_cell(m1, a1, mirrored[0]), _speed_cell(m2, a2, mirrored[1])
+                hint1, hint2 = t1ax.size // 2, t2ax.size // 2
+                regen = _torque_limits(n10 * w + n11 * mid, a2, mg2_curves[0], mg2_curves[1], mirrored[1])[0]
+                for h in range(H if on else G):
+                    if on:
+                        te = engine_torque[e, h]
+                        r0 = 0.0 - r00 * te - r01 * tout
+                        r1 = acc - r10 * te - r11 * tout
+                        t1 = (r0 * r13 - r03 * r1) / det
+                        t2 = (r02 * r1 - r12 * r0) / det
+                        brake = 0.0
+                        if t2 < regen and acc < 0:
+                            t2 = regen
+                            r0b, r1b = r0 - r03 * t2, r1 - r13 * t2
+                            t1 = (r0b * r11 - r01 * r1b) / det_b
+                            brake = (r02 * r1b - r12 * r0b) / det_b
+                        j = base + e * H + h
+                    else:
+                        t1 = mg1_off_torque[h]
+                        t2 = (acc - l10 * 0.0 - l11 * tout - l12 * t1) / l13
+                        brake = 0.0
+                        if t2 < regen and acc < 0:
+                            t2 = regen
+                            brake = (acc - l10 * 0.0 - l11 * tout - l12 * t1 - l13 * t2) / l11
+                        j = base + E * H + h
+                    if not (lo1 - TORQUE_TOL_NM <= t1 <= hi1 + TORQUE_TOL_NM and t2 <= hi2 + TORQUE_TOL_NM
+                            and (t2 >= lo2 - TORQUE_TOL_NM or brake < 0) and brake <= TORQUE_TOL_NM):
+                        continue
+                    p1, hint1 = _electrical(m1, t1, c1, t1ax, mg1_eff, hint1)
+                    p2, hint2 = _electrical(m2, t2, c2, t2ax, mg2_eff, hint2)
+                    p = (p1 + p2) + accessory_w
+                    ok, current = _battery(p, battery)
+                    if ok:
+                        feasible_out[u, j] = True
+                        fuel_out[u, j] = fuel_g[e, h] if on else 0.0
+                        current_out[u, j] = current
