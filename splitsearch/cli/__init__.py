@@ -15,6 +15,7 @@ import typer
 
 from splitsearch.cli import screening  # noqa: F401, I001  (the commands register on the app, in this order)
 from splitsearch.cli import benchmarks  # noqa: F401
+from splitsearch.cli import estimate  # noqa: F401
 from splitsearch.cli.app import app
 from splitsearch.errors import SplitsearchError
 

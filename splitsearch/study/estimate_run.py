@@ -1,0 +1,123 @@
+"""The library twin of ``splitsearch estimate``: the fuel estimator (:mod:`splitsearch.study.estimate`)
+of one design or every survivor of a screening run, on one or more cycles, into a run folder."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import pandas as pd
+
+from splitsearch.errors import ConfigError
+from splitsearch.parallel import make_runner
+from splitsearch.powertrain import cycles
+from splitsearch.powertrain.sizing import with_mg_ratings
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.study import report
+from splitsearch.study.estimate import TABLE_COLUMNS, EstimateResult, estimate
+from splitsearch.study.estimate_options import EstimateGrid
+
+DEFAULT_ENGINE_SPEED_STEP_RPM = 100.0
+DEFAULT_THROTTLE_STEP = 0.05
+DEFAULT_MG1_TORQUE_STEP_NM = 30.0
+RUN_COLUMNS = ("design_id", *TABLE_COLUMNS, "infeasible_step", "binding_limit", "mode_changes", "engine_starts")
+
+
+@dataclass(frozen=True)
+class EstimateJob:
+    """One ``splitsearch estimate``: a design (None: the vehicle file's) on each of ``cycles``; the
+    grid steps apply to the vehicle file's ``[ddp]`` ranges."""
+
+    vehicle: object  # a vehicle file, or a VehicleConfig (command-line overrides applied)
+    cycles: tuple[str, ...]
+    run_dir: Path
+    design: str | None = None
+    mode2: str | None = None
+    soc_start: float | None = None
+    end_s: float | None = None
+    engine_speed_step_rpm: float = DEFAULT_ENGINE_SPEED_STEP_RPM
+    throttle_step: float = DEFAULT_THROTTLE_STEP
+    mg1_torque_step_nm: float = DEFAULT_MG1_TORQUE_STEP_NM
+    engine_off: bool | None = None
+    mg1_kw: float | None = None
+    mg2_kw: float | None = None
+    battery_rule: str = "carry-mg-power"
+
+    def for_design(self, design: str, mode2: str | None) -> "EstimateJob":
+        return replace(self, design=design, mode2=mode2)
+
+
+def _config(job: EstimateJob):
+    config = job.vehicle if hasattr(job.vehicle, "ddp") else load_vehicle_config(Path(job.vehicle))
+    if job.mg1_kw is not None or job.mg2_kw is not None:
+        config = with_mg_ratings(config, job.mg1_kw, job.mg2_kw, job.battery_rule)
+    return config
+
+
+def _cycle(name: str, end_s: float | None):
+    if end_s is not None and not (math.isfinite(end_s) and end_s > 0):
+        raise ConfigError(f"--end {end_s}: must be a finite time > 0 s")
+    trace = cycles.load(name)
+    return trace if end_s is None else trace.truncated(end_s)
+
+
+def prepared(job: EstimateJob):
+    """(powertrain, grid, start SOC, cycles) of a job, every input validated."""
+    if not job.cycles:
+        raise ConfigError("--cycles: give at least one cycle")
+    config = _config(job)
+    grid = EstimateGrid.from_section(config.ddp, job.engine_speed_step_rpm, job.throttle_step, job.mg1_torque_step_nm, job.engine_off)
+    soc = job.soc_start if job.soc_start is not None else (config.ddp.soc_final or config.battery.soc_initial)
+    if not (isinstance(soc, (int, float)) and config.battery.soc_min <= soc <= config.battery.soc_max):
+        raise ConfigError(f"--soc-start {soc!r}: must lie in the battery's SOC window [{config.battery.soc_min:g}, {config.battery.soc_max:g}]")
+    traces = [_cycle(name, job.end_s) for name in job.cycles]
+    return build_powertrain(config, job.design, job.mode2), grid, float(soc), traces
+
+
+def estimate_one(job: EstimateJob) -> tuple[object, list[EstimateResult]]:
+    """(powertrain, the estimate of the job's design on each of its cycles)."""
+    powertrain, grid, soc, traces = prepared(job)
+    return powertrain, [estimate(powertrain, trace, grid, soc) for trace in traces]
+
+
+def run_row(result: EstimateResult, design_id: str) -> dict:
+    s = result.summary
+    return {"design_id": design_id, **{k: s.get(k) for k in RUN_COLUMNS if k != "design_id"}}
+
+
+def _rows(job: EstimateJob) -> dict:
+    """One design's rows, summaries and per-step frames (module-level: sent to worker processes)."""
+    powertrain, results = estimate_one(job)
+    design_id = powertrain.design.design_id
+    return {"rows": [run_row(r, design_id) for r in results], "summaries": [r.summary for r in results],
+            "frames": [r.to_pandas() for r in results]}
+
+
+def estimate_run(job: EstimateJob, from_screen: Path | None = None, jobs: int = 1, progress=None) -> pd.DataFrame:
+    """The estimate of one design (``job.design``) or of every survivor of ``from_screen``'s mode-shift
+    stage (with its second mode), on every cycle of the job. Validates before writing, then writes
+    ``estimate.{parquet,csv}`` (one row per design and cycle), ``estimate.json`` (the summaries) and,
+    for one design, ``estimate_trajectory_<cycle>.parquet`` (one row per step) into ``job.run_dir``.
+    The table does not depend on ``jobs``."""
+    runner = make_runner(jobs)
+    if from_screen is not None:
+        shift = report.read_table(Path(from_screen), "mode-shift", hint=f"run `splitsearch screen --stage all --run {from_screen}` first",
+                                  columns=("design_id", "design", "mode2", "passed"))
+        survivors = shift[shift["passed"]]
+        items = [job.for_design(r["design"], r["mode2"] or None) for _, r in survivors.iterrows()]
+        prepared(items[0] if items else job.for_design("C0 0C S0 RS", None))  # validate the options before any work
+    else:
+        items = [job]
+        prepared(job)
+    results = runner.map(_rows, items, progress) if items else []
+    table = pd.DataFrame([row for r in results for row in r["rows"]], columns=list(RUN_COLUMNS))
+    with report.Generation(job.run_dir) as gen:
+        gen.write_table(table, "estimate")
+        gen.write_json({"from_screen": str(from_screen) if from_screen else None, "estimates": [s for r in results for s in r["summaries"]]},
+                       "estimate")
+        if from_screen is None:
+            for name, frame in zip(job.cycles, results[0]["frames"]):
+                if len(frame):
+                    gen.write_frame(frame, f"estimate_trajectory_{Path(name).stem}")
+    return table
