@@ -1,0 +1,190 @@
+"""The fuel estimator (``splitsearch estimate``, issue 16 item 4): its compiled option table against the
+numpy step-model path, its choice against a plain per-step loop, charge balance, the bisection's
+monotonicity, infeasible steps, and the command's bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from splitsearch.cli import main
+from splitsearch.dp.transitions import limits_ok
+from splitsearch.powertrain import cycles
+from splitsearch.powertrain.cycles import Cycle
+from splitsearch.powertrain.step import StepModel
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.study import report
+from splitsearch.study.estimate import Hulls, balance, estimate, integrate_soc, soc_change
+from splitsearch.study.estimate_options import EstimateGrid, build_options
+from splitsearch.study.estimate_run import EstimateJob, estimate_run
+from splitsearch.study.sweep import apply_overrides
+
+GM = ("C0 0C S0 RS", "C0 0C SR RS")
+TIMKEN_TWIN = ("R0 CC 0S S0", "R0 CC 0S SR")
+
+
+def _config(repo_root, kw=60.0):
+    return apply_overrides(load_vehicle_config(repo_root / "configs/hmmwv.toml"), None, None, kw, kw)
+
+
+def _speeds(cycle, dt=1.0):
+    n = int(np.floor(cycle.duration_s / dt + 1e-9))
+    return cycle.speed_at(cycle.time_s[0] + dt * np.arange(n + 1))
+
+
+@pytest.fixture(scope="module")
+def gm(repo_root):
+    config = _config(repo_root)
+    return config, build_powertrain(config, *GM)
+
+
+@pytest.fixture(scope="module")
+def coarse(gm):
+    return EstimateGrid.from_section(gm[0].ddp, 500, 0.25, 150)  # 5 speeds x 5 throttles + 5 engine-off MG1 torques
+
+
+@pytest.mark.parametrize("design, kw", [(GM, 60.0), (TIMKEN_TWIN, 60.0), (GM, 15.0)])  # 15 kW: MG2 saturates, the brake takes the rest
+def test_compiled_options_equal_the_step_model_path(repo_root, design, kw):
+    config = _config(repo_root, kw)
+    pt = build_powertrain(config, *design)
+    speeds = _speeds(cycles.load("FTP75").truncated(330))
+    grid = EstimateGrid.from_section(config.ddp, 250, 0.1, 60)
+    fast = build_options(pt, speeds, 1.0, grid, 0.55, compiled=True)
+    slow = build_options(pt, speeds, 1.0, grid, 0.55, compiled=False)
+    assert 0.02 < slow.feasible.mean() < 0.95  # the limits bind: the comparison covers both sides
+    np.testing.assert_array_equal(fast.feasible, slow.feasible)
+    ok = slow.feasible
+    np.testing.assert_allclose(fast.fuel_g[ok], slow.fuel_g[ok], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fast.current_a[ok], slow.current_a[ok], rtol=1e-9, atol=1e-9)
+    assert np.isinf(fast.fuel_g[~ok]).all()
+
+
+def _twin_options(pt, v0, v1, grid, soc0):
+    """Every option of one step by scalar step-model calls: a list of (fuel_g, current_a)."""
+    options = []
+    p_lo, p_hi = pt.battery.power_limits(soc0)
+    for mode in pt.modes:
+        step = StepModel(pt, mode)
+        out = step.output_over_step(v0, v1, 1.0)
+        for w in grid.engine_speed_radps:
+            for thr in grid.throttle:
+                t_e = float(pt.engine.torque_from_throttle(thr, w))
+                t1, t2, tb = step.landing_torques(out, 0.0, t_e, w)
+                state = step.evaluate(out, w, w, t_e, float(t1), float(t2), float(tb))
+                options.append((state, float(pt.engine.fuel_rate(w, t_e))))
+        for t1 in grid.mg1_torque_nm:
+            t2, tb = step.mg2_with_brake(out, 0.0, float(t1), 0.0, M=step.M_locked)
+            options.append((step.evaluate(out, 0.0, 0.0, 0.0, float(t1), float(t2), float(tb)), 0.0))
+    kept = []
+    for state, fuel in options:
+        p = float(state.battery_power_w())
+        if bool(limits_ok(state)) and p_lo <= p <= p_hi:
+            kept.append((fuel, float(pt.battery.current(soc0, p))))
+    return kept
+
+
+def test_choice_equals_a_plain_loop_over_options(gm, coarse):
+    """The hull's choice at λ has the least fuel + λ·current of every option of its step (a plain loop)."""
+    _, pt = gm
+    speeds = _speeds(cycles.load("FTP75").truncated(60))
+    table = build_options(pt, speeds, 1.0, coarse, 0.55)
+    hulls = Hulls.of(table)
+    lam_star = balance(table, hulls, 1.0 / pt.battery.capacity_c).lam
+    twins = [_twin_options(pt, speeds[k], speeds[k + 1], coarse, 0.55) for k in range(len(speeds) - 1)]
+    for lam in (0.0, 0.3 * lam_star, lam_star, 1.7 * lam_star + 0.01, 50.0):
+        pick = hulls.choice(lam)[table.step_pair]
+        for k, twin in enumerate(twins):
+            u = table.step_pair[k]
+            best = min(f + lam * i for f, i in twin)
+            got = table.fuel_g[u, pick[k]] + lam * table.current_a[u, pick[k]]
+            assert got == pytest.approx(best, rel=1e-9, abs=1e-9), (lam, k)
+            assert len(twin) == int(table.feasible[u].sum())
+
+
+def test_soc_change_is_monotone_in_the_factor(gm, coarse):
+    _, pt = gm
+    table = build_options(pt, _speeds(cycles.load("FTP75").truncated(200)), 1.0, coarse, 0.55)
+    hulls = Hulls.of(table)
+    weights = np.bincount(table.step_pair, minlength=len(table.pairs_mps)).astype(float)
+    lams = np.r_[0.0, np.geomspace(1e-3, 1e3, 200)]
+    d = [soc_change(table, hulls.choice(lam), weights, 1.0 / pt.battery.capacity_c) for lam in lams]
+    assert np.all(np.diff(d) >= -1e-15)
+    assert d[0] < 0 < d[-1]  # a bracket exists: least fuel drains the battery, a high price on it charges it
+    # every breakpoint is where the choice changes, between them it does not
+    inner = hulls.breaks[:, 1:][np.isfinite(hulls.breaks[:, 1:])]
+    assert np.all(inner >= 0)
+
+
+def test_estimate_ends_charge_sustaining(gm, repo_root):
+    config, pt = gm
+    cycle = cycles.load("FTP75").truncated(505)  # bag 1
+    r = estimate(pt, cycle, EstimateGrid.from_section(config.ddp, 250, 0.1, 60), 0.55)
+    s = r.summary
+    assert s["feasible"] and s["balanced"]
+    assert abs(s["soc_change_coulomb"]) < 5e-4  # the bisection lands on the breakpoint pair around ΔSOC = 0
+    assert abs(s["soc_end"] - 0.55) < 2e-3  # Eqs. 2.12-2.13 through the SOC differ little from the Coulomb count at SOC_0
+    f = r.to_pandas()
+    assert len(f) == s["n_steps"] == 505
+    # the chosen options re-evaluated by the step model carry the table's battery current
+    np.testing.assert_allclose(pt.battery.current(0.55, f["battery_power_w"].to_numpy()), f["current_a"], rtol=1e-9, atol=1e-9)
+    assert s["fuel_g"] == pytest.approx(f["fuel_g"].sum())
+    assert 0 < s["soc_corrected_mpg"] < 200
+
+
+def test_soc_integration_equals_the_battery_model(gm):
+    _, pt = gm
+    power = np.linspace(-60e3, 60e3, 97) * np.sin(np.arange(97))
+    soc = integrate_soc(power, 0.55, pt.battery.soc, pt.battery.voc_v, pt.battery.r_dis_ohm, pt.battery.r_chg_ohm, 1.0 / pt.battery.capacity_c)
+    expected = [0.55]
+    for p in power:
+        expected.append(expected[-1] - float(pt.battery.current(expected[-1], p)) / pt.battery.capacity_c)
+    np.testing.assert_allclose(soc, expected, rtol=0, atol=1e-13)
+
+
+def test_a_step_no_option_drives_is_named(repo_root):
+    """5 kW machines cannot launch the HMMWV at 4 m/s² from rest: the estimate names the first step
+    (a plain loop over its options finds none; the steps before it have some)."""
+    config = _config(repo_root, 5.0)
+    pt = build_powertrain(config, *GM)
+    cycle = Cycle("launch", np.arange(8.0), np.array([0, 0, 0, 4, 8, 12, 16, 16.0]))
+    grid = EstimateGrid.from_section(config.ddp, 500, 0.25, 150)
+    r = estimate(pt, cycle, grid, 0.55)
+    s = r.summary
+    assert not s["feasible"] and s["infeasible_step"] == 2
+    assert "step 2" in s["reason"] and s["binding_limit"] in s["reason"]
+    assert s["binding_limit"] in ("mg1_speed", "mg2_speed", "mg1_torque", "mg2_torque", "battery_power", "brake_only_brakes")
+    speeds = _speeds(cycle)
+    assert all(_twin_options(pt, speeds[k], speeds[k + 1], grid, 0.55) for k in range(2))
+    assert not _twin_options(pt, speeds[2], speeds[3], grid, 0.55)
+
+
+def test_run_table_does_not_depend_on_jobs(repo_root, tmp_path):
+    shift = pd.DataFrame({"design_id": ["a", "b"], "design": [GM[0], TIMKEN_TWIN[0]], "mode2": [GM[1], TIMKEN_TWIN[1]], "passed": [True, True]})
+    report.write_table(shift, tmp_path / "screen", "mode-shift")
+    config = _config(repo_root)
+    job = EstimateJob(config, ("FTP75",), tmp_path / "one", end_s=60.0, engine_speed_step_rpm=500, throttle_step=0.25, mg1_torque_step_nm=150)
+    one = estimate_run(job, tmp_path / "screen", jobs=1)
+    two = estimate_run(EstimateJob(config, ("FTP75",), tmp_path / "two", end_s=60.0, engine_speed_step_rpm=500, throttle_step=0.25,
+                                   mg1_torque_step_nm=150), tmp_path / "screen", jobs=2)
+    assert len(one) == 2 and one["feasible"].all()
+    pd.testing.assert_frame_equal(one.drop(columns="seconds"), two.drop(columns="seconds"))
+    assert (tmp_path / "one" / "estimate.csv").is_file() and (tmp_path / "one" / "estimate.json").is_file()
+
+
+@pytest.mark.parametrize("extra, needle", [
+    (["--throttle-step", "0"], "--throttle-step"),
+    (["--engine-speed-step-rpm", "-50"], "--engine-speed-step-rpm"),
+    (["--soc-start", "0.95"], "--soc-start"),
+    (["--cycles", "NOPE"], "NOPE"),
+    (["--end", "-3"], "--end"),
+    (["--mg1-kw", "-1"], "--mg1-kw"),
+    (["--from-screen", "somewhere"], "--from-screen"),
+])
+def test_cli_bad_input_exits_2_with_one_line(repo_root, tmp_path, capsys, extra, needle):
+    run = tmp_path / "run"
+    code = main(["estimate", "--vehicle", str(repo_root / "configs/hmmwv.toml"), "--design", GM[0], "--run", str(run), *extra])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1 and err[0].startswith("error:") and needle in err[0]
+    assert not run.exists()  # nothing written
