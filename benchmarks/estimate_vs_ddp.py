@@ -22,9 +22,16 @@ import json
 import time
 from pathlib import Path
 
+import pandas as pd
+
 from splitsearch.dp import Grids, solve
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.sim.ecms import fuel_factor_g_per_j
+from splitsearch.study.estimate import estimate
+from splitsearch.study.estimate_options import EstimateGrid
+from splitsearch.study.estimate_run import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
+from splitsearch.study.plots import plot_estimate_vs_ddp, rank_agreement
 from splitsearch.study.sweep import apply_overrides
 
 VEHICLE = "configs/hmmwv.toml"
@@ -125,9 +132,55 @@ def main() -> None:
         refs.append(ref)
     if args.ddp_only:
         return
-    from estimate_compare import compare  # the estimator half (benchmarks/estimate_compare.py)
-
     compare(refs, args.cycle, out)
+
+
+GRIDS = {"default": (DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_THROTTLE_STEP, DEFAULT_MG1_TORQUE_STEP_NM), "coarse": (200.0, 0.1, 60.0)}
+
+
+def compare(refs: list[dict], cycle_name: str, out: Path) -> pd.DataFrame:
+    """The estimator at each of ``GRIDS`` on every reference point: the table, the figures, the scatter plot."""
+    cycle = cycles.load(cycle_name)
+    rows = []
+    for ref in refs:
+        point = ref["point"]
+        config = point_config(point)
+        pt = build_powertrain(config, point["design"], point["mode2"])
+        soc = config.ddp.soc_final or config.battery.soc_initial
+        factor = fuel_factor_g_per_j(pt)
+        row = {"label": label(point), "group": point["group"], "design": point["design"], "mode2": point["mode2"], "mg1_kw": point["mg1_kw"],
+               "mg2_kw": point["mg2_kw"], "k": "/".join(f"{k:g}" for k in point["k"]), "ddp_feasible": ref["feasible"],
+               "ddp_mpg": ref["soc_corrected_mpg"] if ref["feasible"] else float("nan"), "ddp_s": ref["seconds"]}
+        for name, steps in GRIDS.items():
+            grid = EstimateGrid.from_section(config.ddp, *steps)
+            estimate(pt, cycle, grid, soc, fuel_factor=factor)  # warm (numba, caches)
+            t0 = time.process_time()
+            r = estimate(pt, cycle, grid, soc, fuel_factor=factor)
+            row[f"{name}_ms"] = 1e3 * (time.process_time() - t0)  # CPU time: the machine is shared
+            row[f"{name}_feasible"] = r.feasible
+            row[f"{name}_mpg"] = r.summary["soc_corrected_mpg"] if r.feasible else float("nan")
+            row[f"{name}_reason"] = r.summary["reason"]
+        rows.append(row)
+        print(f"{row['label']}: DDP {row['ddp_mpg']:.2f}, estimate {row['default_mpg']:.2f} ({row['default_ms']:.0f} ms), "
+              f"coarse {row['coarse_mpg']:.2f} ({row['coarse_ms']:.0f} ms)", flush=True)
+    table = pd.DataFrame(rows)
+    out.mkdir(parents=True, exist_ok=True)
+    table.to_csv(out / "estimate_vs_ddp.csv", index=False)
+    both = table[table["ddp_feasible"] & table["default_feasible"]]
+    print(f"{len(table)} points, DDP feasible {int(table['ddp_feasible'].sum())}, estimate feasible {int(table['default_feasible'].sum())}, "
+          f"both {len(both)}; feasibility agrees on {int((table['ddp_feasible'] == table['default_feasible']).sum())}")
+    for name in GRIDS:
+        st = rank_agreement(table["ddp_mpg"], table[f"{name}_mpg"])
+        print(f"{name} grid {GRIDS[name]}: n {st['n']}, Spearman {st['spearman']:.3f}, MAE {st['mae_pct']:.2f} % of the DDP's "
+              f"SOC-corrected mpg, bias {st['bias_pct']:+.2f} %, median {table[f'{name}_ms'].median():.0f} ms per point "
+              f"(DDP median {table['ddp_s'].median():.0f} s)")
+        for group, part in table.groupby("group", sort=False):
+            g = rank_agreement(part["ddp_mpg"], part[f"{name}_mpg"])
+            print(f"  {group}: n {g['n']}, Spearman {g['spearman']:.3f}, MAE {g['mae_pct']:.2f} %, bias {g['bias_pct']:+.2f} %")
+    path = plot_estimate_vs_ddp(table, out / "estimate_vs_ddp.png", "ddp_mpg", "default_mpg",
+                                title=f"estimator (grid {GRIDS['default']}) vs DDP (next_speed), {cycle_name}")
+    print(f"wrote {out / 'estimate_vs_ddp.csv'} and {path}")
+    return table
 
 
 if __name__ == "__main__":

@@ -47,10 +47,57 @@ TABLE_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "feasible", "bal
 
 
 @njit(cache=True)
-def lower_hulls(fuel_g, current_a):
+def _group_candidates(fuel_g, current_a, u, lo, hi, out, n_out, stack):
+    """Append to ``out`` the options of group [lo, hi) (one mode and engine speed across the throttles,
+    or one mode's engine-off MG1 torques) that can minimise fuel + λ·current for some λ ≥ 0: where
+    the group's feasible currents are strictly monotone in option order, its lower convex hull from
+    the least-fuel vertex towards lower currents (a monotone chain, no sort); otherwise every feasible one."""
+    n, up, down, last = 0, True, True, np.nan
+    for j in range(lo, hi):
+        if fuel_g[u, j] < np.inf:
+            x = current_a[u, j]
+            if n:
+                up &= x > last
+                down &= x < last
+            last = x
+            n += 1
+    if n <= 2 or not (up or down):
+        for j in range(lo, hi):
+            if fuel_g[u, j] < np.inf:
+                out[n_out] = j
+                n_out += 1
+        return n_out
+    top = 0
+    for c in range(hi - lo):
+        j = lo + c if up else hi - 1 - c  # by increasing current
+        if fuel_g[u, j] == np.inf:
+            continue
+        x, y = current_a[u, j], fuel_g[u, j]
+        while top >= 2:
+            a, b = stack[top - 2], stack[top - 1]
+            ax, ay = current_a[u, a], fuel_g[u, a]
+            if (current_a[u, b] - ax) * (y - ay) - (fuel_g[u, b] - ay) * (x - ax) > 0:
+                break
+            top -= 1
+        stack[top] = j
+        top += 1
+    best = 0
+    for c in range(1, top):
+        if fuel_g[u, stack[c]] < fuel_g[u, stack[best]]:
+            best = c
+    for c in range(best + 1):
+        out[n_out] = stack[c]
+        n_out += 1
+    return n_out
+
+
+@njit(cache=True)
+def lower_hulls(fuel_g, current_a, group_starts):
     """Per row (a step's options): the options that minimise fuel + λ·current for some λ ≥ 0 — the
     lower-left convex hull in the (current, fuel) plane, walked from the least-fuel option (ties: the
-    least current) towards lower currents — and the λ from which each is chosen.
+    least current) towards lower currents — and the λ from which each is chosen. Each group of
+    options (``group_starts``: their boundaries) is first reduced to its own hull
+    (:func:`_group_candidates`), which loses no option the whole row's hull could hold.
 
     Returns (vertices, breaks, counts): ``vertices[u, i]`` is chosen for λ in
     [``breaks[u, i]``, ``breaks[u, i + 1]``); rows are padded with −1 and +inf; a row with no
@@ -60,15 +107,17 @@ def lower_hulls(fuel_g, current_a):
     breaks = np.full((U, O), np.inf)
     counts = np.zeros(U, np.int64)
     idx = np.empty(O, np.int64)  # the candidates still to the left of the walk (current below it)
+    stack = np.empty(O, np.int64)
     for u in range(U):
-        n_c, cur = 0, -1
-        for j in range(O):
+        n_c = 0
+        for g in range(group_starts.size - 1):
+            n_c = _group_candidates(fuel_g, current_a, u, group_starts[g], group_starts[g + 1], idx, n_c, stack)
+        cur = -1
+        for c in range(n_c):
+            j = idx[c]
             f = fuel_g[u, j]
-            if f < np.inf:
-                idx[n_c] = j
-                n_c += 1
-                if cur < 0 or f < fuel_g[u, cur] or (f == fuel_g[u, cur] and current_a[u, j] < current_a[u, cur]):
-                    cur = j
+            if cur < 0 or f < fuel_g[u, cur] or (f == fuel_g[u, cur] and current_a[u, j] < current_a[u, cur]):
+                cur = j
         if cur < 0:
             continue
         n = 1
@@ -123,7 +172,7 @@ class Hulls:
 
     @classmethod
     def of(cls, table: OptionTable) -> "Hulls":
-        v, b, c = lower_hulls(table.fuel_g, np.where(table.feasible, table.current_a, 0.0))
+        v, b, c = lower_hulls(table.fuel_g, np.where(table.feasible, table.current_a, 0.0), table.group_starts)
         width = max(int(c.max()) if c.size else 1, 1)
         return cls(v[:, :width], b[:, :width], c)
 
@@ -213,8 +262,10 @@ class _Trace:
     soc_end: float
 
 
-def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: float = 1.0) -> EstimateResult:
-    """The estimator (module docstring) for ``powertrain`` (one or two modes) over ``cycle``."""
+def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: float = 1.0, fuel_factor: float | None = None) -> EstimateResult:
+    """The estimator (module docstring) for ``powertrain`` (one or two modes) over ``cycle``.
+    ``fuel_factor``: FC̄ in g/J (default :func:`fuel_factor_g_per_j`; it only scales the reported
+    equivalence factor, so a caller estimating one design on several cycles computes it once)."""
     start = time.perf_counter()
     if cycle.duration_s < 2 * dt_s:
         raise ConfigError(f"cycle {cycle.name}: {cycle.duration_s:g} s is shorter than two steps of {dt_s:g} s")
@@ -223,6 +274,7 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
     n = int(np.floor(cycle.duration_s / dt_s + 1e-9))
     speeds = cycle.speed_at(cycle.time_s[0] + dt_s * np.arange(n + 1))
     table = build_options(powertrain, speeds, dt_s, grid, soc_start)
+    marks = [("options", time.perf_counter())]
     battery = powertrain.battery
     dt_per_capacity = dt_s / battery.capacity_c
     distance_m = float(np.trapezoid(speeds, dx=dt_s))
@@ -233,6 +285,7 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
                "fuel_economy_mpg": float("nan"), "soc_end": float("nan"), "soc_corrected_mpg": float("nan"), "reason": "",
                "infeasible_step": None, "binding_limit": None, "distance_m": distance_m}
     hulls = Hulls.of(table)
+    marks.append(("hulls", time.perf_counter()))
     dead = np.flatnonzero(hulls.counts[table.step_pair] == 0)
     if dead.size:
         k = int(dead[0])
@@ -242,7 +295,8 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
                                f"binding {limit} (best option's margin {margin:+.3f})"))
         return EstimateResult(summary, pd.DataFrame(), None, table)
     bal = balance(table, hulls, dt_per_capacity)
-    per_lam = fuel_factor_g_per_j(powertrain) * float(battery.voc(soc_start)) * dt_s  # λ = s · FC̄ · V_oc · Δt
+    marks.append(("bisection", time.perf_counter()))
+    per_lam = (fuel_factor if fuel_factor is not None else fuel_factor_g_per_j(powertrain)) * float(battery.voc(soc_start)) * dt_s  # λ = s · FC̄ · V_oc · Δt
     summary.update(equivalence_factor=bal.lam / per_lam, balanced=bal.balanced, soc_change_coulomb=bal.soc_change,
                    bisection_probes=len(bal.iterations))
     if not bal.balanced and bal.soc_change < 0:
@@ -260,6 +314,8 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
                    reason=bal.reason, mode_changes=int((np.diff(frame["mode"].to_numpy()) != 0).sum()),
                    engine_starts=int((np.diff(frame["engine_on"].to_numpy().astype(int)) > 0).sum()),
                    seconds=time.perf_counter() - start)
+    marks.append(("replay", time.perf_counter()))
+    summary["stage_ms"] = {name: 1e3 * (t - (marks[i - 1][1] if i else start)) for i, (name, t) in enumerate(marks)}
     return EstimateResult(summary, frame, bal, table)
 
 

@@ -94,6 +94,14 @@ class OptionTable:
     def n_options(self) -> int:
         return self.mode.size
 
+    @property
+    def group_starts(self) -> np.ndarray:
+        """Boundaries of the runs of options of one mode and engine speed (engine on, across the
+        throttles) or one mode's engine-off MG1 torques, and the end."""
+        key = np.stack([self.mode, self.engine_on, self.engine_speed_radps])
+        change = np.flatnonzero((np.diff(key, axis=1) != 0).any(axis=0)) + 1
+        return np.r_[0, change, self.mode.size].astype(np.int64)
+
 
 def step_pairs(speeds_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(distinct (v_k, v_k+1) pairs, the pair of each step)."""

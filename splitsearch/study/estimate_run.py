@@ -14,6 +14,7 @@ from splitsearch.parallel import make_runner
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.sizing import with_mg_ratings
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.sim.ecms import fuel_factor_g_per_j
 from splitsearch.study import report
 from splitsearch.study.estimate import TABLE_COLUMNS, EstimateResult, estimate
 from splitsearch.study.estimate_options import EstimateGrid
@@ -78,7 +79,8 @@ def prepared(job: EstimateJob):
 def estimate_one(job: EstimateJob) -> tuple[object, list[EstimateResult]]:
     """(powertrain, the estimate of the job's design on each of its cycles)."""
     powertrain, grid, soc, traces = prepared(job)
-    return powertrain, [estimate(powertrain, trace, grid, soc) for trace in traces]
+    factor = fuel_factor_g_per_j(powertrain)
+    return powertrain, [estimate(powertrain, trace, grid, soc, fuel_factor=factor) for trace in traces]
 
 
 def run_row(result: EstimateResult, design_id: str) -> dict:

@@ -11,7 +11,7 @@ from splitsearch.design.codes import gear_substitutions
 from splitsearch.design.model import analyze_mode, mg_speed_matrix, mg_torque_matrix
 from splitsearch.plotting import _pyplot, _save, plot_ddp, plot_engine_map, plot_simulation
 
-__all__ = ["plot_ddp", "plot_design", "plot_engine_map", "plot_funnel", "plot_simulation"]
+__all__ = ["plot_ddp", "plot_design", "plot_engine_map", "plot_estimate_vs_ddp", "plot_funnel", "plot_simulation", "rank_agreement"]
 
 
 def plot_funnel(rows: list[dict], path: Path, subtitle: str = "") -> Path:
@@ -117,3 +117,53 @@ def _lever(ax, design, ratios, title):
     ax.set_xlim(-0.9 if design.n_pgs > 1 else -0.5, design.n_pgs - 0.1)
     ax.set_ylim(-0.15, 1.15)
     ax.axis("off")
+
+
+def rank_agreement(reference, estimate) -> dict:
+    """Spearman's rank correlation (average ranks for ties) and the mean absolute and mean signed
+    error of ``estimate`` in % of ``reference``, over the points where both are finite."""
+    ref, est = np.asarray(reference, dtype=float), np.asarray(estimate, dtype=float)
+    keep = np.isfinite(ref) & np.isfinite(est)
+    ref, est = ref[keep], est[keep]
+    if ref.size < 2:
+        return {"n": int(ref.size), "spearman": float("nan"), "mae_pct": float("nan"), "bias_pct": float("nan")}
+
+    def ranks(x):
+        order = np.argsort(x, kind="stable")
+        r = np.empty(x.size)
+        r[order] = np.arange(x.size, dtype=float)
+        for value in np.unique(x):  # ties share their mean rank
+            tied = x == value
+            r[tied] = r[tied].mean()
+        return r
+
+    rho = float(np.corrcoef(ranks(ref), ranks(est))[0, 1])
+    err = 100 * (est - ref) / ref
+    return {"n": int(ref.size), "spearman": rho, "mae_pct": float(np.abs(err).mean()), "bias_pct": float(err.mean())}
+
+
+def plot_estimate_vs_ddp(table, path: Path, x: str = "ddp_mpg", y: str = "estimate_mpg", group: str = "group", title: str = "") -> Path:
+    """Scatter of the estimator's SOC-corrected mpg against the DDP's (one point per design and size,
+    coloured by ``group``), the line y = x, and Spearman's ρ and the MAE in the legend's title."""
+    plt = _pyplot()
+    stats = rank_agreement(table[x], table[y])
+    fig, ax = plt.subplots(figsize=(6.2, 5.6))
+    for i, (name, part) in enumerate(table.groupby(group, sort=False)):
+        ax.scatter(part[x], part[y], s=28, color=f"C{i}", label=f"{name} ({len(part)})", alpha=0.85, edgecolor="k", linewidth=0.4)
+    both = np.r_[table[x].to_numpy(dtype=float), table[y].to_numpy(dtype=float)]
+    both = both[np.isfinite(both)]
+    if both.size:
+        lo, hi = both.min() * 0.97, both.max() * 1.03
+        ax.plot([lo, hi], [lo, hi], "k--", lw=0.8, label="estimate = DDP")
+        ax.set_xlim(lo, hi)
+        ax.set_ylim(lo, hi)
+    ax.set_xlabel("DDP SOC-corrected fuel economy (mpg)")
+    ax.set_ylabel("estimate SOC-corrected fuel economy (mpg)")
+    ax.set_aspect("equal")
+    ax.legend(loc="upper left", fontsize=8, title=(f"n = {stats['n']}: Spearman {stats['spearman']:.3f}, MAE {stats['mae_pct']:.1f} %, "
+                                                   f"bias {stats['bias_pct']:+.1f} %"), title_fontsize=8)
+    ax.set_title(title or "fuel estimator against the DDP", fontsize=10)
+    ax.grid(alpha=0.3)
+    out = _save(fig, Path(path))
+    plt.close(fig)
+    return out
