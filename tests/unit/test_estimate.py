@@ -188,3 +188,15 @@ def test_cli_bad_input_exits_2_with_one_line(repo_root, tmp_path, capsys, extra,
     assert code == 2
     assert len(err) == 1 and err[0].startswith("error:") and needle in err[0]
     assert not run.exists()  # nothing written
+
+
+def test_no_factor_balances_a_battery_nothing_can_charge(gm, coarse):
+    """With the throttle closed the engine cannot charge: every factor drains the battery; the estimate
+    says so with the largest SOC change it can reach, and the bisection's probes show the bracket."""
+    _, pt = gm
+    closed = EstimateGrid(coarse.engine_speed_radps, np.array([0.0]), coarse.mg1_torque_nm, True)
+    r = estimate(pt, cycles.load("FTP75").truncated(120), closed, 0.55)
+    s = r.summary
+    assert not s["feasible"] and not s["balanced"] and s["infeasible_step"] is None
+    assert "cannot sustain the charge" in s["reason"] and s["soc_change_coulomb"] < 0
+    assert all(d < 0 for _, d in r.balance.iterations)
