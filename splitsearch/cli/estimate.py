@@ -9,6 +9,7 @@ import typer
 
 from splitsearch.cli.app import (EXIT_NOTHING_BENCHMARKED, BatteryRuleOption, Command, DesignOption, EndOption, JobsOption, K1Option,
                                  K2Option, Mg1KwOption, Mg2KwOption, RunOption, VehicleOption, _overridden, _with_progress, app)
+from splitsearch.screen.registry import STAGE_NAMES
 from splitsearch.study.estimate_run import (DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP, EstimateJob,
                                             estimate_run)
 
@@ -19,7 +20,8 @@ def estimate_cli(
     cycles: Annotated[str, typer.Option("--cycles", help="Comma-separated shipped cycles or CSV files, e.g. FTP75,HWFET.")] = "FTP75",
     design: DesignOption = None,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design (both modes' options at every step).")] = None,
-    from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Estimate every survivor of this screening run folder's mode-shift table.")] = None,
+    from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Estimate every survivor of this screening run folder's --from-stage table.")] = None,
+    from_stage: Annotated[str, typer.Option("--from-stage", help=f"With --from-screen: the stage table whose survivors to estimate ({', '.join(STAGE_NAMES)}).")] = "mode-shift",
     engine_speed_step: Annotated[float, typer.Option("--engine-speed-step-rpm", help="Engine-speed grid step over the \\[ddp] range (rpm).")] = DEFAULT_ENGINE_SPEED_STEP_RPM,
     throttle_step: Annotated[float, typer.Option("--throttle-step", help="Throttle grid step over \\[ddp] throttle (0-1).")] = DEFAULT_THROTTLE_STEP,
     mg1_torque_step: Annotated[float, typer.Option("--mg1-torque-step-nm", help="Engine off: MG1 torque grid step over the \\[ddp] range (N·m).")] = DEFAULT_MG1_TORQUE_STEP_NM,
@@ -54,7 +56,7 @@ def estimate_cli(
             raise typer.BadParameter("--k1/--k2/--mg1-kw/--mg2-kw apply to one design: not with --from-screen", param_hint="--from-screen")
     job = EstimateJob(_overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule), names, run, design, mode2, soc_start, end,
                       engine_speed_step, throttle_step, mg1_torque_step, False if no_engine_off else None)
-    table = _with_progress("estimating", lambda progress: estimate_run(job, from_screen, jobs, (lambda d, n: progress(d / n)) if progress else None))
+    table = _with_progress("estimating", lambda progress: estimate_run(job, from_screen, jobs, (lambda d, n: progress(d / n)) if progress else None, from_stage))
     for _, r in table.iterrows():
         name = f"{r['design']}" + (f" / {r['mode2']}" if r["mode2"] else "")
         verdict = (f"{r['soc_corrected_mpg']:.2f} mpg SOC-corrected ({r['fuel_economy_mpg']:.2f} raw, SOC {r['soc_start']:.3f} -> {r['soc_end']:.3f}), "

@@ -267,6 +267,7 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
     ``fuel_factor``: FC̄ in g/J (default :func:`fuel_factor_g_per_j`; it only scales the reported
     equivalence factor, so a caller estimating one design on several cycles computes it once)."""
     start = time.perf_counter()
+    powertrain.join_mg  # a dual-mode design must shift synchronously somewhere (section 4.3), as the DDP checks: ConfigError if not
     if cycle.duration_s < 2 * dt_s:
         raise ConfigError(f"cycle {cycle.name}: {cycle.duration_s:g} s is shorter than two steps of {dt_s:g} s")
     if not 0 < soc_start < 1:

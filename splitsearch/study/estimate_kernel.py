@@ -172,12 +172,16 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
                         t2 = (r02 * r1 - r12 * r0) / det
                         brake = 0.0
                         if t2 < regen and acc < 0:
+                            if det_b == 0.0:
+                                continue  # MG1 and the brake cannot share the rest: MG2 beyond its limit, infeasible
                             t2 = regen
                             r0b, r1b = r0 - r03 * t2, r1 - r13 * t2
                             t1 = (r0b * r11 - r01 * r1b) / det_b
                             brake = (r02 * r1b - r12 * r0b) / det_b
                         j = base + e * H + h
                     else:
+                        if l13 == 0.0:
+                            break  # engine held: MG2 does not reach the output, no engine-off option drives it
                         t1 = mg1_off_torque[h]
                         t2 = (acc - l10 * 0.0 - l11 * tout - l12 * t1) / l13
                         brake = 0.0

@@ -170,6 +170,10 @@ def build_options(powertrain, speeds_mps: np.ndarray, dt_s: float, grid: Estimat
     """The option table of a design (every mode of ``powertrain``) over the steps between ``speeds_mps``:
     by the compiled kernel (:mod:`splitsearch.study.estimate_kernel`), or (``compiled=False``) by
     the numpy step-model path, the reference the kernel must match."""
+    for mode in powertrain.modes:
+        if not StepModel(powertrain, mode).solvable(2, 3):
+            raise ConfigError(f"design {mode.design.code!r}: MG1 and MG2 cannot hold the engine speed and follow the cycle "
+                              "independently (rows 0-1 of Eq. 3.4 are singular in their torques); the estimator needs both")
     pairs, inverse = step_pairs(speeds_mps)
     E, H, G = len(grid.engine_speed_radps), len(grid.throttle), len(grid.mg1_torque_nm)
     t_grid = np.asarray(powertrain.engine.torque_from_throttle(grid.throttle[None, :], grid.engine_speed_radps[:, None]), dtype=float)

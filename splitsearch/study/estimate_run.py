@@ -9,11 +9,12 @@ from pathlib import Path
 
 import pandas as pd
 
-from splitsearch.errors import ConfigError
+from splitsearch.errors import ConfigError, SplitsearchError
 from splitsearch.parallel import make_runner
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.sizing import with_mg_ratings
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.screen.registry import STAGE_NAMES
 from splitsearch.sim.ecms import fuel_factor_g_per_j
 from splitsearch.study import report
 from splitsearch.study.estimate import TABLE_COLUMNS, EstimateResult, estimate
@@ -89,25 +90,35 @@ def run_row(result: EstimateResult, design_id: str) -> dict:
 
 
 def _rows(job: EstimateJob) -> dict:
-    """One design's rows, summaries and per-step frames (module-level: sent to worker processes)."""
-    powertrain, results = estimate_one(job)
+    """One design's rows, summaries and per-step frames (module-level: sent to worker processes); a
+    design that cannot be built (e.g. singular at the gear ratios) gets infeasible rows with the reason."""
+    try:
+        powertrain, results = estimate_one(job)
+    except SplitsearchError as exc:
+        rows = [{**{k: None for k in RUN_COLUMNS}, "design": job.design, "mode2": job.mode2, "cycle": name, "feasible": False,
+                 "balanced": False, "reason": f"cannot build the powertrain: {exc}"} for name in job.cycles]
+        return {"rows": rows, "summaries": rows, "frames": [pd.DataFrame() for _ in job.cycles]}
     design_id = powertrain.design.design_id
     return {"rows": [run_row(r, design_id) for r in results], "summaries": [r.summary for r in results],
             "frames": [r.to_pandas() for r in results]}
 
 
-def estimate_run(job: EstimateJob, from_screen: Path | None = None, jobs: int = 1, progress=None) -> pd.DataFrame:
-    """The estimate of one design (``job.design``) or of every survivor of ``from_screen``'s mode-shift
-    stage (with its second mode), on every cycle of the job. Validates before writing, then writes
+def estimate_run(job: EstimateJob, from_screen: Path | None = None, jobs: int = 1, progress=None, from_stage: str = "mode-shift") -> pd.DataFrame:
+    """The estimate of one design (``job.design``) or of every survivor of ``from_screen``'s
+    ``from_stage`` table (with its second mode where the table has one: mode-shift and later), on
+    every cycle of the job. Validates before writing, then writes
     ``estimate.{parquet,csv}`` (one row per design and cycle), ``estimate.json`` (the summaries) and,
     for one design, ``estimate_trajectory_<cycle>.parquet`` (one row per step) into ``job.run_dir``.
     The table does not depend on ``jobs``."""
     runner = make_runner(jobs)
     if from_screen is not None:
-        shift = report.read_table(Path(from_screen), "mode-shift", hint=f"run `splitsearch screen --stage all --run {from_screen}` first",
-                                  columns=("design_id", "design", "mode2", "passed"))
-        survivors = shift[shift["passed"]]
-        items = [job.for_design(r["design"], r["mode2"] or None) for _, r in survivors.iterrows()]
+        if from_stage not in STAGE_NAMES:
+            raise ConfigError(f"--from-stage {from_stage!r}: allowed: {', '.join(STAGE_NAMES)}")
+        stage = report.read_table(Path(from_screen), from_stage, hint=f"run `splitsearch screen --stage {from_stage} --run {from_screen}` first",
+                                  columns=("design_id", "design", "passed"))
+        survivors = stage[stage["passed"]]
+        second = survivors["mode2"] if "mode2" in survivors.columns else pd.Series([None] * len(survivors), index=survivors.index)
+        items = [job.for_design(d, m if isinstance(m, str) and m else None) for d, m in zip(survivors["design"], second)]
         prepared(items[0] if items else job.for_design("C0 0C S0 RS", None))  # validate the options before any work
     else:
         items = [job]

@@ -160,14 +160,16 @@ def test_a_step_no_option_drives_is_named(repo_root):
 
 
 def test_run_table_does_not_depend_on_jobs(repo_root, tmp_path):
-    shift = pd.DataFrame({"design_id": ["a", "b"], "design": [GM[0], TIMKEN_TWIN[0]], "mode2": [GM[1], TIMKEN_TWIN[1]], "passed": [True, True]})
+    shift = pd.DataFrame({"design_id": ["a", "b", "c", "d"], "design": [GM[0], TIMKEN_TWIN[0], TIMKEN_TWIN[0], GM[0]],
+                          "mode2": [GM[1], TIMKEN_TWIN[1], GM[1], GM[1]], "passed": [True, True, True, False]})
     report.write_table(shift, tmp_path / "screen", "mode-shift")
     config = _config(repo_root)
     job = EstimateJob(config, ("FTP75",), tmp_path / "one", end_s=60.0, engine_speed_step_rpm=500, throttle_step=0.25, mg1_torque_step_nm=150)
     one = estimate_run(job, tmp_path / "screen", jobs=1)
     two = estimate_run(EstimateJob(config, ("FTP75",), tmp_path / "two", end_s=60.0, engine_speed_step_rpm=500, throttle_step=0.25,
                                    mg1_torque_step_nm=150), tmp_path / "screen", jobs=2)
-    assert len(one) == 2 and one["feasible"].all()
+    assert len(one) == 3 and one["feasible"].tolist() == [True, True, False]  # not the design that failed screening
+    assert one["reason"].iloc[2].startswith("cannot build the powertrain: mode2")  # not a synchronous shift: a row, not a crash
     pd.testing.assert_frame_equal(one.drop(columns="seconds"), two.drop(columns="seconds"))
     assert (tmp_path / "one" / "estimate.csv").is_file() and (tmp_path / "one" / "estimate.json").is_file()
 
