@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from splitsearch.cli.app import (EXIT_NOTHING_BENCHMARKED, BatteryRuleOption, Command, DesignOption, EndOption, JobsOption, K1Option,
-                                 K2Option, Mg1KwOption, Mg2KwOption, RunOption, VehicleOption, _overridden, _with_progress, app)
+                                 K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _overridden, _with_progress, app)
 from splitsearch.screen.registry import STAGE_NAMES
 from splitsearch.study.estimate_run import (DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP, EstimateJob,
                                             estimate_run)
@@ -35,6 +35,7 @@ def estimate_cli(
     battery_rule: BatteryRuleOption = "carry-mg-power",
     jobs: JobsOption = 1,
     run: RunOption = Path("results/estimate"),
+    no_plots: NoPlotsOption = False,
 ):
     """Near-optimal fuel estimate without dynamic programming, for ranking designs (in the spirit of PEARS).
 
@@ -46,7 +47,8 @@ def estimate_cli(
     cycle (the DDP takes minutes); optimistic, so use it to rank and `splitsearch ddp` for the answer.
 
     Writes RUN/estimate.parquet and .csv (one row per design and cycle), RUN/estimate.json (the
-    summaries) and, for one design, RUN/estimate_trajectory_CYCLE.parquet (one row per step).
+    summaries) and, for one design, RUN/estimate_trajectory_CYCLE.parquet (one row per step) and
+    RUN/estimate_CYCLE_trace.png, RUN/estimate_CYCLE_engine_map.png.
     """
     names = tuple(c.strip() for c in cycles.split(",") if c.strip())
     if from_screen is not None:
@@ -55,14 +57,14 @@ def estimate_cli(
         if any(v is not None for v in (k1, k2, mg1_kw, mg2_kw)):
             raise typer.BadParameter("--k1/--k2/--mg1-kw/--mg2-kw apply to one design: not with --from-screen", param_hint="--from-screen")
     job = EstimateJob(_overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule), names, run, design, mode2, soc_start, end,
-                      engine_speed_step, throttle_step, mg1_torque_step, False if no_engine_off else None)
+                      engine_speed_step, throttle_step, mg1_torque_step, False if no_engine_off else None, plots=not no_plots)
     table = _with_progress("estimating", lambda progress: estimate_run(job, from_screen, jobs, (lambda d, n: progress(d / n)) if progress else None, from_stage))
     for _, r in table.iterrows():
         name = f"{r['design']}" + (f" / {r['mode2']}" if r["mode2"] else "")
         verdict = (f"{r['soc_corrected_mpg']:.2f} mpg SOC-corrected ({r['fuel_economy_mpg']:.2f} raw, SOC {r['soc_start']:.3f} -> {r['soc_end']:.3f}), "
                    f"equivalence factor {r['equivalence_factor']:.3f}" if r["feasible"] else f"infeasible: {r['reason']}")
         typer.echo(f"{name} | {r['cycle']} | {verdict} | {1000 * r['seconds']:.0f} ms")
-    typer.echo(f"wrote {run / 'estimate.parquet'}, .csv and estimate.json")
+    typer.echo(f"wrote {run / 'estimate.parquet'}, .csv and estimate.json" + ("" if from_screen is not None else ", the per-step trajectories" + ("" if no_plots else " and plots")))
     if not len(table) or not table["feasible"].any():
         why = f"no survivors in {from_screen}" if not len(table) else "no design is feasible on any cycle"
         typer.echo(f"error: nothing estimated: {why}", err=True)

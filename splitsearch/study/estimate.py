@@ -312,12 +312,21 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
     density = powertrain.engine.fuel_density_g_per_l
     summary.update(feasible=True, fuel_g=fuel, fuel_economy_mpg=fuel_economy_mpg(distance_m, fuel, density), soc_end=float(soc[-1]),
                    soc_corrected_mpg=fuel_economy_mpg(distance_m, corrected, density), soc_correction=describe_correction(figures),
+                   soc_min=float(soc.min()), soc_max=float(soc.max()),
+                   soc_window_ok=bool(battery_window(powertrain)[0] <= soc.min() and soc.max() <= battery_window(powertrain)[1]),
                    reason=bal.reason, mode_changes=int((np.diff(frame["mode"].to_numpy()) != 0).sum()),
                    engine_starts=int((np.diff(frame["engine_on"].to_numpy().astype(int)) > 0).sum()),
                    seconds=time.perf_counter() - start)
     marks.append(("replay", time.perf_counter()))
     summary["stage_ms"] = {name: 1e3 * (t - (marks[i - 1][1] if i else start)) for i, (name, t) in enumerate(marks)}
     return EstimateResult(summary, frame, bal, table)
+
+
+def battery_window(powertrain) -> tuple[float, float]:
+    """The battery's SOC window ([battery] soc_min, soc_max): the estimate does not hold the SOC in it
+    within the cycle (the DDP does); ``soc_window_ok`` says whether the replayed SOC stayed inside."""
+    section = powertrain.config.battery
+    return float(section.soc_min), float(section.soc_max)
 
 
 def chosen_frame(powertrain, table: OptionTable, option: np.ndarray, speeds_mps: np.ndarray, dt_s: float) -> pd.DataFrame:

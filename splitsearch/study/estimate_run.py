@@ -19,11 +19,13 @@ from splitsearch.sim.ecms import fuel_factor_g_per_j
 from splitsearch.study import report
 from splitsearch.study.estimate import TABLE_COLUMNS, EstimateResult, estimate
 from splitsearch.study.estimate_options import EstimateGrid
+from splitsearch.study.plots import plot_estimate
 
 DEFAULT_ENGINE_SPEED_STEP_RPM = 100.0
 DEFAULT_THROTTLE_STEP = 0.05
 DEFAULT_MG1_TORQUE_STEP_NM = 30.0
-RUN_COLUMNS = ("design_id", *TABLE_COLUMNS, "infeasible_step", "binding_limit", "mode_changes", "engine_starts")
+RUN_COLUMNS = ("design_id", *TABLE_COLUMNS, "infeasible_step", "binding_limit", "soc_min", "soc_max", "soc_window_ok", "mode_changes",
+               "engine_starts")
 
 
 @dataclass(frozen=True)
@@ -45,6 +47,7 @@ class EstimateJob:
     mg1_kw: float | None = None
     mg2_kw: float | None = None
     battery_rule: str = "carry-mg-power"
+    plots: bool = True  # one design: RUN/estimate_CYCLE_{trace,engine_map}.png
 
     def for_design(self, design: str, mode2: str | None) -> "EstimateJob":
         return replace(self, design=design, mode2=mode2)
@@ -100,7 +103,7 @@ def _rows(job: EstimateJob) -> dict:
         return {"rows": rows, "summaries": rows, "frames": [pd.DataFrame() for _ in job.cycles]}
     design_id = powertrain.design.design_id
     return {"rows": [run_row(r, design_id) for r in results], "summaries": [r.summary for r in results],
-            "frames": [r.to_pandas() for r in results]}
+            "frames": [r.to_pandas() for r in results], "results": results, "powertrain": powertrain}
 
 
 def estimate_run(job: EstimateJob, from_screen: Path | None = None, jobs: int = 1, progress=None, from_stage: str = "mode-shift") -> pd.DataFrame:
@@ -130,7 +133,10 @@ def estimate_run(job: EstimateJob, from_screen: Path | None = None, jobs: int = 
         gen.write_json({"from_screen": str(from_screen) if from_screen else None, "estimates": [s for r in results for s in r["summaries"]]},
                        "estimate")
         if from_screen is None:
-            for name, frame in zip(job.cycles, results[0]["frames"]):
-                if len(frame):
-                    gen.write_frame(frame, f"estimate_trajectory_{Path(name).stem}")
+            for name, result in zip(job.cycles, results[0]["results"]):
+                stem = Path(name).stem
+                if len(result.to_pandas()):
+                    gen.write_frame(result.to_pandas(), f"estimate_trajectory_{stem}")
+                    if job.plots:
+                        plot_estimate(result, results[0]["powertrain"], gen.folder, f"estimate_{stem}_")
     return table

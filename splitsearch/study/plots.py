@@ -11,7 +11,7 @@ from splitsearch.design.codes import gear_substitutions
 from splitsearch.design.model import analyze_mode, mg_speed_matrix, mg_torque_matrix
 from splitsearch.plotting import _pyplot, _save, plot_ddp, plot_engine_map, plot_simulation
 
-__all__ = ["plot_ddp", "plot_design", "plot_engine_map", "plot_estimate_vs_ddp", "plot_funnel", "plot_simulation", "rank_agreement"]
+__all__ = ["plot_ddp", "plot_design", "plot_engine_map", "plot_estimate", "plot_estimate_vs_ddp", "plot_funnel", "plot_simulation", "rank_agreement"]
 
 
 def plot_funnel(rows: list[dict], path: Path, subtitle: str = "") -> Path:
@@ -167,3 +167,37 @@ def plot_estimate_vs_ddp(table, path: Path, x: str = "ddp_mpg", y: str = "estima
     out = _save(fig, Path(path))
     plt.close(fig)
     return out
+
+
+def plot_estimate(result, powertrain, folder, prefix: str = "estimate_") -> list[Path]:
+    """An estimate's per-step choices: speed, SOC, engine speed and mode over the cycle
+    (``{prefix}trace.png``) and the engine points on the BSFC map (``{prefix}engine_map.png``)."""
+    f = result.to_pandas()
+    folder = Path(folder)
+    if not len(f):
+        return []
+    plt = _pyplot()
+    s = result.summary
+    fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
+    axes[0].plot(f["time_s"], f["speed_mps"], "k-", lw=0.8)
+    axes[0].set_ylabel("speed [m/s]")
+    axes[1].plot(f["time_s"], f["soc"], "C0-", lw=0.9)
+    axes[1].axhline(s["soc_start"], color="0.5", lw=0.6, ls="--")
+    axes[1].set_ylabel("SOC")
+    on = f["engine_on"].to_numpy(dtype=bool)
+    axes[2].plot(f["time_s"][on], f["engine_speed_radps"][on] * 60 / (2 * np.pi), ".", ms=2, color="C3", label="engine speed (on)")
+    axes[2].set_ylabel("engine [rpm]")
+    if f["mode"].nunique() > 1 or int(f["mode"].max()) > 1:
+        twin = axes[2].twinx()
+        twin.step(f["time_s"], f["mode"], "C2-", lw=0.6, where="post")
+        twin.set_ylabel("mode", color="C2")
+        twin.set_yticks([1, 2])
+    axes[2].set_xlabel("time [s]")
+    name = s["design"] + (f" / {s['mode2']}" if s["mode2"] else "")
+    axes[0].set_title(f"estimate: {name} on {s['cycle']}, {s['soc_corrected_mpg']:.2f} mpg SOC-corrected, "
+                      f"equivalence factor {s['equivalence_factor']:.3f}", fontsize=9)
+    paths = [_save(fig, folder / f"{prefix}trace.png")]
+    plt.close(fig)
+    paths.append(plot_engine_map(powertrain.engine, f["engine_speed_radps"], f["engine_torque_nm"], on, folder / f"{prefix}engine_map.png",
+                                 f"estimate: {name} on {s['cycle']}"))
+    return paths

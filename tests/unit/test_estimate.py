@@ -202,3 +202,15 @@ def test_no_factor_balances_a_battery_nothing_can_charge(gm, coarse):
     assert not s["feasible"] and not s["balanced"] and s["infeasible_step"] is None
     assert "cannot sustain the charge" in s["reason"] and s["soc_change_coulomb"] < 0
     assert all(d < 0 for _, d in r.balance.iterations)
+
+
+def test_one_design_run_writes_its_trajectory_and_plots(repo_root, tmp_path):
+    config = _config(repo_root)
+    job = EstimateJob(config, ("FTP75",), tmp_path / "run", *GM, end_s=90.0, engine_speed_step_rpm=500, throttle_step=0.25, mg1_torque_step_nm=150)
+    table = estimate_run(job)
+    direct = estimate(build_powertrain(config, *GM), cycles.load("FTP75").truncated(90.0), EstimateGrid.from_section(config.ddp, 500, 0.25, 150), 0.55)
+    assert table["soc_corrected_mpg"].iloc[0] == direct.summary["soc_corrected_mpg"]
+    trajectory = pd.read_parquet(tmp_path / "run" / "estimate_trajectory_FTP75.parquet")
+    assert len(trajectory) == 90 and {"soc", "engine_torque_nm", "mode"} <= set(trajectory.columns)
+    assert (tmp_path / "run" / "estimate_FTP75_trace.png").stat().st_size > 0
+    assert (tmp_path / "run" / "estimate_FTP75_engine_map.png").stat().st_size > 0
