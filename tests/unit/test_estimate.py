@@ -22,6 +22,7 @@ from splitsearch.study.sweep import apply_overrides
 
 GM = ("C0 0C S0 RS", "C0 0C SR RS")
 TIMKEN_TWIN = ("R0 CC 0S S0", "R0 CC 0S SR")
+GM_3PG_MODE1 = ("R00 00C SR0 0SS CC0", None)  # Table 3.1's GM three-PG two-mode, its first mode alone
 
 
 def _config(repo_root, kw=60.0):
@@ -44,9 +45,11 @@ def coarse(gm):
     return EstimateGrid.from_section(gm[0].ddp, 500, 0.25, 150)  # 5 speeds x 5 throttles + 5 engine-off MG1 torques
 
 
-@pytest.mark.parametrize("design, kw", [(GM, 60.0), (TIMKEN_TWIN, 60.0), (GM, 15.0)])  # 15 kW: MG2 saturates, the brake takes the rest
+@pytest.mark.parametrize("design, kw", [(GM, 60.0), (TIMKEN_TWIN, 60.0), (GM, 15.0), (GM_3PG_MODE1, 60.0)])  # 15 kW: the brake takes the rest
 def test_compiled_options_equal_the_step_model_path(repo_root, design, kw):
     config = _config(repo_root, kw)
+    if design[0].count(" ") == 4:  # three PGs
+        config = config.model_copy(update={"design": config.design.model_copy(update={"gear_ratios": [2.0, 2.0, 2.0]})})
     pt = build_powertrain(config, *design)
     speeds = _speeds(cycles.load("FTP75").truncated(330))
     grid = EstimateGrid.from_section(config.ddp, 250, 0.1, 60)
