@@ -237,7 +237,7 @@ class EstimateResult:
     """The estimate of one design on one cycle: ``summary`` (figures, the balance), ``frame`` (one row per step)."""
 
     summary: dict
-    frame: pd.DataFrame
+    columns: dict  # one array per column, one row per step (empty when infeasible)
     balance: Balance | None = None
     table: OptionTable | None = field(default=None, repr=False)
 
@@ -246,7 +246,8 @@ class EstimateResult:
         return bool(self.summary["feasible"])
 
     def to_pandas(self) -> pd.DataFrame:
-        return self.frame
+        """One row per step: the chosen option, its torques and mid-step speeds, fuel, current, SOC."""
+        return pd.DataFrame(self.columns)
 
     def row(self) -> dict:
         return {k: self.summary[k] for k in TABLE_COLUMNS}
@@ -256,7 +257,7 @@ class EstimateResult:
 class _Trace:
     """What :func:`soc_corrected_fuel_g` reads from a DP trajectory."""
 
-    frame: pd.DataFrame
+    frame: dict  # columns (arrays), as read by the correction
     fuel_g: float
     soc_start: float
     soc_end: float
@@ -294,7 +295,7 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
         summary.update(infeasible_step=k, binding_limit=limit, seconds=time.perf_counter() - start,
                        reason=(f"no operating point drives step {k} (t = {k * dt_s:g} s, {speeds[k]:.2f} -> {speeds[k + 1]:.2f} m/s): "
                                f"binding {limit} (best option's margin {margin:+.3f})"))
-        return EstimateResult(summary, pd.DataFrame(), None, table)
+        return EstimateResult(summary, {}, None, table)
     bal = balance(table, hulls, dt_per_capacity)
     marks.append(("bisection", time.perf_counter()))
     per_lam = (fuel_factor if fuel_factor is not None else fuel_factor_g_per_j(powertrain)) * float(battery.voc(soc_start)) * dt_s  # λ = s · FC̄ · V_oc · Δt
@@ -302,10 +303,10 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
                    bisection_probes=len(bal.iterations))
     if not bal.balanced and bal.soc_change < 0:
         summary.update(reason=bal.reason, seconds=time.perf_counter() - start)
-        return EstimateResult(summary, pd.DataFrame(), bal, table)
+        return EstimateResult(summary, {}, bal, table)
     option = hulls.choice(bal.lam)[table.step_pair]
-    frame = chosen_frame(powertrain, table, option, speeds, dt_s)
-    soc = integrate_soc(frame["battery_power_w"].to_numpy(), soc_start, battery.soc, battery.voc_v, battery.r_dis_ohm, battery.r_chg_ohm, dt_per_capacity)
+    frame = chosen_columns(powertrain, table, option, speeds, dt_s)
+    soc = integrate_soc(frame["battery_power_w"], soc_start, battery.soc, battery.voc_v, battery.r_dis_ohm, battery.r_chg_ohm, dt_per_capacity)
     frame["soc"], frame["soc_next"] = soc[:-1], soc[1:]
     fuel = float(frame["fuel_g"].sum())
     corrected, figures = soc_corrected_fuel_g(powertrain, _Trace(frame, fuel, soc_start, float(soc[-1])), dt_s)
@@ -314,8 +315,8 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
                    soc_corrected_mpg=fuel_economy_mpg(distance_m, corrected, density), soc_correction=describe_correction(figures),
                    soc_min=float(soc.min()), soc_max=float(soc.max()),
                    soc_window_ok=bool(battery_window(powertrain)[0] <= soc.min() and soc.max() <= battery_window(powertrain)[1]),
-                   reason=bal.reason, mode_changes=int((np.diff(frame["mode"].to_numpy()) != 0).sum()),
-                   engine_starts=int((np.diff(frame["engine_on"].to_numpy().astype(int)) > 0).sum()),
+                   reason=bal.reason, mode_changes=int((np.diff(frame["mode"]) != 0).sum()),
+                   engine_starts=int((np.diff(frame["engine_on"].astype(int)) > 0).sum()),
                    seconds=time.perf_counter() - start)
     marks.append(("replay", time.perf_counter()))
     summary["stage_ms"] = {name: 1e3 * (t - (marks[i - 1][1] if i else start)) for i, (name, t) in enumerate(marks)}
@@ -329,8 +330,8 @@ def battery_window(powertrain) -> tuple[float, float]:
     return float(section.soc_min), float(section.soc_max)
 
 
-def chosen_frame(powertrain, table: OptionTable, option: np.ndarray, speeds_mps: np.ndarray, dt_s: float) -> pd.DataFrame:
-    """One row per step for the chosen options, their torques and mid-step speeds re-evaluated by the
+def chosen_columns(powertrain, table: OptionTable, option: np.ndarray, speeds_mps: np.ndarray, dt_s: float) -> dict:
+    """Columns (one row per step) for the chosen options, their torques and mid-step speeds re-evaluated by the
     step model (the same calls as the option table; the battery power must agree with it)."""
     n = option.size
     cols = {name: np.zeros(n) for name in ("engine_torque_nm", "mg1_torque_nm", "mg2_torque_nm", "brake_torque_nm",
@@ -357,8 +358,7 @@ def chosen_frame(powertrain, table: OptionTable, option: np.ndarray, speeds_mps:
                                 ("mg2_speed_mid_radps", state.mg2_mid_radps), ("battery_power_w", state.battery_power_w())):
                 cols[name][rows] = value
     pair_rows = table.step_pair
-    frame = pd.DataFrame({"step": np.arange(n), "time_s": dt_s * np.arange(n), "speed_mps": speeds_mps[:-1], "speed_next_mps": speeds_mps[1:],
-                          "mode": table.mode[option] + 1, "engine_on": table.engine_on[option], "option": option,
-                          "engine_speed_radps": table.engine_speed_radps[option], **cols,
-                          "fuel_g": table.fuel_g[pair_rows, option], "current_a": table.current_a[pair_rows, option]})
-    return frame
+    return {"step": np.arange(n), "time_s": dt_s * np.arange(n), "speed_mps": speeds_mps[:-1], "speed_next_mps": speeds_mps[1:],
+            "mode": table.mode[option] + 1, "engine_on": table.engine_on[option], "option": option,
+            "engine_speed_radps": table.engine_speed_radps[option], **cols,
+            "fuel_g": table.fuel_g[pair_rows, option], "current_a": table.current_a[pair_rows, option]}

@@ -69,6 +69,12 @@ def _cycle(name: str, end_s: float | None):
 
 def prepared(job: EstimateJob):
     """(powertrain, grid, start SOC, cycles) of a job, every input validated."""
+    config, grid, soc, traces = settings(job)
+    return build_powertrain(config, job.design, job.mode2), grid, soc, traces
+
+
+def settings(job: EstimateJob):
+    """(vehicle config, grid, start SOC, cycles) of a job, validated: everything but the design."""
     if not job.cycles:
         raise ConfigError("--cycles: give at least one cycle")
     config = _config(job)
@@ -77,7 +83,7 @@ def prepared(job: EstimateJob):
     if not (isinstance(soc, (int, float)) and config.battery.soc_min <= soc <= config.battery.soc_max):
         raise ConfigError(f"--soc-start {soc!r}: must lie in the battery's SOC window [{config.battery.soc_min:g}, {config.battery.soc_max:g}]")
     traces = [_cycle(name, job.end_s) for name in job.cycles]
-    return build_powertrain(config, job.design, job.mode2), grid, float(soc), traces
+    return config, grid, float(soc), traces
 
 
 def estimate_one(job: EstimateJob) -> tuple[object, list[EstimateResult]]:
@@ -93,17 +99,16 @@ def run_row(result: EstimateResult, design_id: str) -> dict:
 
 
 def _rows(job: EstimateJob) -> dict:
-    """One design's rows, summaries and per-step frames (module-level: sent to worker processes); a
-    design that cannot be built (e.g. singular at the gear ratios) gets infeasible rows with the reason."""
+    """One design's rows and summaries (module-level: sent to worker processes); a design that cannot
+    be built (e.g. singular at the gear ratios) gets infeasible rows with the reason."""
     try:
         powertrain, results = estimate_one(job)
     except SplitsearchError as exc:
         rows = [{**{k: None for k in RUN_COLUMNS}, "design": job.design, "mode2": job.mode2, "cycle": name, "feasible": False,
                  "balanced": False, "reason": f"cannot build the powertrain: {exc}"} for name in job.cycles]
-        return {"rows": rows, "summaries": rows, "frames": [pd.DataFrame() for _ in job.cycles]}
+        return {"rows": rows, "summaries": rows}
     design_id = powertrain.design.design_id
-    return {"rows": [run_row(r, design_id) for r in results], "summaries": [r.summary for r in results],
-            "frames": [r.to_pandas() for r in results], "results": results, "powertrain": powertrain}
+    return {"rows": [run_row(r, design_id) for r in results], "summaries": [r.summary for r in results]}
 
 
 def estimate_run(job: EstimateJob, from_screen: Path | None = None, jobs: int = 1, progress=None, from_stage: str = "mode-shift") -> pd.DataFrame:
@@ -122,21 +127,21 @@ def estimate_run(job: EstimateJob, from_screen: Path | None = None, jobs: int = 
         survivors = stage[stage["passed"]]
         second = survivors["mode2"] if "mode2" in survivors.columns else pd.Series([None] * len(survivors), index=survivors.index)
         items = [job.for_design(d, m if isinstance(m, str) and m else None) for d, m in zip(survivors["design"], second)]
-        prepared(items[0] if items else job.for_design("C0 0C S0 RS", None))  # validate the options before any work
-    else:
-        items = [job]
-        prepared(job)
-    results = runner.map(_rows, items, progress) if items else []
+        settings(job)  # validate the options before any work (a design that cannot be built is a row, not an error)
+        results = runner.map(_rows, items, progress) if items else []
+    else:  # one design: in this process (the per-step results and plots stay here)
+        powertrain, single = estimate_one(job)
+        results = [{"rows": [run_row(r, powertrain.design.design_id) for r in single], "summaries": [r.summary for r in single]}]
     table = pd.DataFrame([row for r in results for row in r["rows"]], columns=list(RUN_COLUMNS))
     with report.Generation(job.run_dir) as gen:
         gen.write_table(table, "estimate")
         gen.write_json({"from_screen": str(from_screen) if from_screen else None, "estimates": [s for r in results for s in r["summaries"]]},
                        "estimate")
         if from_screen is None:
-            for name, result in zip(job.cycles, results[0]["results"]):
+            for name, result in zip(job.cycles, single):
                 stem = Path(name).stem
-                if len(result.to_pandas()):
+                if result.columns:
                     gen.write_frame(result.to_pandas(), f"estimate_trajectory_{stem}")
                     if job.plots:
-                        plot_estimate(result, results[0]["powertrain"], gen.folder, f"estimate_{stem}_")
+                        plot_estimate(result, powertrain, gen.folder, f"estimate_{stem}_")
     return table
