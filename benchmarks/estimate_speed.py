@@ -2,7 +2,7 @@
 (issue 16 item 4 goal: <= 20 ms for FTP75, two-mode HMMWV design).
 
 Run: ``nice -n 15 .venv/bin/python benchmarks/estimate_speed.py [--repeat 20] [--cycles FTP75,HWFET]``.
-Prints, per grid (the default and two coarser ones) and cycle, the best and median wall time of
+Prints, per grid (the default and two finer ones) and cycle, the best and median wall time of
 ``splitsearch.study.estimate.estimate`` over ``--repeat`` calls after one warm-up (numba kernels
 loaded from their cache), wall and CPU time (the process's: on a shared machine the wall time
 includes other processes' turns), the time of each stage of the best call, the number of options per step,
@@ -21,10 +21,10 @@ from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 from splitsearch.sim.ecms import fuel_factor_g_per_j
 from splitsearch.study.estimate import estimate
 from splitsearch.study.estimate_options import EstimateGrid
-from splitsearch.study.estimate_run import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
+from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
 from splitsearch.study.sweep import apply_overrides
 
-GRIDS = [(DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_THROTTLE_STEP, DEFAULT_MG1_TORQUE_STEP_NM), (100.0, 0.1, 30.0), (200.0, 0.1, 60.0)]
+GRIDS = [(DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_THROTTLE_STEP, DEFAULT_MG1_TORQUE_STEP_NM), (100.0, 0.1, 30.0), (100.0, 0.05, 30.0)]
 
 
 def main() -> None:

@@ -30,7 +30,7 @@ from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 from splitsearch.sim.ecms import fuel_factor_g_per_j
 from splitsearch.study.estimate import estimate
 from splitsearch.study.estimate_options import EstimateGrid
-from splitsearch.study.estimate_run import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
+from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
 from splitsearch.study.plots import plot_estimate_vs_ddp, rank_agreement
 from splitsearch.study.sweep import apply_overrides
 
@@ -46,21 +46,23 @@ THREE_PG = [("GM 3-PG mode 1", "R00 00C SR0 0SS CC0"), ("GM 3-PG mode 2", "R00 C
 
 
 def _points() -> list[dict]:
-    """Finalists at 60, 40 and 80 kW, the three-PG modes, the Appendix C subset, then the finalists at 50 kW
-    (in the order they are solved, so that an interrupted run has covered every group)."""
+    """Finalists at 60, 40 and 80 kW, Appendix C at K = 2/2, the three-PG modes, the rest of the Appendix C
+    subset, then the finalists at 50 kW (in the order they are solved, so that an interrupted run has
+    covered every group)."""
 
     def finalists(kw):
         return [{"group": "finalist", "name": name, "design": design, "mode2": mode2, "mg1_kw": kw, "mg2_kw": kw, "k": [2.0, 2.0]}
                 for name, design, mode2 in FINALISTS]
 
+    def appendix_c(mg1, k1, k2):
+        return [{"group": "appendix_c", "name": name, "design": design, "mode2": mode2, "mg1_kw": mg1, "mg2_kw": 60 - mg1, "k": [k1, k2]}
+                for name, design, mode2 in APPENDIX_C]
+
     points = finalists(60) + finalists(40) + finalists(80)
+    points += [p for mg1 in (10, 30, 50) for p in appendix_c(mg1, 2.0, 2.0)]
     for name, design in THREE_PG:
         points.append({"group": "three_pg", "name": name, "design": design, "mode2": None, "mg1_kw": 60, "mg2_kw": 60, "k": [2.0, 2.0, 2.0]})
-    for mg1 in (10, 30, 50):
-        for k1, k2 in ((1.6, 2.4), (2.0, 2.0), (2.4, 1.6)):
-            for name, design, mode2 in APPENDIX_C:
-                points.append({"group": "appendix_c", "name": name, "design": design, "mode2": mode2, "mg1_kw": mg1, "mg2_kw": 60 - mg1,
-                               "k": [k1, k2]})
+    points += [p for k1, k2 in ((1.6, 2.4), (2.4, 1.6)) for mg1 in (10, 30, 50) for p in appendix_c(mg1, k1, k2)]
     return points + finalists(50)
 
 
@@ -135,7 +137,7 @@ def main() -> None:
     compare(refs, args.cycle, out)
 
 
-GRIDS = {"default": (DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_THROTTLE_STEP, DEFAULT_MG1_TORQUE_STEP_NM), "coarse": (200.0, 0.1, 60.0)}
+GRIDS = {"default": (DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_THROTTLE_STEP, DEFAULT_MG1_TORQUE_STEP_NM), "fine": (100.0, 0.05, 30.0)}
 
 
 def compare(refs: list[dict], cycle_name: str, out: Path) -> pd.DataFrame:
@@ -162,7 +164,7 @@ def compare(refs: list[dict], cycle_name: str, out: Path) -> pd.DataFrame:
             row[f"{name}_reason"] = r.summary["reason"]
         rows.append(row)
         print(f"{row['label']}: DDP {row['ddp_mpg']:.2f}, estimate {row['default_mpg']:.2f} ({row['default_ms']:.0f} ms), "
-              f"coarse {row['coarse_mpg']:.2f} ({row['coarse_ms']:.0f} ms)", flush=True)
+              f"fine {row['fine_mpg']:.2f} ({row['fine_ms']:.0f} ms)", flush=True)
     table = pd.DataFrame(rows)
     out.mkdir(parents=True, exist_ok=True)
     table.to_csv(out / "estimate_vs_ddp.csv", index=False)

@@ -10,8 +10,8 @@ import typer
 from splitsearch.cli.app import (EXIT_NOTHING_BENCHMARKED, BatteryRuleOption, Command, DesignOption, EndOption, JobsOption, K1Option,
                                  K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _overridden, _with_progress, app)
 from splitsearch.screen.registry import STAGE_NAMES
-from splitsearch.study.estimate_run import (DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP, EstimateJob,
-                                            estimate_run)
+from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
+from splitsearch.study.estimate_run import EstimateJob, estimate_run
 
 
 @app.command("estimate", cls=Command)

@@ -2,12 +2,13 @@
 of :mod:`splitsearch.study.estimate_options`, which stays the reference it must match
 (``tests/unit/test_estimate.py``, to 1e-9).
 
-Why compiled: on FTP75 (996 distinct steps) with the default grid (21 engine speeds × 21
-throttles + 21 engine-off MG1 torques, two modes: 924 options a step) the numpy path takes about
-0.5 s, 45 % of it in the MG efficiency maps' bilinear interpolation over every candidate; the
-kernel evaluates the speed-dependent terms once per (step, engine speed), skips the battery
-terms of mechanically infeasible options and needs no temporaries, for ≤ 20 ms per design and
-cycle (``benchmarks/estimate_speed.py``).
+Why compiled: on FTP75 (996 distinct steps) with 21 engine speeds × 21 throttles + 21 engine-off
+MG1 torques (two modes: 924 options a step) the numpy path took about 0.5 s, 45 % of it in the MG
+efficiency maps' bilinear interpolation over every candidate, and the kernel about 0.03 s of CPU:
+it evaluates the speed-dependent terms once per (step, engine speed), skips the battery terms of
+mechanically infeasible options, walks the torque axis from the neighbouring throttle's cell and
+needs no temporaries (``benchmarks/estimate_speed.py``). Scalar ``np.interp``/``np.searchsorted``
+are written out here: numba's versions allocate per call and made the kernel three times slower.
 
 The chain per option (thesis Eq. 3.4 with ω̇_e = 0 imposed, Eq. 4.8, Eq. 5.12's limits, Eq. 2.10,
 Eq. 2.13), as :meth:`StepModel.landing_torques` / :meth:`StepModel.mg2_with_brake`,

@@ -34,6 +34,14 @@ from splitsearch.study.estimate_kernel import option_kernel
 from splitsearch.units import RADPS_PER_RPM
 
 
+# The default grid: the [ddp] ranges at 200 rpm x 0.1 throttle (engine on) and 60 N·m of MG1 torque
+# (engine off), 264 options a step for a two-mode design; chosen for the <= 20 ms goal per design
+# and cycle, not by the comparison with the DDP (benchmarks/estimate_vs_ddp.py reports a finer one beside it).
+DEFAULT_ENGINE_SPEED_STEP_RPM = 200.0
+DEFAULT_THROTTLE_STEP = 0.1
+DEFAULT_MG1_TORQUE_STEP_NM = 60.0
+
+
 @dataclass(frozen=True)
 class EstimateGrid:
     """The estimator's operating-point grid: engine speeds × throttles (engine on), MG1 torques
@@ -46,8 +54,8 @@ class EstimateGrid:
     engine_off: bool
 
     @classmethod
-    def from_section(cls, section, engine_speed_step_rpm: float = 100.0, throttle_step: float = 0.05,
-                     mg1_torque_step_nm: float = 30.0, engine_off: bool | None = None) -> "EstimateGrid":
+    def from_section(cls, section, engine_speed_step_rpm: float = DEFAULT_ENGINE_SPEED_STEP_RPM, throttle_step: float = DEFAULT_THROTTLE_STEP,
+                     mg1_torque_step_nm: float = DEFAULT_MG1_TORQUE_STEP_NM, engine_off: bool | None = None) -> "EstimateGrid":
         """From a ``[ddp]`` section's ranges with these steps (validated like any grid)."""
         grids = {}
         for name, key, step in (("--engine-speed-step-rpm", "engine_speed_rpm", engine_speed_step_rpm),

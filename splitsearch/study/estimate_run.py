@@ -18,12 +18,9 @@ from splitsearch.screen.registry import STAGE_NAMES
 from splitsearch.sim.ecms import fuel_factor_g_per_j
 from splitsearch.study import report
 from splitsearch.study.estimate import TABLE_COLUMNS, EstimateResult, estimate
-from splitsearch.study.estimate_options import EstimateGrid
+from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP, EstimateGrid
 from splitsearch.study.plots import plot_estimate
 
-DEFAULT_ENGINE_SPEED_STEP_RPM = 100.0
-DEFAULT_THROTTLE_STEP = 0.05
-DEFAULT_MG1_TORQUE_STEP_NM = 30.0
 RUN_COLUMNS = ("design_id", *TABLE_COLUMNS, "infeasible_step", "binding_limit", "soc_min", "soc_max", "soc_window_ok", "mode_changes",
                "engine_starts")
 
