@@ -7,8 +7,8 @@ MG1 torques (two modes: 924 options a step) the numpy path took about 0.5 s, 45 
 efficiency maps' bilinear interpolation over every candidate, and the kernel about 0.03 s of CPU:
 it evaluates the speed-dependent terms once per (step, engine speed), skips the battery terms of
 mechanically infeasible options, walks the torque axis from the neighbouring throttle's cell and
-needs no temporaries (``benchmarks/estimate_speed.py``). Scalar ``np.interp``/``np.searchsorted``
-are written out here: numba's versions allocate per call and made the kernel three times slower.
+needs no temporaries (``benchmarks/estimate_speed.py``); the mode matrices' entries are read into
+locals before the loops (indexing them inside cut nothing but cost about a third of the time).
 
 The chain per option (thesis Eq. 3.4 with ω̇_e = 0 imposed, Eq. 4.8, Eq. 5.12's limits, Eq. 2.10,
 Eq. 2.13), as :meth:`StepModel.landing_torques` / :meth:`StepModel.mg2_with_brake`,
