@@ -8,7 +8,7 @@ efficiency maps' bilinear interpolation over every candidate, and the kernel abo
 it evaluates the speed-dependent terms once per (step, engine speed), skips the battery terms of
 mechanically infeasible options, walks the torque axis from the neighbouring throttle's cell and
 needs no temporaries (``benchmarks/estimate_speed.py``); the mode matrices' entries are read into
-locals before the loops (indexing them inside cut nothing but cost about a third of the time).
+locals before the loops (indexed inside the loops they cost about a third more time).
 
 The chain per option (thesis Eq. 3.4 with ω̇_e = 0 imposed, Eq. 4.8, Eq. 5.12's limits, Eq. 2.10,
 Eq. 2.13), as :meth:`StepModel.landing_torques` / :meth:`StepModel.mg2_with_brake`,
