@@ -100,11 +100,11 @@ def lower_hulls(fuel_g, current_a, group_starts):
     (:func:`_group_candidates`), which loses no option the whole row's hull could hold.
 
     Returns (vertices, breaks, counts): ``vertices[u, i]`` is chosen for λ in
-    [``breaks[u, i]``, ``breaks[u, i + 1]``); rows are padded with −1 and +inf; a row with no
-    feasible option (fuel +inf everywhere) has count 0."""
+    [``breaks[u, i]``, ``breaks[u, i + 1]``) for i < ``counts[u]`` (entries beyond are not set); a
+    row with no feasible option (fuel +inf everywhere) has count 0."""
     U, O = fuel_g.shape
-    vertices = np.full((U, O), -1, np.int64)
-    breaks = np.full((U, O), np.inf)
+    vertices = np.empty((U, O), np.int64)  # only [u, :counts[u]] is written (Hulls.of pads the rest)
+    breaks = np.empty((U, O))
     counts = np.zeros(U, np.int64)
     idx = np.empty(O, np.int64)  # the candidates still to the left of the walk (current below it)
     stack = np.empty(O, np.int64)
@@ -174,7 +174,10 @@ class Hulls:
     def of(cls, table: OptionTable) -> "Hulls":
         v, b, c = lower_hulls(table.fuel_g, np.where(table.feasible, table.current_a, 0.0), table.group_starts)
         width = max(int(c.max()) if c.size else 1, 1)
-        return cls(v[:, :width], b[:, :width], c)
+        v, b = v[:, :width].copy(), b[:, :width].copy()
+        pad = np.arange(width)[None, :] >= c[:, None]
+        v[pad], b[pad] = -1, np.inf
+        return cls(v, b, c)
 
     def choice(self, lam: float) -> np.ndarray:
         """The option of each distinct step at λ (right-continuous at a breakpoint)."""
