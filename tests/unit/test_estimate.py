@@ -217,3 +217,11 @@ def test_one_design_run_writes_its_trajectory_and_plots(repo_root, tmp_path):
     assert len(trajectory) == 90 and {"soc", "engine_torque_nm", "mode"} <= set(trajectory.columns)
     assert (tmp_path / "run" / "estimate_FTP75_trace.png").stat().st_size > 0
     assert (tmp_path / "run" / "estimate_FTP75_engine_map.png").stat().st_size > 0
+
+
+def test_help_explains_the_command(capsys):
+    assert main(["--help"]) == 0
+    assert "(estimate)" in capsys.readouterr().out
+    assert main(["estimate", "--help"]) == 0
+    text = capsys.readouterr().out
+    assert "<bool>" not in text and "equivalence factor" in text and "--from-screen" in text and "--mg1-kw" in text
