@@ -3,10 +3,10 @@
 Run (heavy: the DDP takes ~1-2 min of one core per two-mode FTP75 point; results are cached):
 ``nice -n 15 .venv/bin/python benchmarks/estimate_vs_ddp.py [--cycle FTP75] [--ddp-only] [--out results/estimate_vs_ddp]``
 
-The points (``POINTS``): the four two-PG finalists of the design study (the GM and Timken two-modes
+The points (``POINTS``, 36): the four two-PG finalists of the design study (the GM and Timken two-modes
 and their MG-relabelled twins) at MG ratings 40-80 kW (both machines at the same rating, the pack by
-the ``carry-mg-power`` rule), a subset of the Appendix C sweep (PT1, PT2 at MG1 + MG2 = 60 kW and
-three K1/K2 pairs) and the two modes of the GM three-PG two-mode (Table 3.1) as single-mode designs.
+the ``carry-mg-power`` rule), a subset of the Appendix C sweep (PT1, PT2 at MG1 = 10, 30, 50 kW of
+60 kW and three K1/K2 pairs) and the two modes of the GM three-PG two-mode (Table 3.1) as single-mode designs.
 The DDP reference uses ``mg1_control = "next_speed"`` and the vehicle file's Table 5.2 grids,
 charge-sustained by ``interpolate`` (as ``splitsearch ddp`` does), and is cached per point as
 ``OUT/ddp/<key>.json`` (key: sha256 of the point, the cycle and the DP grids). Prints Spearman's rank
@@ -46,24 +46,33 @@ THREE_PG = [("GM 3-PG mode 1", "R00 00C SR0 0SS CC0"), ("GM 3-PG mode 2", "R00 C
 
 
 def _points() -> list[dict]:
-    """Finalists at 60, 40 and 80 kW, Appendix C at K = 2/2, the three-PG modes, the rest of the Appendix C
-    subset, then the finalists at 50 kW (in the order they are solved, so that an interrupted run has
-    covered every group)."""
+    """In the order they are solved, so that an interrupted run has covered every group: the finalists
+    at 60, 40 and 80 kW; Appendix C at K = 2/2 and the three-PG mode 2; the finalists at 50 kW and the
+    other Appendix C points the estimator finds feasible; last, the points it finds infeasible (an
+    optimistic model: the DDP should find them infeasible too; those solved check it)."""
 
     def finalists(kw):
         return [{"group": "finalist", "name": name, "design": design, "mode2": mode2, "mg1_kw": kw, "mg2_kw": kw, "k": [2.0, 2.0]}
                 for name, design, mode2 in FINALISTS]
 
-    def appendix_c(mg1, k1, k2):
-        return [{"group": "appendix_c", "name": name, "design": design, "mode2": mode2, "mg1_kw": mg1, "mg2_kw": 60 - mg1, "k": [k1, k2]}
-                for name, design, mode2 in APPENDIX_C]
+    def appendix_c(name, mg1, k1, k2):
+        design, mode2 = {n: (d, m) for n, d, m in APPENDIX_C}[name]
+        return {"group": "appendix_c", "name": name, "design": design, "mode2": mode2, "mg1_kw": mg1, "mg2_kw": 60 - mg1, "k": [k1, k2]}
+
+    def three_pg(i):
+        name, design = THREE_PG[i]
+        return {"group": "three_pg", "name": name, "design": design, "mode2": None, "mg1_kw": 60, "mg2_kw": 60, "k": [2.0, 2.0, 2.0]}
 
     points = finalists(60) + finalists(40) + finalists(80)
-    points += [p for mg1 in (10, 30, 50) for p in appendix_c(mg1, 2.0, 2.0)]
-    for name, design in THREE_PG:
-        points.append({"group": "three_pg", "name": name, "design": design, "mode2": None, "mg1_kw": 60, "mg2_kw": 60, "k": [2.0, 2.0, 2.0]})
-    points += [p for k1, k2 in ((1.6, 2.4), (2.4, 1.6)) for mg1 in (10, 30, 50) for p in appendix_c(mg1, k1, k2)]
-    return points + finalists(50)
+    points += [appendix_c("PT2", 30, 2.0, 2.0), appendix_c("PT1", 50, 2.0, 2.0), appendix_c("PT2", 50, 2.0, 2.0),
+               appendix_c("PT1", 30, 2.0, 2.0), three_pg(1)]
+    points += finalists(50)
+    for k1, k2 in ((1.6, 2.4), (2.4, 1.6)):
+        points += [appendix_c("PT2", 30, k1, k2), appendix_c("PT1", 50, k1, k2), appendix_c("PT2", 50, k1, k2)]
+    points += [appendix_c("PT1", 10, 2.0, 2.0), appendix_c("PT2", 10, 2.0, 2.0), three_pg(0)]
+    for k1, k2 in ((1.6, 2.4), (2.4, 1.6)):
+        points += [appendix_c("PT1", 10, k1, k2), appendix_c("PT2", 10, k1, k2), appendix_c("PT1", 30, k1, k2)]
+    return points
 
 
 POINTS = _points()
