@@ -149,7 +149,11 @@ def plot_estimate_vs_ddp(table, path: Path, x: str = "ddp_mpg", y: str = "estima
     stats = rank_agreement(table[x], table[y])
     fig, ax = plt.subplots(figsize=(6.2, 5.6))
     for i, (name, part) in enumerate(table.groupby(group, sort=False)):
-        ax.scatter(part[x], part[y], s=28, color=f"C{i}", label=f"{name} ({len(part)})", alpha=0.85, edgecolor="k", linewidth=0.4)
+        both = np.isfinite(part[x].to_numpy(dtype=float)) & np.isfinite(part[y].to_numpy(dtype=float))
+        ax.scatter(part[x][both], part[y][both], s=28, color=f"C{i}", label=f"{name} ({int(both.sum())})", alpha=0.85, edgecolor="k", linewidth=0.4)
+    xs, ys = table[x].to_numpy(dtype=float), table[y].to_numpy(dtype=float)
+    only = [f"{int((np.isfinite(ys) & ~np.isfinite(xs)).sum())} feasible in the estimate only",
+            f"{int((np.isfinite(xs) & ~np.isfinite(ys)).sum())} in the DDP only", f"{int((~np.isfinite(xs) & ~np.isfinite(ys)).sum())} in neither"]
     both = np.r_[table[x].to_numpy(dtype=float), table[y].to_numpy(dtype=float)]
     both = both[np.isfinite(both)]
     if both.size:
@@ -162,7 +166,7 @@ def plot_estimate_vs_ddp(table, path: Path, x: str = "ddp_mpg", y: str = "estima
     ax.set_aspect("equal")
     ax.legend(loc="upper left", fontsize=8, title=(f"n = {stats['n']}: Spearman {stats['spearman']:.3f}, MAE {stats['mae_pct']:.1f} %, "
                                                    f"bias {stats['bias_pct']:+.1f} %"), title_fontsize=8)
-    ax.set_title(title or "fuel estimator against the DDP", fontsize=10)
+    ax.set_title((title or "fuel estimator against the DDP") + "\nnot shown: " + ", ".join(only), fontsize=9)
     ax.grid(alpha=0.3)
     out = _save(fig, Path(path))
     plt.close(fig)

@@ -18,6 +18,7 @@ from splitsearch.study import report
 from splitsearch.study.estimate import Hulls, balance, estimate, integrate_soc, soc_change
 from splitsearch.study.estimate_options import EstimateGrid, build_options
 from splitsearch.study.estimate_run import EstimateJob, estimate_run
+from splitsearch.study.plots import plot_estimate_vs_ddp, rank_agreement
 from splitsearch.study.sweep import apply_overrides
 
 GM = ("C0 0C S0 RS", "C0 0C SR RS")
@@ -225,3 +226,15 @@ def test_help_explains_the_command(capsys):
     assert main(["estimate", "--help"]) == 0
     text = capsys.readouterr().out
     assert "<bool>" not in text and "equivalence factor" in text and "--from-screen" in text and "--mg1-kw" in text
+
+
+def test_rank_agreement_and_the_scatter_plot(tmp_path):
+    assert rank_agreement([1, 2, 3, 4], [10, 20, 30, 40])["spearman"] == pytest.approx(1.0)
+    assert rank_agreement([1, 2, 3, 4], [4, 3, 2, 1])["spearman"] == pytest.approx(-1.0)
+    # ties share their mean rank: ranks (1, 2.5, 2.5, 4) against (1, 3, 2, 4): Pearson of the ranks
+    r = np.corrcoef([1, 2.5, 2.5, 4], [1, 3, 2, 4])[0, 1]
+    assert rank_agreement([1, 2, 2, 3], [1, 3, 2, 4])["spearman"] == pytest.approx(r)
+    st = rank_agreement([10, 20, np.nan, 5], [11, 18, 30, np.nan])  # only the points both have
+    assert st["n"] == 2 and st["mae_pct"] == pytest.approx(10.0) and st["bias_pct"] == pytest.approx(0.0)
+    table = pd.DataFrame({"ddp_mpg": [30.0, 35.0, np.nan], "estimate_mpg": [31.0, 36.5, 33.0], "group": ["a", "b", "a"]})
+    assert plot_estimate_vs_ddp(table, tmp_path / "scatter.png").stat().st_size > 0
