@@ -22,6 +22,7 @@ import json
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from splitsearch.dp import Grids, solve
@@ -159,7 +160,7 @@ def compare(refs: list[dict], cycle_name: str, out: Path) -> pd.DataFrame:
         pt = build_powertrain(config, point["design"], point["mode2"])
         soc = config.ddp.soc_final or config.battery.soc_initial
         factor = fuel_factor_g_per_j(pt)
-        row = {"label": label(point), "group": point["group"], "design": point["design"], "mode2": point["mode2"], "mg1_kw": point["mg1_kw"],
+        row = {"label": label(point), "group": point["group"], "family": point["name"], "design": point["design"], "mode2": point["mode2"], "mg1_kw": point["mg1_kw"],
                "mg2_kw": point["mg2_kw"], "k": "/".join(f"{k:g}" for k in point["k"]), "ddp_feasible": ref["feasible"],
                "ddp_mpg": ref["soc_corrected_mpg"] if ref["feasible"] else float("nan"), "ddp_s": ref["seconds"]}
         for name, steps in GRIDS.items():
@@ -185,9 +186,14 @@ def compare(refs: list[dict], cycle_name: str, out: Path) -> pd.DataFrame:
         print(f"{name} grid {GRIDS[name]}: n {st['n']}, Spearman {st['spearman']:.3f}, MAE {st['mae_pct']:.2f} % of the DDP's "
               f"SOC-corrected mpg, bias {st['bias_pct']:+.2f} %, median {table[f'{name}_ms'].median():.0f} ms per point "
               f"(DDP median {table['ddp_s'].median():.0f} s)")
-        for group, part in table.groupby("group", sort=False):
-            g = rank_agreement(part["ddp_mpg"], part[f"{name}_mpg"])
-            print(f"  {group}: n {g['n']}, Spearman {g['spearman']:.3f}, MAE {g['mae_pct']:.2f} %, bias {g['bias_pct']:+.2f} %")
+        for key in ("group", "family"):  # by group, then by design family: where the error comes from
+            for group, part in table.groupby(key, sort=False):
+                g = rank_agreement(part["ddp_mpg"], part[f"{name}_mpg"])
+                if g["n"] >= 2:
+                    print(f"  {key} {group}: n {g['n']}, Spearman {g['spearman']:.3f}, MAE {g['mae_pct']:.2f} %, bias {g['bias_pct']:+.2f} %")
+                elif g["n"] == 1:
+                    one = part[np.isfinite(part["ddp_mpg"]) & np.isfinite(part[f"{name}_mpg"])].iloc[0]
+                    print(f"  {key} {group}: n 1, error {100 * (one[f'{name}_mpg'] - one['ddp_mpg']) / one['ddp_mpg']:+.2f} %")
     path = plot_estimate_vs_ddp(table, out / "estimate_vs_ddp.png", "ddp_mpg", "default_mpg",
                                 title=f"estimator (grid {GRIDS['default']}) vs DDP (next_speed), {cycle_name}")
     print(f"wrote {out / 'estimate_vs_ddp.csv'} and {path}")
