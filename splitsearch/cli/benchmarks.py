@@ -10,6 +10,7 @@ from typing import Annotated, Optional
 import typer
 
 from splitsearch.cli.app import Command, DEFAULT_CONFIG, DEFAULT_DDP_RUN, DEFAULT_SIMULATE_RUN, EXIT_NOTHING_BENCHMARKED, Charge, MG1Control, ModeRule, BatteryRuleOption, CycleOption, DesignOption, EndOption, JobsOption, K1Option, K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _infeasible_text, _overridden, _with_progress, _with_sweep_progress, a_shifts, app
+from splitsearch.dp.infeasibility import describe as describe_infeasibility
 from splitsearch.study.jobs import DDPJob, SimulationJob
 from splitsearch.study.pipeline import ddp_run, ddp_screen_run, simulate_run
 from splitsearch.study.compare import compare_run
@@ -124,8 +125,10 @@ def ddp_cli(
     from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Benchmark every survivor of this screening run folder.")] = None,
     mode_rule: Annotated[Optional[ModeRule], typer.Option("--mode-rule", help="Dual mode: optimal (a DP decision, synchronous shifts) or thesis (from speed and power).")] = None,
     mg1_control: Annotated[Optional[MG1Control], typer.Option("--mg1-control", help=(
-        "Engine-on control: torque_grid (MG1 torque from the \\[ddp] grid, Table 5.2) or next_speed (the MG1 torque "
-        "that lands the engine exactly on each grid speed: no engine-speed interpolation, slower)."))] = None,
+        "Engine-on control (default: the vehicle file's \\[ddp] mg1_control, next_speed in the shipped files): next_speed "
+        "(the next grid engine speed is the decision and MG1's torque is solved to land on it: no engine-speed "
+        "interpolation, no grid dead ends) or torque_grid (MG1 torque from the \\[ddp] grid, Table 5.2, the thesis's "
+        "control; faster, can dead-end on grid effects)."))] = None,
     k1: K1Option = None,
     k2: K2Option = None,
     mg1_kw: Mg1KwOption = None,
@@ -161,13 +164,8 @@ def ddp_cli(
     job = replace(job, vehicle=_overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule))
     s = _with_progress("dynamic programming", lambda progress: ddp_run(job, progress)).summary
     if not s["feasible"]:
-        d = s["infeasibility"]
-        typer.echo(
-            f"error: {s['design']} cannot follow {s['cycle']}: {d['cause']} at step {d['step']} "
-            f"(t = {d['time_s']:g} s, {d['speed_mps'][0]:.2f} -> {d['speed_mps'][1]:.2f} m/s); binding: {d['binding_constraint']} "
-            f"(diagnostics kept in {run / 'ddp.json'})",
-            err=True,
-        )
+        typer.echo(f"error: {s['design']} cannot follow {s['cycle']}: {describe_infeasibility(s['infeasibility'])} "
+                   f"(diagnostics kept in {run / 'ddp.json'})", err=True)
         raise typer.Exit(2)
     modes = f" / {s['mode2']} ({a_shifts(s)} shifts)" if s["mode2"] else ""
     typer.echo(f"{s['vehicle']} | {s['design']}{modes} | {s['cycle']} | {s['grid']} | {s['charge_sustaining']}")

@@ -39,7 +39,8 @@ class StepTransitions:
 
     src: np.ndarray  # source engine-speed state (0..n_on-1 on, n_on = off)
     throttle_idx: np.ndarray  # -1 where the throttle is not used (engine off / cranking / stopping)
-    mg1_idx: np.ndarray  # MG1 grid index; with mg1_control next_speed, on->on and cranking: the next engine-speed index
+    mg1_idx: np.ndarray  # MG1 grid index (engine off or stopping: G + i where MG2 takes grid value i and MG1 is solved; 2G: brake only);
+    # with mg1_control next_speed, on->on and cranking: the next engine-speed index
     kind: np.ndarray  # TransitionKind values
     dest_speed: np.ndarray  # next engine speed (rad/s), 0 for off
     fuel_g: np.ndarray
@@ -63,9 +64,9 @@ class _Batches:
         self.parts.append((src, thr, mg1i, np.full(n, int(kind)), w_e0, w_e1, t_e, t1, t2, t_brake, np.full(n, bool(fuel_on)),
                            np.full(n, checked), fuel))
 
-    def check(self, dt: float) -> StepTransitions:
+    def check(self, dt: float, detail: bool = True) -> StepTransitions:
         """Eq. (5.12) on every candidate not checked yet (:func:`limits_ok`); fuel and battery power of
-        those kept."""
+        those kept (and, with ``detail``, their torques and mid-step speeds)."""
         src, thr, mg1i, kinds, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, checked, fuel = (np.concatenate(c) for c in zip(*self.parts))
         todo = np.flatnonzero(~checked)
         ok = checked.copy()
@@ -82,7 +83,7 @@ class _Batches:
             src=src[keep], throttle_idx=thr[keep], mg1_idx=mg1i[keep], kind=kinds[keep], dest_speed=w_e1[keep],
             fuel_g=fuel * dt, battery_power_w=s.battery_power_w(),
             detail={"t_e": s.engine_torque_nm, "t1": s.mg1_torque_nm, "t2": s.mg2_torque_nm, "t_brake": s.brake_torque_nm,
-                    "w_e_mid": s.engine_mid_radps, "w1_mid": s.mg1_mid_radps, "w2_mid": s.mg2_mid_radps},
+                    "w_e_mid": s.engine_mid_radps, "w1_mid": s.mg1_mid_radps, "w2_mid": s.mg2_mid_radps} if detail else {},
         )
 
 
@@ -98,12 +99,13 @@ def limits_ok(s) -> np.ndarray:
         (s.mg1_peak_speed_radps <= w1_max)
         & (s.mg2_peak_speed_radps <= w2_max)
         & (t1 >= lo1 - 1e-9) & (t1 <= hi1 + 1e-9)
-        & ((t2 >= lo2 - 1e-9) | braking) & (t2 <= hi2 + 1e-9)
+        & ((t2 >= lo2 - 1e-9) | braking) & ((t2 <= hi2 + 1e-9) | braking)  # braking: judged by the brake rule (either sign of MG2)
         & (s.brake_torque_nm <= 1e-9)
     )
 
 
-def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: bool | None = None, mode: int = 0) -> StepTransitions:
+def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: bool | None = None, mode: int = 0,
+                      detail: bool = True) -> StepTransitions:
     """The SOC-independent part of step k for every engine-speed state and control (vectorised).
 
     Each transition is checked against Eq. (5.12): engine speed within its grid, |ω̇_e| within
@@ -127,7 +129,7 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
         _from_off(problem, step, out, batches)
     if g.engine_off and len(on_speeds):
         _stopping(problem, step, out, on_speeds, batches)
-    return batches.check(dt)
+    return batches.check(dt, detail)
 
 
 def _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, grid_sources: bool):
@@ -172,8 +174,9 @@ def _on_to_on_torque_grid(problem, step, out, on_speeds, t_e_grid, batches):
     r = M[0, 3] / M[1, 3]
     A = (M[0, 0] - r * M[1, 0]) * t_e_grid + (M[0, 1] - r * M[1, 1]) * out.torque_nm + r * out.accel_radps2
     B = M[0, 2] - r * M[1, 2]
-    margin = (w_hi - w_lo) + acc_lim * dt  # braking changes ω̇_e by a bounded amount; keep a wide band
-    band = margin if out.accel_radps2 < 0 else 1e-6  # no braking while the vehicle does not decelerate (1e-6: rounding slack)
+    # braking can move ω̇_e by any amount (a backwards-turning MG2 at its regeneration limit plus the brake), so
+    # while decelerating every candidate is solved; otherwise there is no braking (1e-6: rounding slack)
+    band = np.inf if out.accel_radps2 < 0 else 1e-6
     lo = ((w_lo - band - on_speeds[:, None]) / dt - A)[:, :, None]
     hi = ((w_hi + band - on_speeds[:, None]) / dt - A)[:, :, None]
     x = (B * t1_all)[None, None, :]
@@ -199,6 +202,21 @@ def _from_off(problem, step, out, batches):
     zeros = np.zeros(G)
     t2, t_brake = step.mg2_with_brake(out, zeros, t1_all, zeros, M=step.M_locked)
     batches.add(np.full(G, OFF), np.full(G, -1), mg1_order, TransitionKind.OFF_OFF, zeros, zeros, zeros, t1_all, t2, t_brake, False)
+    # the same one DOF parametrised by MG2's torque on the grid (MG1 solved), so that the engine-off
+    # decisions do not depend on which machine is called MG1 (MG-relabelled twins agree)
+    w2_mid = step.mg_speeds(0.0, out.mid_radps)[1]
+    lo2, hi2 = problem.powertrain.mg2.torque_limits(w2_mid)
+    mine = np.flatnonzero((t1_all >= lo2 - 1e-9) & (t1_all <= hi2 + 1e-9))  # MG2 within its limits (limits_ok skips it when braking)
+    if abs(step.M_locked[1, 2]) <= 1e-12 * abs(step.M_locked[1, 3]):  # MG1 cannot move the output with the engine held
+        mine = mine[:0]
+    t1m, brake_m = step.mg1_with_brake(out, zeros[mine], t1_all[mine], zeros[mine], M=step.M_locked)
+    batches.add(np.full(mine.size, OFF), np.full(mine.size, -1), G + mg1_order[mine], TransitionKind.OFF_OFF, zeros[mine], zeros[mine],
+                zeros[mine], t1m, t1_all[mine], brake_m, False)
+    if out.accel_radps2 < 0:  # braking on the friction brake alone, both machines idle (MG1 index 2G): drivable whatever the SOC
+        M = step.M_locked
+        brake = np.array([(out.accel_radps2 - M[1, 1] * out.torque_nm) / M[1, 1]])
+        z = np.zeros(1)
+        batches.add(np.full(1, OFF), np.full(1, -1), np.full(1, 2 * G), TransitionKind.OFF_OFF, z, z, z, z, z, brake, False)
     if g.mg1_control == "next_speed":
         # crank the unfuelled engine onto each grid speed (MG1 torque solved)
         w1 = g.engine_speed_radps
@@ -232,6 +250,14 @@ def _stopping(problem, step, out, on_speeds, batches):
     sel = np.flatnonzero((t_e <= 1e-9) & (np.abs(dw_e) <= g.engine_accel_limit_radps2))
     n = sel.size
     batches.add(src[sel], np.full(n, -1), mg1_order[mg1_pos][sel], TransitionKind.STOP, w0[sel], np.zeros(n), t_e[sel], t1[sel], t2[sel], np.zeros(n), False)
+    # mirrored: MG2's torque on the grid, the engine torque and MG1 solved (MG1 index G + grid index)
+    if not step.solvable(0, 2):
+        return
+    t_e, t1m = step.stopping_torques_given_mg2(out, dw_e, t1)
+    sel = np.flatnonzero((t_e <= 1e-9) & (np.abs(dw_e) <= g.engine_accel_limit_radps2))
+    n = sel.size
+    batches.add(src[sel], np.full(n, -1), G + mg1_order[mg1_pos][sel], TransitionKind.STOP, w0[sel], np.zeros(n), t_e[sel], t1m[sel], t1[sel],
+                np.zeros(n), False)
 
 
 def with_shifts(problem: DPProblem, k: int, tr: StepTransitions, mode: int, src_offset: int = 0) -> StepTransitions:
@@ -274,8 +300,9 @@ def subset(tr: StepTransitions, rows: np.ndarray) -> StepTransitions:
     )
 
 
-def all_transitions(problem: DPProblem, k: int) -> StepTransitions:
-    """Step k for every mode, source states numbered mode × n_states + state, with shifts."""
+def all_transitions(problem: DPProblem, k: int, detail: bool = True) -> StepTransitions:
+    """Step k for every mode, source states numbered mode × n_states + state, with shifts
+    (``detail``: with the torques and mid-step speeds, which the backward pass does not need)."""
     n_states = problem.grids.n_states
     modes = [int(problem.rule_modes[k])] if problem.rule_modes is not None else range(problem.n_modes)
-    return concat([with_shifts(problem, k, stage_transitions(problem, k, mode=m), m, m * n_states) for m in modes])
+    return concat([with_shifts(problem, k, stage_transitions(problem, k, mode=m, detail=detail), m, m * n_states) for m in modes])

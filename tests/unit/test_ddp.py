@@ -38,6 +38,33 @@ def slow_accelerations(D, J, T):
     return np.linalg.solve(block, np.concatenate([T, np.zeros(n)]))[:4]
 
 
+def slow_more_brake(pt, Nm, Dk, J, t_e, t_road, w0, w1, w_out0, w_out1, dt, dw_out, lo2_start, t1, t2, t_brake):
+    """Landing on w1 while decelerating: where the torques break a limit, the least braking (closest
+    to 0) that keeps both MGs within their limits, found by pinning each MG torque at each of its
+    limits in turn (the other MG and the brake solved) and keeping the admissible brake closest to 0."""
+    wm1 = 0.5 * ((Nm @ np.array([w0, w_out0]))[0] + (Nm @ np.array([w1, w_out1]))[0])
+    wm2 = 0.5 * ((Nm @ np.array([w0, w_out0]))[1] + (Nm @ np.array([w1, w_out1]))[1])
+    lo1, hi1 = pt.mg1.torque_limits(wm1)
+    hi2 = float(pt.mg2.torque_limits(wm2)[1])
+    if lo1 - 1e-9 <= t1 <= hi1 + 1e-9 and t2 <= hi2 + 1e-9 and (t2 >= lo2_start - 1e-9 or t_brake < 0) and t_brake <= 1e-9:
+        return t1, t2, t_brake
+    unit = [slow_accelerations(Dk, J, np.eye(4)[n]) for n in range(4)]
+    base = slow_accelerations(Dk, J, np.array([t_e, -t_road, 0.0, 0.0]))
+    goal = np.array([(w1 - w0) / dt - base[0], dw_out - base[1]])
+    options = []
+    for pinned, bound in ((2, lo1), (2, hi1), (3, lo2_start), (3, hi2)):
+        other = 5 - pinned
+        x_other, brake = np.linalg.solve(np.array([[unit[other][0], unit[1][0]], [unit[other][1], unit[1][1]]]),
+                                         goal - float(bound) * unit[pinned][:2])
+        t = {pinned: float(bound), other: x_other}
+        if brake <= 0 and lo1 - 1e-9 <= t[2] <= hi1 + 1e-9 and lo2_start - 1e-9 <= t[3] <= hi2 + 1e-9:
+            options.append((brake, t[2], t[3]))
+    if not options:
+        return t1, t2, t_brake
+    brake, t1, t2 = max(options)
+    return t1, t2, brake
+
+
 def slow_backward(problem, pt, soc_final, weight):
     """Eqs. (5.7)-(5.8) by nested loops over (step, mode, state, input, SOC). For a dual-mode
     design a transition may also end in the other mode where the joining MG's shaft is within
@@ -57,6 +84,7 @@ def slow_backward(problem, pt, soc_final, weight):
     n_on, n_st = g.n_on, g.n_states
     states = list(range(n_on)) + ([n_on] if g.engine_off else [])
     t1_order = sorted(range(len(g.mg1_torque_nm)), key=lambda i: abs(g.mg1_torque_nm[i]))
+    G = len(g.mg1_torque_nm)  # engine off and stopping: MG1 index G + i where MG2 takes grid value i (mirrored rows)
     w_lo, w_hi = g.engine_speed_radps[0], g.engine_speed_radps[-1]
     cost_to_go = np.zeros((problem.n_steps + 1, n_modes * n_st, len(g.soc)))
     violation = np.zeros_like(cost_to_go)  # V_N = 0: no terminal constraint with the penalty
@@ -92,19 +120,52 @@ def slow_backward(problem, pt, soc_final, weight):
                     w0 = g.engine_speed_radps[s]
                     for h, thr in enumerate(g.throttle):
                         for i in (range(n_on) if landing else t1_order):
-                            candidates.append((0, h, i, w0, float(pt.engine.torque_from_throttle(thr, w0)), None if landing else g.mg1_torque_nm[i]))
+                            candidates.append((0, h, i, w0, float(pt.engine.torque_from_throttle(thr, w0)), None if landing else g.mg1_torque_nm[i], None))
                     if g.engine_off:
                         for i in t1_order:
-                            candidates.append((3, -1, i, w0, None, g.mg1_torque_nm[i]))
+                            candidates.append((3, -1, i, w0, None, g.mg1_torque_nm[i], None))
+                        for i in t1_order:  # mirrored: MG2 on the grid, MG1 solved
+                            candidates.append((3, -1, G + i, w0, None, None, g.mg1_torque_nm[i]))
                 else:
                     for i in t1_order:
-                        candidates.append((1, -1, i, 0.0, 0.0, g.mg1_torque_nm[i]))
+                        candidates.append((1, -1, i, 0.0, 0.0, g.mg1_torque_nm[i], None))
+                    for i in t1_order:
+                        candidates.append((1, -1, G + i, 0.0, 0.0, None, g.mg1_torque_nm[i]))
+                    if dw_out < 0:  # the friction brake alone, both machines idle
+                        candidates.append((1, -1, 2 * G, 0.0, 0.0, 0.0, "brake only"))
                     for i in (range(n_on) if landing else t1_order):
-                        candidates.append((2, -1, i, 0.0, 0.0, None if landing else g.mg1_torque_nm[i]))
+                        candidates.append((2, -1, i, 0.0, 0.0, None if landing else g.mg1_torque_nm[i], None))
                 results = []
-                for kind, h, i, w0, t_e, t1 in candidates:
+                for kind, h, i, w0, t_e, t1, t2_given in candidates:
                     Dk = D_locked if kind == 1 else D
-                    if t1 is None:  # land on grid speed i: solve MG1 and MG2 (or MG1 and the brake)
+                    if t2_given == "brake only":
+                        t2 = 0.0
+                        base = slow_accelerations(Dk, J, np.array([0.0, -t_road, 0.0, 0.0]))
+                        t_brake = (dw_out - base[1]) / slow_accelerations(Dk, J, np.array([0.0, 1.0, 0.0, 0.0]))[1]
+                    elif t2_given is not None and kind == 3:  # stop with MG2 given: unknowns T_e and T_MG1
+                        t2 = t2_given
+                        base = slow_accelerations(Dk, J, np.array([0.0, -t_road, 0.0, t2]))
+                        de = slow_accelerations(Dk, J, np.array([1.0, 0.0, 0.0, 0.0]))
+                        d1 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 1.0, 0.0]))
+                        t_e, t1 = np.linalg.solve(np.array([[de[0], d1[0]], [de[1], d1[1]]]), np.array([-w0 / dt - base[0], dw_out - base[1]]))
+                        t_brake = 0.0
+                        if t_e > 1e-9:
+                            continue
+                    elif t2_given is not None:  # engine held, MG2 given: MG1 from the output row, braked at its limit
+                        t2 = t2_given
+                        lo2m, hi2m = pt.mg2.torque_limits(Nm[1, 1] * w_out_mid)
+                        if not (lo2m - 1e-9 <= t2 <= hi2m + 1e-9):
+                            continue
+                        base = slow_accelerations(Dk, J, np.array([0.0, -t_road, 0.0, t2]))
+                        d1 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 1.0, 0.0]))
+                        t1 = (dw_out - base[1]) / d1[1]
+                        lo1s, hi1s = pt.mg1.torque_limits(Nm[0, 1] * w_out_mid)
+                        t_brake = 0.0
+                        if (t1 < lo1s or t1 > hi1s) and dw_out < 0:
+                            t1 = float(lo1s) if t1 < lo1s else float(hi1s)
+                            rest = slow_accelerations(Dk, J, np.array([0.0, -t_road, t1, t2]))
+                            t_brake = (dw_out - rest[1]) / slow_accelerations(Dk, J, np.array([0.0, 1.0, 0.0, 0.0]))[1]
+                    elif t1 is None:  # land on grid speed i: solve MG1 and MG2 (or MG1 and the brake)
                         w_target = g.engine_speed_radps[i]
                         if abs(w_target - w0) / dt > g.engine_accel_limit_radps2:
                             continue
@@ -121,6 +182,9 @@ def slow_backward(problem, pt, soc_final, weight):
                             d_out = slow_accelerations(Dk, J, np.array([0.0, 1.0, 0.0, 0.0]))
                             goal = np.array([(w_target - w0) / dt - rest[0], dw_out - rest[1]])
                             t1, t_brake = np.linalg.solve(np.array([[d1[0], d_out[0]], [d1[1], d_out[1]]]), goal)
+                        if dw_out < 0:
+                            t1, t2, t_brake = slow_more_brake(pt, Nm, Dk, J, t_e, t_road, w0, w_target, w_out0, w_out1, dt, dw_out,
+                                                              float(lo2_start), t1, t2, t_brake)
                     elif kind == 3:  # stop: unknowns T_e and T_MG2 with both accelerations imposed
                         base = slow_accelerations(Dk, J, np.array([0.0, -t_road, t1, 0.0]))
                         de = slow_accelerations(Dk, J, np.array([1.0, 0.0, 0.0, 0.0]))
@@ -134,10 +198,10 @@ def slow_backward(problem, pt, soc_final, weight):
                         base = slow_accelerations(Dk, J, np.array([t_e, -t_road, t1, 0.0]))
                         d2 = slow_accelerations(Dk, J, np.array([0.0, 0.0, 0.0, 1.0]))
                         t2 = (dw_out - base[1]) / d2[1]
-                        lo2_start, _ = pt.mg2.torque_limits(Nm[1, 0] * w0 + Nm[1, 1] * w_out_mid)
+                        lo2_start, hi2_start = pt.mg2.torque_limits(Nm[1, 0] * w0 + Nm[1, 1] * w_out_mid)
                         t_brake = 0.0
-                        if t2 < lo2_start and dw_out < 0:
-                            t2 = float(lo2_start)
+                        if (t2 < lo2_start or t2 > hi2_start) and dw_out < 0:  # regenerating beyond the limit (either sign of MG2 speed)
+                            t2 = float(lo2_start) if t2 < lo2_start else float(hi2_start)
                             rest = slow_accelerations(Dk, J, np.array([t_e, -t_road, t1, t2]))
                             t_brake = (dw_out - rest[1]) / slow_accelerations(Dk, J, np.array([0.0, 1.0, 0.0, 0.0]))[1]
                     acc = slow_accelerations(Dk, J, np.array([t_e, -t_road + t_brake, t1, t2]))
@@ -157,7 +221,8 @@ def slow_backward(problem, pt, soc_final, weight):
                     lo2, hi2 = pt.mg2.torque_limits(wm2)
                     if max(abs(wm1_0), abs(wm1_1)) > pt.mg_max_speed_radps(1) or max(abs(wm2_0), abs(wm2_1)) > pt.mg_max_speed_radps(2):
                         continue
-                    if not (lo1 - 1e-9 <= t1 <= hi1 + 1e-9) or t2 > hi2 + 1e-9 or (t2 < lo2 - 1e-9 and not t_brake < 0) or t_brake > 1e-9:
+                    mg2_checked = t2_given is not None or not t_brake < 0  # braking: MG2 judged by the brake rule
+                    if not (lo1 - 1e-9 <= t1 <= hi1 + 1e-9) or ((t2 > hi2 + 1e-9 or t2 < lo2 - 1e-9) and mg2_checked) or t_brake > 1e-9:
                         continue
                     fuel = float(pt.engine.fuel_rate(0.5 * (w0 + w1), t_e)) * dt if kind == 0 else 0.0
                     p = float(pt.mg1.electrical_power(wm1, t1) + pt.mg2.electrical_power(wm2, t2)) + pt.vehicle.accessory_power_w
@@ -214,7 +279,7 @@ def test_vectorised_dp_equals_nested_loops(engine_off, control):
     assert_matches_twin(fast, slow_J, slow_V, slow_policy)
 
 
-def tiny_dual_mode():
+def tiny_dual_mode(control="torque_grid"):
     """GM two-mode (HMMWV) on a coarse grid and a 6 s cycle near the synchronous point (a wide
     shift tolerance, 40 rad/s, because the coarse grid lands on few engine speeds)."""
     config = load_vehicle_config(ROOT / "configs/hmmwv.toml")
@@ -223,15 +288,20 @@ def tiny_dual_mode():
         "soc": Grid(start=0.5, stop=0.6, step=0.025),
         "throttle": Grid(start=0.0, stop=1.0, step=0.25),
         "mg1_torque_nm": Grid(start=-300, stop=300, step=15),
+        "mg1_control": control,
     })
     pt = build_powertrain(config.model_copy(update={"ddp": section}), "C0 0C S0 RS", "C0 0C SR RS")
     cycle = Cycle("tiny-shift", np.arange(7.0), np.array([6.0, 6.5, 7.0, 7.5, 7.5, 7.0, 6.5]))
     return DPProblem.build(pt, cycle, Grids.from_config(section), shift_tolerance_radps=40.0), pt
 
 
-def test_vectorised_dual_mode_dp_equals_nested_loops():
+@pytest.mark.parametrize("control", [
+    "next_speed",
+    "torque_grid",
+])
+def test_vectorised_dual_mode_dp_equals_nested_loops(control):
     """Parity for a dual-mode design: the mode as a decision, shifts only where synchronous."""
-    problem, pt = tiny_dual_mode()
+    problem, pt = tiny_dual_mode(control)
     fast = backward_pass(problem, "penalty", 0.55, 1e4)
     slow_J, slow_V, slow_policy = slow_backward(problem, pt, 0.55, 1e4)
     feasible = slow_V <= 1e-12
@@ -468,3 +538,42 @@ def test_vectorised_interior_path_is_bit_identical_to_the_scalar_path(control, r
         for fast, slow in zip(best_transitions(*args, True), best_transitions(*args, False)):
             assert np.array_equal(fast, slow)
     assert fast_rows > 1000  # the fast path was taken
+
+
+@pytest.mark.parametrize("random_tables", [False, True])
+def test_pruned_kernel_is_bit_identical_and_skips_most_pairs(random_tables, repo_root):
+    """dp.prune skips (transition, SOC block) pairs by an exact lower bound against an exact upper
+    bound: the step's results must be bit-identical to the unpruned kernel's, on the cost-to-go of
+    a real backward pass (where most pairs must be skipped, or the pruning is not working) and on
+    random J and V with feasible and infeasible neighbours (every branch)."""
+    from splitsearch.dp import Grids, DPProblem
+    from splitsearch.dp.backward import best_of_step, speed_weights
+    from splitsearch.dp.prune import needed_blocks
+    from splitsearch.dp.transitions import all_transitions
+    from splitsearch.powertrain import cycles
+    from splitsearch.powertrain.sizing import with_mg_ratings
+
+    config = with_mg_ratings(load_vehicle_config(repo_root / "configs" / "hmmwv.toml"), 60, 60)
+    section = config.ddp.model_copy(update={"mg1_control": "next_speed"})
+    pt = build_powertrain(config, "C0 0C S0 RS", "C0 0C SR RS")
+    grids = Grids.from_config(section)
+    problem = DPProblem.build(pt, cycles.load("FTP75").truncated(60), grids)
+    n_states = grids.n_states * problem.n_modes
+    back = backward_pass(problem, "penalty", 0.55, section.soc_weight)
+    rng = np.random.default_rng(5)
+    needed_share = []
+    for k in (22, 35, 50):  # launch, cruise, braking
+        tr = all_transitions(problem, k)
+        J, V = back.cost_to_go[k + 1], back.violation[k + 1]
+        if random_tables:
+            J = np.cumsum(rng.uniform(0, 8, J.shape), axis=1)[:, ::-1].copy()
+            V = rng.uniform(-0.01, 0.004, V.shape)
+        fast, slow = best_of_step(problem, tr, J, V, n_states, prune=True), best_of_step(problem, tr, J, V, n_states, prune=False)
+        for a, b in zip(fast, slow):
+            assert np.array_equal(a, b)
+        i0, i1, f = speed_weights(problem, tr)
+        needed = needed_blocks(np.ascontiguousarray(tr.src, dtype=np.int64), tr.fuel_g, tr.battery_power_w, i0, i1, f, grids.soc,
+                               problem.battery_cols, problem.dt_per_capacity, np.ascontiguousarray(J), np.ascontiguousarray(V), n_states)
+        needed_share.append(needed.mean())
+    if not random_tables:
+        assert max(needed_share) < 0.2, needed_share
