@@ -234,19 +234,21 @@ class StepModel:
             t1_b, brake = self.solve_rows(2, 1, r0 - M[0, 3] * t2, r1 - M[1, 3] * t2)  # unknowns T_MG1 and the brake
             t1 = np.where(need, t1_b, t1)
             t_brake = np.where(need, brake, 0.0)
-        if out.accel_radps2 < 0:
+        if np.any(out.accel_radps2 < 0):
             t1, t2, t_brake = self._more_brake(out, engine_accel, engine_start_radps, r0, r1, lo2, t1, t2, t_brake)
         return t1, t2, t_brake
 
     def _more_brake(self, out: OutputMotion, engine_accel, engine_start_radps, r0, r1, lo2, t1, t2, t_brake):
         """Where (t1, t2, t_brake) leaves an MG torque out of its limits, the least braking (closest to
         0) that brings both within them, if any; elsewhere the torques are returned unchanged (bit for bit)."""
-        dt = (out.end_radps - out.start_radps) / out.accel_radps2
+        decel = np.asarray(out.accel_radps2) < 0  # an array output (several steps at once) brakes where it decelerates
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dt = np.where(decel, (out.end_radps - out.start_radps) / np.where(decel, out.accel_radps2, 1.0), 0.0)
         w_end = engine_start_radps + engine_accel * dt
         w1_mid, w2_mid = self.mg_speeds(0.5 * (engine_start_radps + w_end), out.mid_radps)
         lo1, hi1 = self.powertrain.mg1.torque_limits(w1_mid)
         hi2 = self.powertrain.mg2.torque_limits(w2_mid)[1]
-        bad = (t1 < lo1 - 1e-9) | (t1 > hi1 + 1e-9) | (t2 > hi2 + 1e-9) | ((t2 < lo2 - 1e-9) & ~(t_brake < 0)) | (t_brake > 1e-9)
+        bad = ((t1 < lo1 - 1e-9) | (t1 > hi1 + 1e-9) | (t2 > hi2 + 1e-9) | ((t2 < lo2 - 1e-9) & ~(t_brake < 0)) | (t_brake > 1e-9)) & decel
         if not np.any(bad):
             return t1, t2, t_brake
         brake = self.least_brake(r0, r1, lo1, hi1, lo2, hi2)
