@@ -125,6 +125,42 @@ def _battery(p, battery):
     return (p >= p_lo) and (p <= p_hi), (voc - np.sqrt(disc)) / (2.0 * r)
 
 
+@_njit(inline="always")
+def _brake_interval(b_lo, b_hi, t0, c, lo, hi):
+    """One MG's part of :meth:`StepModel.least_brake`: the interval of brakes b (T = t0 + c b within [lo, hi]) narrowed."""
+    if abs(c) < 1e-15:
+        return b_lo, (b_hi if (t0 >= lo and t0 <= hi) else -np.inf)
+    u, v = (lo - t0) / c, (hi - t0) / c
+    return max(b_lo, min(u, v)), min(b_hi, max(u, v))
+
+
+@_njit(inline="always")
+def _least_brake(t1_0, t2_0, c1, c2, lo1, hi1, lo2, hi2):
+    """:meth:`StepModel.least_brake` for one option: the brake b <= 0 closest to 0 with both MG torques
+    T = T(0) + c b within their limits (``t*_0``: the torques without the brake, ``c*``: their slopes
+    in b); NaN where none is."""
+    b_lo, b_hi = _brake_interval(-np.inf, 0.0, t1_0, c1, lo1, hi1)
+    b_lo, b_hi = _brake_interval(b_lo, b_hi, t2_0, c2, lo2, hi2)
+    return b_hi if b_lo <= b_hi else np.nan
+
+
+@_njit(inline="always")
+def _needs_more_brake(t1, t2, lo1, hi1, lo2, hi2, brake):
+    """The ``bad`` test of :meth:`StepModel._more_brake` (decelerating): an MG torque out of its limits
+    at the brake rule's speeds, MG2 below its regeneration limit without braking, or a pushing brake."""
+    return (t1 < lo1 - TORQUE_TOL_NM or t1 > hi1 + TORQUE_TOL_NM or t2 > hi2 + TORQUE_TOL_NM
+            or (t2 < lo2 - TORQUE_TOL_NM and not brake < 0) or brake > TORQUE_TOL_NM)
+
+
+@_njit(inline="always")
+def _limits_ok(t1, t2, lo1, hi1, lo2, hi2, brake):
+    """:func:`splitsearch.dp.transitions.limits_ok`'s torque terms: MG1 within its limits, MG2 within
+    its own unless braking (then the brake rule judged it), a brake that only brakes."""
+    braking = brake < 0
+    return (lo1 - TORQUE_TOL_NM <= t1 <= hi1 + TORQUE_TOL_NM and (t2 >= lo2 - TORQUE_TOL_NM or braking)
+            and (t2 <= hi2 + TORQUE_TOL_NM or braking) and brake <= TORQUE_TOL_NM)
+
+
 @_njit
 def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_off_torque, engine_off,
                   mg1_axes, mg1_eff, mg1_curves, mg2_axes, mg2_eff, mg2_curves, mirrored, mg_max_speed, battery, accessory_w,
@@ -151,6 +187,7 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
             l10, l11, l12, l13 = M_locked[m, 1, 0], M_locked[m, 1, 1], M_locked[m, 1, 2], M_locked[m, 1, 3]
             det = r02 * r13 - r03 * r12
             det_b = r02 * r11 - r01 * r12
+            slope1, slope2 = ((-r01) * r13 - r03 * (-r11)) / det, (r02 * (-r11) - r12 * (-r01)) / det  # the MG torques per N·m of brake
             for e in range(E + (1 if engine_off else 0)):
                 on = e < E
                 w = engine_speed[e] if on else 0.0
@@ -163,7 +200,9 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
                 lo2, hi2 = _torque_limits(m2, a2, mg2_curves[0], mg2_curves[1], mirrored[1])
                 c1, c2 = _speed_cell(m1, a1, mirrored[0]), _speed_cell(m2, a2, mirrored[1])
                 hint1, hint2 = t1ax.size // 2, t2ax.size // 2
-                regen = _torque_limits(n10 * w + n11 * mid, a2, mg2_curves[0], mg2_curves[1], mirrored[1])[0]
+                # the brake rule's limits (StepModel._brake_rule_limits, _more_brake): at the start engine speed and mid output speed
+                regen, top2 = _torque_limits(n10 * w + n11 * mid, a2, mg2_curves[0], mg2_curves[1], mirrored[1])
+                blo1, bhi1 = _torque_limits(n00 * w + n01 * mid, a1, mg1_curves[0], mg1_curves[1], mirrored[0])
                 for h in range(H if on else G):
                     if on:
                         te = engine_torque[e, h]
@@ -179,6 +218,14 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
                             r0b, r1b = r0 - r03 * t2, r1 - r13 * t2
                             t1 = (r0b * r11 - r01 * r1b) / det_b
                             brake = (r02 * r1b - r12 * r0b) / det_b
+                        if acc < 0 and _needs_more_brake(t1, t2, blo1, bhi1, regen, top2, brake):
+                            # StepModel._more_brake: the least braking that brings both MGs within their limits
+                            b = _least_brake((r0 * r13 - r03 * r1) / det, (r02 * r1 - r12 * r0) / det, slope1, slope2, blo1, bhi1, regen, top2)
+                            if np.isfinite(b):
+                                r0b, r1b = r0 - r01 * b, r1 - r11 * b
+                                t1 = (r0b * r13 - r03 * r1b) / det
+                                t2 = (r02 * r1b - r12 * r0b) / det
+                                brake = b
                         j = base + e * H + h
                     else:
                         if l13 == 0.0:
@@ -186,12 +233,11 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
                         t1 = mg1_off_torque[h]
                         t2 = (acc - l10 * 0.0 - l11 * tout - l12 * t1) / l13
                         brake = 0.0
-                        if t2 < regen and acc < 0:
-                            t2 = regen
+                        if acc < 0 and (t2 < regen or t2 > top2):  # StepModel.mg2_with_brake: MG2 held at either limit
+                            t2 = regen if t2 < regen else top2
                             brake = (acc - l10 * 0.0 - l11 * tout - l12 * t1 - l13 * t2) / l11
                         j = base + E * H + h
-                    if not (lo1 - TORQUE_TOL_NM <= t1 <= hi1 + TORQUE_TOL_NM and t2 <= hi2 + TORQUE_TOL_NM
-                            and (t2 >= lo2 - TORQUE_TOL_NM or brake < 0) and brake <= TORQUE_TOL_NM):
+                    if not _limits_ok(t1, t2, lo1, hi1, lo2, hi2, brake):
                         continue
                     p1, hint1 = _electrical(m1, t1, c1, t1ax, mg1_eff, hint1)
                     p2, hint2 = _electrical(m2, t2, c2, t2ax, mg2_eff, hint2)
