@@ -35,6 +35,8 @@ from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DE
 from splitsearch.study.plots import plot_estimate_vs_ddp, rank_agreement
 from splitsearch.study.sweep import apply_overrides
 
+from estimate_sample import SEED, random_points  # noqa: E402  (benchmarks/ is on the path when run as a script)
+
 VEHICLE = "configs/hmmwv.toml"
 FINALISTS = [
     ("GM", "C0 0C S0 RS", "C0 0C SR RS"),
@@ -96,8 +98,13 @@ def ddp_section(config):
     return config.ddp.model_copy(update={"mg1_control": "next_speed"})
 
 
+DDP_CODE = "s19"  # bumped when the DDP changes (s19: more candidates, lower fuel): older cached results are not reused
+
+
 def ddp_key(point: dict, cycle: str, section) -> str:
-    blob = json.dumps({"point": point, "cycle": cycle, "ddp": section.model_dump(mode="json"), "vehicle": VEHICLE}, sort_keys=True)
+    point = {k: v for k, v in point.items() if k != "required_mg_kw"}
+    blob = json.dumps({"point": point, "cycle": cycle, "ddp": section.model_dump(mode="json"), "vehicle": VEHICLE, "code": DDP_CODE},
+                      sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
@@ -130,16 +137,19 @@ def main() -> None:
     parser.add_argument("--out", default="results/estimate_vs_ddp")
     parser.add_argument("--ddp-only", action="store_true", help="only fill the DDP cache")
     parser.add_argument("--cached-only", action="store_true", help="compare on the points already in the DDP cache")
+    parser.add_argument("--seed", type=int, default=SEED, help=f"the random sample's seed (default {SEED}, benchmarks/estimate_sample.py)")
+    parser.add_argument("--sample-only", action="store_true", help="only the random sample, not the 36 earlier points")
     args = parser.parse_args()
     out = Path(args.out)
     cache = out / "ddp"
     refs = []
-    for i, point in enumerate(POINTS):
+    points = random_points(out, args.seed) + ([] if args.sample_only else POINTS)  # the random sample first: it is the test
+    for i, point in enumerate(points):
         config = point_config(point)
         if args.cached_only and not (cache / f"{ddp_key(point, args.cycle, ddp_section(config))}.json").is_file():
             continue
         ref = ddp_reference(point, args.cycle, cache)
-        print(f"[{i + 1}/{len(POINTS)}] DDP {label(point)}: " + (f"{ref['soc_corrected_mpg']:.2f} mpg SOC-corrected"
+        print(f"[{i + 1}/{len(points)}] DDP {label(point)}: " + (f"{ref['soc_corrected_mpg']:.2f} mpg SOC-corrected"
               if ref["feasible"] else f"infeasible at step {ref['infeasible_step']}") + f" ({ref['seconds']:.0f} s)", flush=True)
         refs.append(ref)
     if args.ddp_only:
