@@ -39,7 +39,9 @@ from splitsearch.dp.soc_correction import soc_corrected_fuel_g
 from splitsearch.errors import ConfigError
 from splitsearch.powertrain.step import StepModel
 from splitsearch.sim.ecms import fuel_factor_g_per_j
-from splitsearch.study.estimate_options import EstimateGrid, OptionTable, binding_limit, build_options, output_motion
+from splitsearch.powertrain.step import OutputMotion
+from splitsearch.study.estimate_options import (EstimateGrid, OptionTable, binding_limit, build_options, off_brake_only, off_given_mg1,
+                                                off_given_mg2, output_motion)
 from splitsearch.units import fuel_economy_mpg
 
 TABLE_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "feasible", "balanced", "equivalence_factor", "fuel_g",
@@ -172,7 +174,7 @@ class Hulls:
 
     @classmethod
     def of(cls, table: OptionTable) -> "Hulls":
-        v, b, c = lower_hulls(table.fuel_g, np.where(table.feasible, table.current_a, 0.0), table.group_starts)
+        v, b, c = lower_hulls(table.fuel_g, table.current_a, table.group_starts)  # reads the currents of feasible options only
         width = max(int(c.max()) if c.size else 1, 1)
         v, b = v[:, :width].copy(), b[:, :width].copy()
         pad = np.arange(width)[None, :] >= c[:, None]
@@ -326,6 +328,22 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
     return EstimateResult(summary, frame, bal, table)
 
 
+def off_torques(powertrain, step: StepModel, out, t1_given, t2_given):
+    """(T_MG1, T_MG2, T_brake) of engine-off options, each of its kind (the given machine's torque, nan for
+    the solved one; both 0: the brake alone), by the option table's functions."""
+    t1, t2, t_b = (np.zeros(t1_given.size) for _ in range(3))
+    kinds = ((~np.isnan(t1_given) & np.isnan(t2_given), lambda o, r: off_given_mg1(step, o, t1_given[r])),
+             (np.isnan(t1_given) & ~np.isnan(t2_given), lambda o, r: off_given_mg2(powertrain, step, o, t2_given[r])),
+             (~np.isnan(t1_given) & ~np.isnan(t2_given), lambda o, r: off_brake_only(step, o)))
+    for mask, solve in kinds:
+        rows = np.flatnonzero(mask)
+        if rows.size:
+            sub = OutputMotion(*(np.asarray(f)[rows] for f in (out.start_radps, out.end_radps, out.accel_radps2, out.torque_nm)))
+            a, b, c, _ = solve(sub, rows)
+            t1[rows], t2[rows], t_b[rows] = a, b, c
+    return t1, t2, t_b
+
+
 def battery_window(powertrain) -> tuple[float, float]:
     """The battery's SOC window ([battery] soc_min, soc_max): the estimate does not hold the SOC in it
     within the cycle (the DDP does); ``soc_window_ok`` says whether the replayed SOC stayed inside."""
@@ -353,8 +371,7 @@ def chosen_columns(powertrain, table: OptionTable, option: np.ndarray, speeds_mp
                 t1, t2, t_b = step.landing_torques(out, 0.0, t_e, w_e)
                 state = step.evaluate(out, w_e, w_e, t_e, t1, t2, t_b)
             else:
-                t1 = table.mg1_torque_nm[j]
-                t2, t_b = step.mg2_with_brake(out, 0.0, t1, 0.0, M=step.M_locked)
+                t1, t2, t_b = off_torques(powertrain, step, out, table.mg1_torque_nm[j], table.mg2_torque_nm[j])
                 state = step.evaluate(out, w_e, w_e, t_e, t1, t2, t_b)
             for name, value in (("engine_torque_nm", t_e), ("mg1_torque_nm", t1), ("mg2_torque_nm", t2), ("brake_torque_nm", t_b),
                                 ("engine_speed_mid_radps", state.engine_mid_radps), ("mg1_speed_mid_radps", state.mg1_mid_radps),

@@ -11,7 +11,8 @@ needs no temporaries (``benchmarks/estimate_speed.py``); the mode matrices' entr
 locals before the loops (indexed inside the loops they cost about a third more time).
 
 The chain per option (thesis Eq. 3.4 with ω̇_e = 0 imposed, Eq. 4.8, Eq. 5.12's limits, Eq. 2.10,
-Eq. 2.13), as :meth:`StepModel.landing_torques` / :meth:`StepModel.mg2_with_brake`,
+Eq. 2.13), as :meth:`StepModel.landing_torques` (with its :meth:`StepModel.least_brake` where an MG
+leaves its limits while decelerating) / :meth:`StepModel.mg2_with_brake` / :meth:`StepModel.mg1_with_brake`,
 :meth:`StepModel.evaluate`, :func:`splitsearch.dp.transitions.limits_ok`,
 :meth:`MotorGenerator.electrical_power` and :meth:`Battery.current`.
 """
@@ -166,14 +167,15 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
                   mg1_axes, mg1_eff, mg1_curves, mg2_axes, mg2_eff, mg2_curves, mirrored, mg_max_speed, battery, accessory_w,
                   fuel_out, current_out, feasible_out):
     """Fill (pair, option) rows of ``fuel_out`` (+inf infeasible), ``current_out`` (0 infeasible) and
-    ``feasible_out`` for every mode. ``out``: (U, 4) output start/end speed, acceleration, external
+    ``feasible_out`` for every mode: per mode E × H engine-on options, then (``engine_off``) G with
+    MG1's torque given, G with MG2's given and the brake alone (as ``estimate_options.engine_off_options``). ``out``: (U, 4) output start/end speed, acceleration, external
     torque; ``M``/``M_locked``: (modes, 2, 4) rows 0-1 of Eq. 3.4; ``N``: (modes, 2, 2) of Eq. 4.8;
     ``*_axes``: (speed axis, torque axis) and ``*_curves``: (motor, generator) limit curves;
     ``battery``: p_lo, p_hi, V_oc, R_dis, R_chg at the start SOC."""
     U = out.shape[0]
     E, H = engine_torque.shape
     G = mg1_off_torque.size if engine_off else 0
-    per_mode = E * H + G
+    per_mode = E * H + (2 * G + 1 if engine_off else 0)
     a1, t1ax = mg1_axes[0], mg1_axes[1]
     a2, t2ax = mg2_axes[0], mg2_axes[1]
     for u in range(U):
@@ -187,6 +189,7 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
             l10, l11, l12, l13 = M_locked[m, 1, 0], M_locked[m, 1, 1], M_locked[m, 1, 2], M_locked[m, 1, 3]
             det = r02 * r13 - r03 * r12
             det_b = r02 * r11 - r01 * r12
+            mg2_given = abs(l12) > 1e-12 * abs(l13)  # engine held: MG1 can move the output (else no option gives MG2's torque)
             slope1, slope2 = ((-r01) * r13 - r03 * (-r11)) / det, (r02 * (-r11) - r12 * (-r01)) / det  # the MG torques per N·m of brake
             for e in range(E + (1 if engine_off else 0)):
                 on = e < E
@@ -203,7 +206,7 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
                 # the brake rule's limits (StepModel._brake_rule_limits, _more_brake): at the start engine speed and mid output speed
                 regen, top2 = _torque_limits(n10 * w + n11 * mid, a2, mg2_curves[0], mg2_curves[1], mirrored[1])
                 blo1, bhi1 = _torque_limits(n00 * w + n01 * mid, a1, mg1_curves[0], mg1_curves[1], mirrored[0])
-                for h in range(H if on else G):
+                for h in range(H if on else 2 * G + 1):
                     if on:
                         te = engine_torque[e, h]
                         r0 = 0.0 - r00 * te - r01 * tout
@@ -227,15 +230,31 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
                                 t2 = (r02 * r1b - r12 * r0b) / det
                                 brake = b
                         j = base + e * H + h
-                    else:
+                    elif h < G:  # engine off, MG1 given (estimate_options.off_given_mg1)
                         if l13 == 0.0:
-                            break  # engine held: MG2 does not reach the output, no engine-off option drives it
+                            continue  # engine held: MG2 does not reach the output
                         t1 = mg1_off_torque[h]
                         t2 = (acc - l10 * 0.0 - l11 * tout - l12 * t1) / l13
                         brake = 0.0
                         if acc < 0 and (t2 < regen or t2 > top2):  # StepModel.mg2_with_brake: MG2 held at either limit
                             t2 = regen if t2 < regen else top2
                             brake = (acc - l10 * 0.0 - l11 * tout - l12 * t1 - l13 * t2) / l11
+                        j = base + E * H + h
+                    elif h < 2 * G:  # engine off, MG2 given within its limits (off_given_mg2)
+                        t2 = mg1_off_torque[h - G]
+                        if not (mg2_given and regen - TORQUE_TOL_NM <= t2 <= top2 + TORQUE_TOL_NM):
+                            continue
+                        t1 = (acc - l10 * 0.0 - l11 * tout - l13 * t2) / l12
+                        brake = 0.0
+                        if acc < 0 and (t1 < blo1 or t1 > bhi1):  # StepModel.mg1_with_brake: MG1 held at either limit
+                            t1 = blo1 if t1 < blo1 else bhi1
+                            brake = (acc - l10 * 0.0 - l11 * tout - l12 * t1 - l13 * t2) / l11
+                        j = base + E * H + h
+                    else:  # engine off, the brake alone while decelerating (off_brake_only)
+                        if not acc < 0:
+                            continue
+                        t1, t2 = 0.0, 0.0
+                        brake = (acc - l11 * tout) / l11
                         j = base + E * H + h
                     if not _limits_ok(t1, t2, lo1, hi1, lo2, hi2, brake):
                         continue

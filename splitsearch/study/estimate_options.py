@@ -10,7 +10,10 @@ and either
   torques from rows 0 and 1 of Eq. (3.4) (the friction brake where MG2 would regenerate beyond its
   limit) — :meth:`~splitsearch.powertrain.step.StepModel.landing_torques` with zero engine acceleration;
 * engine off (where ``engine_off``): the engine held at rest by the one-way clutch (the locked
-  model), MG1's torque from a grid and MG2's from the output row.
+  model), as the DDP's engine-off transitions (:func:`splitsearch.dp.transitions._from_off`):
+  MG1's torque from a grid and MG2's from the output row; MG2's torque from the same grid (within
+  its limits) and MG1's from the output row, so that the options do not depend on which machine
+  is called MG1 (MG-relabelled twins agree); and, while decelerating, the friction brake alone.
 
 Every option goes through the one step model (:class:`~splitsearch.powertrain.step.StepModel`) and
 the DP's limit check (:func:`splitsearch.dp.transitions.limits_ok`: MG speeds and torques, a brake
@@ -70,12 +73,12 @@ class EstimateGrid:
 
     @property
     def options_per_mode(self) -> int:
-        return len(self.engine_speed_radps) * len(self.throttle) + (len(self.mg1_torque_nm) if self.engine_off else 0)
+        return len(self.engine_speed_radps) * len(self.throttle) + (2 * len(self.mg1_torque_nm) + 1 if self.engine_off else 0)
 
     def describe(self) -> str:
         rpm = self.engine_speed_radps / RADPS_PER_RPM
         text = (f"engine {rpm[0]:g}-{rpm[-1]:g} rpm x {len(rpm)} speeds x {len(self.throttle)} throttles")
-        return text + (f" + engine off x {len(self.mg1_torque_nm)} MG1 torques" if self.engine_off else "")
+        return text + (f" + engine off x {len(self.mg1_torque_nm)} MG1 or MG2 torques + brake only" if self.engine_off else "")
 
 
 @dataclass
@@ -84,19 +87,21 @@ class OptionTable:
 
     ``fuel_g`` and ``current_a`` are +inf / nan where the option is infeasible; the options are
     described by ``mode``, ``engine_on``, ``engine_speed_radps``, ``engine_torque_nm`` and
-    ``mg1_torque_nm`` (the grid value for engine-off options, nan for engine-on ones)."""
+    ``mg1_torque_nm`` / ``mg2_torque_nm`` (the grid value of the machine an engine-off option gives, nan
+    for the one it solves and for engine-on options; both 0 for the brake alone)."""
 
     pairs_mps: np.ndarray  # (U, 2): cycle speed at the start and end of a step
     step_pair: np.ndarray  # (N,): the pair of each step
     fuel_g: np.ndarray  # (U, O)
     current_a: np.ndarray  # (U, O), > 0 discharging
-    battery_power_w: np.ndarray  # (U, O)
+    battery_power_w: np.ndarray  # (U, O); all nan (a read-only view) from the compiled kernel
     feasible: np.ndarray  # (U, O)
     mode: np.ndarray  # (O,)
     engine_on: np.ndarray
     engine_speed_radps: np.ndarray
     engine_torque_nm: np.ndarray
     mg1_torque_nm: np.ndarray
+    mg2_torque_nm: np.ndarray
 
     @property
     def n_options(self) -> int:
@@ -105,8 +110,8 @@ class OptionTable:
     @property
     def group_starts(self) -> np.ndarray:
         """Boundaries of the runs of options of one mode and engine speed (engine on, across the
-        throttles) or one mode's engine-off MG1 torques, and the end."""
-        key = np.stack([self.mode, self.engine_on, self.engine_speed_radps])
+        throttles) or one mode's engine-off options of one kind (MG1 given, MG2 given, brake alone), and the end."""
+        key = np.stack([self.mode, self.engine_on, self.engine_speed_radps, np.isnan(self.mg1_torque_nm), np.isnan(self.mg2_torque_nm)])
         change = np.flatnonzero((np.diff(key, axis=1) != 0).any(axis=0)) + 1
         return np.r_[0, change, self.mode.size].astype(np.int64)
 
@@ -114,8 +119,13 @@ class OptionTable:
 def step_pairs(speeds_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(distinct (v_k, v_k+1) pairs, the pair of each step)."""
     v = np.asarray(speeds_mps, dtype=float)
-    pairs, inverse = np.unique(np.stack([v[:-1], v[1:]], axis=1), axis=0, return_inverse=True)
-    return pairs, inverse.ravel()
+    a, b = v[:-1], v[1:]
+    order = np.lexsort((b, a))  # as np.unique(..., axis=0) (sorted by start, then end speed), without its slow row view
+    sa, sb = a[order], b[order]
+    first = np.r_[True, (sa[1:] != sa[:-1]) | (sb[1:] != sb[:-1])]
+    inverse = np.empty(order.size, dtype=np.int64)
+    inverse[order] = np.cumsum(first) - 1
+    return np.stack([sa[first], sb[first]], axis=1), inverse
 
 
 def output_motion(powertrain, pairs_mps: np.ndarray, dt_s: float, ndim: int) -> OutputMotion:
@@ -152,12 +162,45 @@ def engine_on_options(powertrain, step: StepModel, out: OutputMotion, grid: Esti
 
 
 def engine_off_options(powertrain, step: StepModel, out: OutputMotion, grid: EstimateGrid, soc0: float):
-    """(fuel_g, current_a, p_batt_w, feasible) over (pair, MG1 torque): the engine held at rest
-    (the locked model), MG2's torque from the output row, no fuel."""
-    t1 = grid.mg1_torque_nm[None, :]
-    t2, t_brake = step.mg2_with_brake(out, 0.0, t1, 0.0, M=step.M_locked)
-    ok = limits_ok(step.evaluate(out, 0.0, 0.0, 0.0, t1, t2, t_brake))
+    """(fuel_g, current_a, p_batt_w, feasible) over (pair, 2G + 1) engine-off options (the locked model,
+    no fuel): MG1's torque on the grid, then MG2's on the grid, then the brake alone (module docstring)."""
+    g = grid.mg1_torque_nm[None, :]
+    U, G = len(out.start_radps), g.size
+    t1, t2, t_brake, ok = (np.empty((U, 2 * G + 1)) for _ in range(4))
+    for part, (a, b, c, d) in enumerate((off_given_mg1(step, out, g), off_given_mg2(powertrain, step, out, g), off_brake_only(step, out))):
+        cols = slice(part * G, part * G + b.shape[1]) if part < 2 else slice(2 * G, 2 * G + 1)
+        t1[:, cols], t2[:, cols], t_brake[:, cols], ok[:, cols] = (np.broadcast_to(x, (U, cols.stop - cols.start)) for x in (a, b, c, d))
+    ok = ok.astype(bool) & limits_ok(step.evaluate(out, 0.0, 0.0, 0.0, t1, t2, t_brake))
     return _costed(powertrain, step, out, ok, (0.0, 0.0, t1, t2, t_brake), np.zeros(ok.shape), soc0)
+
+
+def off_given_mg1(step: StepModel, out: OutputMotion, t1):
+    """Engine off, MG1's torque given: MG2's from the output row (:meth:`StepModel.mg2_with_brake`). (T1, T2, T_brake, usable)."""
+    t2, t_brake = step.mg2_with_brake(out, 0.0, t1, 0.0, M=step.M_locked)
+    return t1, t2, t_brake, np.ones(np.shape(t2), bool)
+
+
+def off_given_mg2(powertrain, step: StepModel, out: OutputMotion, t2):
+    """Engine off, MG2's torque given within its limits (at the brake rule's speed, as the DDP):
+    MG1's from the output row (:meth:`StepModel.mg1_with_brake`); none where MG1 cannot move the
+    output with the engine held. (T1, T2, T_brake, usable)."""
+    M = step.M_locked
+    lo2, hi2 = powertrain.mg2.torque_limits(step.mg_speeds(0.0, out.mid_radps)[1])
+    usable = (t2 >= lo2 - 1e-9) & (t2 <= hi2 + 1e-9)
+    if abs(M[1, 2]) <= 1e-12 * abs(M[1, 3]):
+        z = np.zeros(np.shape(usable))
+        return z, z + t2, z, np.zeros(np.shape(usable), bool)
+    t1, t_brake = step.mg1_with_brake(out, 0.0, t2, 0.0, M=M)
+    return t1, t2 + np.zeros(np.shape(t1)), t_brake, usable
+
+
+def off_brake_only(step: StepModel, out: OutputMotion):
+    """Engine off, both machines idle, the friction brake alone (decelerating steps only). (T1, T2, T_brake, usable)."""
+    M = step.M_locked
+    acc = np.asarray(out.accel_radps2, dtype=float)
+    brake = (acc - M[1, 1] * np.asarray(out.torque_nm, dtype=float)) / M[1, 1]
+    z = np.zeros(np.shape(brake))
+    return z, z, brake, acc < 0
 
 
 def _costed(powertrain, step, out, ok, fields, fuel_g, soc0):
@@ -187,13 +230,16 @@ def build_options(powertrain, speeds_mps: np.ndarray, dt_s: float, grid: Estimat
     t_grid = np.asarray(powertrain.engine.torque_from_throttle(grid.throttle[None, :], grid.engine_speed_radps[:, None]), dtype=float)
     desc = []
     for m in range(len(powertrain.modes)):
-        desc.append((np.full(E * H, m), np.ones(E * H, bool), np.repeat(grid.engine_speed_radps, H), t_grid.ravel(), np.full(E * H, np.nan)))
+        desc.append((np.full(E * H, m), np.ones(E * H, bool), np.repeat(grid.engine_speed_radps, H), t_grid.ravel(), np.full(E * H, np.nan),
+                     np.full(E * H, np.nan)))
         if grid.engine_off:
-            desc.append((np.full(G, m), np.zeros(G, bool), np.zeros(G), np.zeros(G), grid.mg1_torque_nm.copy()))
-    mode, on, w_e, t_e, t1 = (np.concatenate([d[i] for d in desc]) for i in range(5))
+            nan = np.full(G, np.nan)
+            desc.append((np.full(2 * G + 1, m), np.zeros(2 * G + 1, bool), np.zeros(2 * G + 1), np.zeros(2 * G + 1),
+                         np.r_[grid.mg1_torque_nm, nan, 0.0], np.r_[nan, grid.mg1_torque_nm, 0.0]))
+    mode, on, w_e, t_e, t1, t2 = (np.concatenate([d[i] for d in desc]) for i in range(6))
     if compiled:
         fuel, cur, ok = _compiled(powertrain, pairs, dt_s, grid, soc0, t_grid, mode.size)
-        pb = np.full(fuel.shape, np.nan)  # not kept by the kernel (the chosen options' are re-evaluated)
+        pb = np.broadcast_to(np.nan, fuel.shape)  # not kept by the kernel (the chosen options' are re-evaluated): a view, no memory
     else:
         parts = []
         for step in (StepModel(powertrain, mode) for mode in powertrain.modes):
@@ -202,7 +248,7 @@ def build_options(powertrain, speeds_mps: np.ndarray, dt_s: float, grid: Estimat
             if grid.engine_off:
                 parts.append(engine_off_options(powertrain, step, output_motion(powertrain, pairs, dt_s, 2), grid, soc0))
         fuel, cur, pb, ok = (np.ascontiguousarray(np.concatenate([p[i] for p in parts], axis=1)) for i in range(4))
-    return OptionTable(pairs, inverse, fuel, cur, pb, ok, mode.astype(np.int64), on, w_e, t_e, t1)
+    return OptionTable(pairs, inverse, fuel, cur, pb, ok, mode.astype(np.int64), on, w_e, t_e, t1, t2)
 
 
 def _compiled(powertrain, pairs, dt_s, grid, soc0, t_grid, n_options):
@@ -250,8 +296,13 @@ def binding_limit(powertrain, pair_mps, dt_s: float, grid: EstimateGrid, soc0: f
         states = [step.evaluate(out3, w, w, t_e, *step.landing_torques(out3, 0.0, t_e, w))]
         if grid.engine_off:
             out2 = output_motion(powertrain, pair, dt_s, 2)
-            t1 = grid.mg1_torque_nm[None, :]
-            states.append(step.evaluate(out2, 0.0, 0.0, 0.0, t1, *step.mg2_with_brake(out2, 0.0, t1, 0.0, M=step.M_locked)))
+            g = grid.mg1_torque_nm[None, :]
+            for t1, t2, t_brake, usable in (off_given_mg1(step, out2, g), off_given_mg2(powertrain, step, out2, g), off_brake_only(step, out2)):
+                if np.any(usable):
+                    keep = np.broadcast_to(usable, np.broadcast_shapes(np.shape(t1), np.shape(usable)))
+                    pick = lambda x: np.broadcast_to(x, keep.shape)[keep]  # noqa: E731
+                    sub = OutputMotion(*(pick(np.broadcast_to(f, keep.shape)) for f in (out2.start_radps, out2.end_radps, out2.accel_radps2, out2.torque_nm)))
+                    states.append(step.evaluate(sub, 0.0, 0.0, 0.0, pick(t1), pick(t2), pick(t_brake)))
         for state in states:
             margins = state.margins()
             margins["battery_power"] = step.battery_margin(state.battery_power_w(), powertrain.battery.power_limits(soc0))

@@ -80,6 +80,14 @@ def _twin_options(pt, v0, v1, grid, soc0):
         for t1 in grid.mg1_torque_nm:
             t2, tb = step.mg2_with_brake(out, 0.0, float(t1), 0.0, M=step.M_locked)
             options.append((step.evaluate(out, 0.0, 0.0, 0.0, float(t1), float(t2), float(tb)), 0.0))
+        lo2, hi2 = pt.mg2.torque_limits(step.mg_speeds(0.0, out.mid_radps)[1])
+        for t2 in grid.mg1_torque_nm:  # MG2 given (within its limits), MG1 solved: the DDP's second engine-off parametrisation
+            if lo2 - 1e-9 <= t2 <= hi2 + 1e-9:
+                t1, tb = step.mg1_with_brake(out, 0.0, float(t2), 0.0, M=step.M_locked)
+                options.append((step.evaluate(out, 0.0, 0.0, 0.0, float(t1), float(t2), float(tb)), 0.0))
+        if out.accel_radps2 < 0:  # the friction brake alone
+            M = step.M_locked
+            options.append((step.evaluate(out, 0.0, 0.0, 0.0, 0.0, 0.0, (out.accel_radps2 - M[1, 1] * out.torque_nm) / M[1, 1]), 0.0))
     kept = []
     for state, fuel in options:
         p = float(state.battery_power_w())
@@ -238,3 +246,27 @@ def test_rank_agreement_and_the_scatter_plot(tmp_path):
     assert st["n"] == 2 and st["mae_pct"] == pytest.approx(10.0) and st["bias_pct"] == pytest.approx(0.0)
     table = pd.DataFrame({"ddp_mpg": [30.0, 35.0, np.nan], "estimate_mpg": [31.0, 36.5, 33.0], "group": ["a", "b", "a"]})
     assert plot_estimate_vs_ddp(table, tmp_path / "scatter.png").stat().st_size > 0
+
+
+def test_step_pairs_equal_numpy_unique():
+    from splitsearch.study.estimate_options import step_pairs
+
+    v = np.round(np.abs(np.sin(np.arange(400) * 0.37)) * 8, 1)  # repeated pairs
+    pairs, inverse = step_pairs(v)
+    ref, ref_inv = np.unique(np.stack([v[:-1], v[1:]], axis=1), axis=0, return_inverse=True)
+    np.testing.assert_array_equal(pairs, ref)
+    np.testing.assert_array_equal(inverse, ref_inv.ravel())
+
+
+def test_mg_relabelled_twins_have_the_same_engine_off_options(repo_root):
+    """Engine off, the options are MG1 given and MG2 given (and the brake alone): swapping which machine is
+    called MG1 (the GM two-mode and its twin, equal machines) gives the same (fuel, current) set at every step."""
+    config = _config(repo_root)
+    speeds = _speeds(cycles.load("FTP75").truncated(200))
+    grid = EstimateGrid.from_section(config.ddp, 500, 0.25, 30)
+    tables = [build_options(build_powertrain(config, *d), speeds, 1.0, grid, 0.55) for d in (GM, ("C0 0C RS S0", "C0 0C RS SR"))]
+    off = ~tables[0].engine_on
+    for u in range(len(tables[0].pairs_mps)):
+        sets = [np.sort(np.round(t.current_a[u, off & t.feasible[u]], 9)) for t in tables]
+        np.testing.assert_array_equal(*sets)
+    assert sum(int((off & t.feasible[u]).sum()) for t in tables[:1] for u in range(len(t.pairs_mps))) > 0
