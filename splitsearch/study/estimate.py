@@ -15,12 +15,14 @@ item 4; in the spirit of Zhang and Peng's PEARS): rank many designs fast, leave 
    lower currents as s grows, ΔSOC(s) is non-decreasing and piecewise constant, and bisection on
    s over the hulls' breakpoints finds the charge-balancing factor exactly (no tolerance).
 3. The chosen operating points are replayed through the battery model (Eqs. 2.12-2.13 at the
-   actual SOC) for the SOC trace, and the fuel is SOC-corrected exactly as the DDP's
-   (:func:`splitsearch.dp.soc_correction.soc_corrected_fuel_g`).
+   actual SOC) for the SOC trace, with the kinetic energy of the engine-speed jumps between steps
+   drawn from the battery (:func:`speed_jump_energy_j`: the options hold the engine speed, so the
+   choice jumps it for free; the replay restores the energy balance), and the fuel is SOC-corrected
+   exactly as the DDP's (:func:`splitsearch.dp.soc_correction.soc_corrected_fuel_g`).
 
-Simplifications (stated; the DDP has none of them): no engine dynamics (any engine speed, and
-engine on/off, from one step to the next, at no cost); the mode of a dual-mode design is chosen
-per step with no synchronism check (the DDP shifts only where the joining MG is at rest); the
+Simplifications (stated; the DDP has none of them): no engine dynamics in the choice (any engine
+speed, and engine on/off, from one step to the next; the replay charges only the jumps' kinetic
+energy); the mode of a dual-mode design is chosen per step with no synchronism check (the DDP shifts only where the joining MG is at rest); the
 battery's power limits at the start SOC and no SOC window within the cycle. The estimate is
 therefore optimistic; it is meant to rank designs.
 """
@@ -37,9 +39,8 @@ from numba import njit
 from splitsearch.dp.soc_correction import describe as describe_correction
 from splitsearch.dp.soc_correction import soc_corrected_fuel_g
 from splitsearch.errors import ConfigError
-from splitsearch.powertrain.step import StepModel
+from splitsearch.powertrain.step import OutputMotion, StepModel, kinetic_energy_j
 from splitsearch.sim.ecms import fuel_factor_g_per_j
-from splitsearch.powertrain.step import OutputMotion
 from splitsearch.study.estimate_options import (EstimateGrid, OptionTable, binding_limit, build_options, off_brake_only, off_given_mg1,
                                                 off_given_mg2, output_motion)
 from splitsearch.units import fuel_economy_mpg
@@ -311,7 +312,10 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
         return EstimateResult(summary, {}, bal, table)
     option = hulls.choice(bal.lam)[table.step_pair]
     frame = chosen_columns(powertrain, table, option, speeds, dt_s)
-    soc = integrate_soc(frame["battery_power_w"], soc_start, battery.soc, battery.voc_v, battery.r_dis_ohm, battery.r_chg_ohm, dt_per_capacity)
+    jump_j = speed_jump_energy_j(powertrain, frame["engine_speed_radps"], frame["mode"] - 1, speeds[:-1])
+    frame["speed_jump_power_w"] = jump_j / dt_s
+    soc = integrate_soc(frame["battery_power_w"] + frame["speed_jump_power_w"], soc_start, battery.soc, battery.voc_v, battery.r_dis_ohm,
+                        battery.r_chg_ohm, dt_per_capacity)
     frame["soc"], frame["soc_next"] = soc[:-1], soc[1:]
     fuel = float(frame["fuel_g"].sum())
     corrected, figures = soc_corrected_fuel_g(powertrain, _Trace(frame, fuel, soc_start, float(soc[-1])), dt_s)
@@ -321,11 +325,30 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
                    soc_min=float(soc.min()), soc_max=float(soc.max()),
                    soc_window_ok=bool(battery_window(powertrain)[0] <= soc.min() and soc.max() <= battery_window(powertrain)[1]),
                    reason=bal.reason, mode_changes=int((np.diff(frame["mode"]) != 0).sum()),
-                   engine_starts=int((np.diff(frame["engine_on"].astype(int)) > 0).sum()),
+                   engine_starts=int((np.diff(frame["engine_on"].astype(int)) > 0).sum()), speed_jump_mj=float(jump_j.sum()) / 1e6,
                    seconds=time.perf_counter() - start)
     marks.append(("replay", time.perf_counter()))
     summary["stage_ms"] = {name: 1e3 * (t - (marks[i - 1][1] if i else start)) for i, (name, t) in enumerate(marks)}
     return EstimateResult(summary, frame, bal, table)
+
+
+def speed_jump_energy_j(powertrain, engine_speed_radps, mode, output_start_mps) -> np.ndarray:
+    """Per step: the kinetic energy ½ ΩᵀJΩ (:func:`splitsearch.powertrain.step.kinetic_energy_j`) that the jump
+    of the engine speed (and of the MG speeds, Eq. 4.8 in each step's mode) at the step's start takes (> 0)
+    or gives back (< 0), the output at the step's start speed; the engine is at rest before the first step.
+
+    The options hold the engine speed over a step (ω̇_e = 0), so the choice lets it jump between
+    steps at no cost; the estimate's replay charges these jumps to the battery at unit efficiency
+    (the least they can cost; the DDP pays them through Eq. 3.4's engine row), so the energy balance
+    of the replayed trajectory holds and the SOC correction prices it like any other battery energy."""
+    w_e = np.asarray(engine_speed_radps, dtype=float)
+    w_out = np.asarray(powertrain.output_speed_radps(np.asarray(output_start_mps, dtype=float)), dtype=float)
+    N = np.stack([np.asarray(m.N, dtype=float) for m in powertrain.modes])[np.asarray(mode, dtype=int)]  # (n, 2, 2)
+
+    def energy(w, n):
+        return kinetic_energy_j(powertrain.inertias, w, w_out, n[:, 0, 0] * w + n[:, 0, 1] * w_out, n[:, 1, 0] * w + n[:, 1, 1] * w_out)
+
+    return energy(w_e, N) - energy(np.r_[0.0, w_e[:-1]], np.concatenate([N[:1], N[:-1]]))
 
 
 def off_torques(powertrain, step: StepModel, out, t1_given, t2_given):

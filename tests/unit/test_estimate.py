@@ -135,8 +135,14 @@ def test_estimate_ends_charge_sustaining(gm, repo_root):
     s = r.summary
     assert s["feasible"] and s["balanced"]
     assert abs(s["soc_change_coulomb"]) < 5e-4  # the bisection lands on the breakpoint pair around ΔSOC = 0
-    assert abs(s["soc_end"] - 0.55) < 2e-3  # Eqs. 2.12-2.13 through the SOC differ little from the Coulomb count at SOC_0
     f = r.to_pandas()
+    # Eqs. 2.12-2.13 through the SOC differ little from the Coulomb count at SOC_0; the speed jumps' energy comes on top
+    options_only = integrate_soc(f["battery_power_w"].to_numpy(), 0.55, pt.battery.soc, pt.battery.voc_v, pt.battery.r_dis_ohm,
+                                 pt.battery.r_chg_ohm, 1.0 / pt.battery.capacity_c)
+    assert abs(options_only[-1] - 0.55) < 2e-3
+    jumps = integrate_soc((f["battery_power_w"] + f["speed_jump_power_w"]).to_numpy(), 0.55, pt.battery.soc, pt.battery.voc_v,
+                          pt.battery.r_dis_ohm, pt.battery.r_chg_ohm, 1.0 / pt.battery.capacity_c)
+    assert s["soc_end"] == pytest.approx(jumps[-1], abs=1e-12) and s["speed_jump_mj"] == pytest.approx(f["speed_jump_power_w"].sum() / 1e6)
     assert len(f) == s["n_steps"] == 505
     # the chosen options re-evaluated by the step model carry the table's battery current
     np.testing.assert_allclose(pt.battery.current(0.55, f["battery_power_w"].to_numpy()), f["current_a"], rtol=1e-9, atol=1e-9)
@@ -270,3 +276,20 @@ def test_mg_relabelled_twins_have_the_same_engine_off_options(repo_root):
         sets = [np.sort(np.round(t.current_a[u, off & t.feasible[u]], 9)) for t in tables]
         np.testing.assert_array_equal(*sets)
     assert sum(int((off & t.feasible[u]).sum()) for t in tables[:1] for u in range(len(t.pairs_mps))) > 0
+
+
+def test_speed_jump_energy_is_the_change_of_kinetic_energy(gm):
+    """Engine from rest to ω and back at one output speed: +½ΩᵀJΩ difference, then the same back (the jumps
+    conserve energy); at standstill the first jump takes ½(J_e + J_1 N₀₀² + J_2 N₁₀²)ω²."""
+    from splitsearch.study.estimate import speed_jump_energy_j
+
+    _, pt = gm
+    J, N = pt.inertias, pt.modes[0].N
+    w = 150.0
+    e = speed_jump_energy_j(pt, [w, 0.0, w, w], [0, 0, 0, 0], [0.0, 0.0, 5.0, 5.0])
+    assert e[0] == pytest.approx(0.5 * (J[0] + J[2] * N[0, 0] ** 2 + J[3] * N[1, 0] ** 2) * w**2, rel=1e-12)
+    assert e[1] == pytest.approx(-e[0], rel=1e-12) and e[3] == 0.0
+    w_out = float(pt.output_speed_radps(5.0))
+    w1, w2 = N[0, 0] * w + N[0, 1] * w_out, N[1, 0] * w + N[1, 1] * w_out
+    expected = 0.5 * (J[0] * w**2 + J[2] * (w1**2 - (N[0, 1] * w_out) ** 2) + J[3] * (w2**2 - (N[1, 1] * w_out) ** 2))
+    assert e[2] == pytest.approx(expected, rel=1e-12)
