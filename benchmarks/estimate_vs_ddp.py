@@ -170,7 +170,8 @@ def compare(refs: list[dict], cycle_name: str, out: Path) -> pd.DataFrame:
         pt = build_powertrain(config, point["design"], point["mode2"])
         soc = config.ddp.soc_final or config.battery.soc_initial
         factor = fuel_factor_g_per_j(pt)
-        row = {"label": label(point), "group": point["group"], "family": point["name"], "design": point["design"], "mode2": point["mode2"], "mg1_kw": point["mg1_kw"],
+        row = {"label": label(point), "set": "random sample" if point["group"].startswith("random") else "earlier points",
+               "group": point["group"], "family": point["name"], "design": point["design"], "mode2": point["mode2"], "mg1_kw": point["mg1_kw"],
                "mg2_kw": point["mg2_kw"], "k": "/".join(f"{k:g}" for k in point["k"]), "ddp_feasible": ref["feasible"],
                "ddp_mpg": ref["soc_corrected_mpg"] if ref["feasible"] else float("nan"), "ddp_s": ref["seconds"]}
         for name, steps in GRIDS.items():
@@ -182,6 +183,8 @@ def compare(refs: list[dict], cycle_name: str, out: Path) -> pd.DataFrame:
             row[f"{name}_feasible"] = r.feasible
             row[f"{name}_mpg"] = r.summary["soc_corrected_mpg"] if r.feasible else float("nan")
             row[f"{name}_reason"] = r.summary["reason"]
+            row[f"{name}_speed_jump_mj"] = r.summary.get("speed_jump_mj", float("nan"))
+            row[f"{name}_mode_changes"] = r.summary.get("mode_changes", float("nan"))
         rows.append(row)
         print(f"{row['label']}: DDP {row['ddp_mpg']:.2f}, estimate {row['default_mpg']:.2f} ({row['default_ms']:.0f} ms), "
               f"fine {row['fine_mpg']:.2f} ({row['fine_ms']:.0f} ms)", flush=True)
@@ -196,7 +199,7 @@ def compare(refs: list[dict], cycle_name: str, out: Path) -> pd.DataFrame:
         print(f"{name} grid {GRIDS[name]}: n {st['n']}, Spearman {st['spearman']:.3f}, MAE {st['mae_pct']:.2f} % of the DDP's "
               f"SOC-corrected mpg, bias {st['bias_pct']:+.2f} %, median {table[f'{name}_ms'].median():.0f} ms per point "
               f"(DDP median {table['ddp_s'].median():.0f} s)")
-        for key in ("group", "family"):  # by group, then by design family: where the error comes from
+        for key in ("set", "group"):  # the random sample against the earlier points, then by group: where the error comes from
             for group, part in table.groupby(key, sort=False):
                 g = rank_agreement(part["ddp_mpg"], part[f"{name}_mpg"])
                 if g["n"] >= 2:
