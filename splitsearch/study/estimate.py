@@ -14,11 +14,14 @@ item 4; in the spirit of Zhang and Peng's PEARS): rank many designs fast, leave 
    is a vertex of the lower convex hull of its options in the (current, fuel) plane and moves to
    lower currents as s grows, ΔSOC(s) is non-decreasing and piecewise constant, and bisection on
    s over the hulls' breakpoints finds the charge-balancing factor exactly (no tolerance).
-3. The chosen operating points are replayed through the battery model (Eqs. 2.12-2.13 at the
-   actual SOC) for the SOC trace, with the kinetic energy of the engine-speed jumps between steps
-   drawn from the battery (:func:`speed_jump_energy_j`: the options hold the engine speed, so the
-   choice jumps it for free; the replay restores the energy balance), and the fuel is SOC-corrected
-   exactly as the DDP's (:func:`splitsearch.dp.soc_correction.soc_corrected_fuel_g`).
+3. The options hold the engine speed, so between steps the choice jumps it (and the MG speeds)
+   at no cost; those jumps' kinetic energy is separable by step (:func:`inertia_current_a`: each
+   option's inertial work over its step refunded), so the current priced in 2. includes it and
+   the choice does not pump energy through the free jumps.
+4. The chosen operating points are replayed through the battery model (Eqs. 2.12-2.13 at the
+   actual SOC) for the SOC trace, with the jumps' kinetic energy (:func:`speed_jump_energy_j`)
+   drawn from the battery at unit efficiency, and the fuel is SOC-corrected exactly as the DDP's
+   (:func:`splitsearch.dp.soc_correction.soc_corrected_fuel_g`).
 
 Simplifications (stated; the DDP has none of them): no engine dynamics in the choice (any engine
 speed, and engine on/off, from one step to the next; the replay charges only the jumps' kinetic
@@ -174,8 +177,10 @@ class Hulls:
     counts: np.ndarray
 
     @classmethod
-    def of(cls, table: OptionTable) -> "Hulls":
-        v, b, c = lower_hulls(table.fuel_g, table.current_a, table.group_starts)  # reads the currents of feasible options only
+    def of(cls, table: OptionTable, current_a: np.ndarray | None = None) -> "Hulls":
+        """The hulls of ``table`` in the (current, fuel) plane; ``current_a``: the current to price (default the table's)."""
+        current = table.current_a if current_a is None else current_a
+        v, b, c = lower_hulls(table.fuel_g, current, table.group_starts)  # reads the currents of feasible options only
         width = max(int(c.max()) if c.size else 1, 1)
         v, b = v[:, :width].copy(), b[:, :width].copy()
         pad = np.arange(width)[None, :] >= c[:, None]
@@ -188,9 +193,9 @@ class Hulls:
         return self.vertices[np.arange(len(i)), i]
 
 
-def soc_change(table: OptionTable, choice: np.ndarray, weights: np.ndarray, dt_per_capacity: float) -> float:
+def soc_change(table: OptionTable, choice: np.ndarray, weights: np.ndarray, dt_per_capacity: float, current_a: np.ndarray | None = None) -> float:
     """ΔSOC over the cycle for a choice per distinct step, by the Coulomb count at the start SOC."""
-    current = table.current_a[np.arange(len(choice)), choice]
+    current = (table.current_a if current_a is None else current_a)[np.arange(len(choice)), choice]
     return float(-dt_per_capacity * np.dot(weights, current))
 
 
@@ -205,7 +210,7 @@ class Balance:
     iterations: list = field(default_factory=list)
 
 
-def balance(table: OptionTable, hulls: Hulls, dt_per_capacity: float) -> Balance:
+def balance(table: OptionTable, hulls: Hulls, dt_per_capacity: float, current_a: np.ndarray | None = None) -> Balance:
     """Bisection on λ over the sorted breakpoints of every hull, where the choices change:
     ΔSOC(λ) is non-decreasing and constant between breakpoints, so the result is the breakpoint
     pair around ΔSOC = 0, the side nearer zero kept."""
@@ -213,7 +218,7 @@ def balance(table: OptionTable, hulls: Hulls, dt_per_capacity: float) -> Balance
     history = []
 
     def probe(lam):
-        d = soc_change(table, hulls.choice(lam), weights, dt_per_capacity)
+        d = soc_change(table, hulls.choice(lam), weights, dt_per_capacity, current_a)
         history.append((float(lam), d))
         return d
 
@@ -292,7 +297,8 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
                "feasible": False, "balanced": False, "equivalence_factor": float("nan"), "fuel_g": float("nan"),
                "fuel_economy_mpg": float("nan"), "soc_end": float("nan"), "soc_corrected_mpg": float("nan"), "reason": "",
                "infeasible_step": None, "binding_limit": None, "distance_m": distance_m}
-    hulls = Hulls.of(table)
+    priced = table.current_a + inertia_current_a(powertrain, table, dt_s, soc_start)  # the options' currents with their inertial work refunded
+    hulls = Hulls.of(table, priced)
     marks.append(("hulls", time.perf_counter()))
     dead = np.flatnonzero(hulls.counts[table.step_pair] == 0)
     if dead.size:
@@ -302,7 +308,7 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
                        reason=(f"no operating point drives step {k} (t = {k * dt_s:g} s, {speeds[k]:.2f} -> {speeds[k + 1]:.2f} m/s): "
                                f"binding {limit} (best option's margin {margin:+.3f})"))
         return EstimateResult(summary, {}, None, table)
-    bal = balance(table, hulls, dt_per_capacity)
+    bal = balance(table, hulls, dt_per_capacity, priced)
     marks.append(("bisection", time.perf_counter()))
     per_lam = (fuel_factor if fuel_factor is not None else fuel_factor_g_per_j(powertrain)) * float(battery.voc(soc_start)) * dt_s  # λ = s · FC̄ · V_oc · Δt
     summary.update(equivalence_factor=bal.lam / per_lam, balanced=bal.balanced, soc_change_coulomb=bal.soc_change,
@@ -349,6 +355,30 @@ def speed_jump_energy_j(powertrain, engine_speed_radps, mode, output_start_mps) 
         return kinetic_energy_j(powertrain.inertias, w, w_out, n[:, 0, 0] * w + n[:, 0, 1] * w_out, n[:, 1, 0] * w + n[:, 1, 1] * w_out)
 
     return energy(w_e, N) - energy(np.r_[0.0, w_e[:-1]], np.concatenate([N[:1], N[:-1]]))
+
+
+def inertia_current_a(powertrain, table: OptionTable, dt_s: float, soc0: float) -> np.ndarray:
+    """(U, O): the current that prices, per step and option, the engine-speed jumps of :func:`speed_jump_energy_j`.
+
+    Summed over a trajectory, the jumps' energy telescopes: Σ_k [KE(o_k, v_k) − KE(o_{k−1}, v_k)] =
+    −Σ_k W_k(o_k) + KE(o_last, v_N) − KE(rest, v_0), where W_k(o) = KE(o, v_{k+1}) − KE(o, v_k) is the
+    work the option's own MG torques do on the engine and MG inertias over step k (engine speed held,
+    the MG speeds following the output, Eq. 4.8). So the jumps are separable by step: the option's
+    inertial work is refunded at unit efficiency (as the current −W / (V_oc Δt) at the start SOC),
+    and the choice prices them exactly but for the two end terms (the engine at rest at the start,
+    the last option's kinetic energy at the end), which only the replay charges."""
+    pt = powertrain
+    J1, J2 = float(pt.inertias[2]), float(pt.inertias[3])
+    w0 = np.asarray(pt.output_speed_radps(table.pairs_mps[:, 0]), dtype=float)[:, None]
+    w1 = np.asarray(pt.output_speed_radps(table.pairs_mps[:, 1]), dtype=float)[:, None]
+    # the work depends on the option through its mode and engine speed only: computed per distinct pair of them
+    keys, column = np.unique(np.stack([table.mode.astype(float), table.engine_speed_radps]), axis=1, return_inverse=True)
+    N = np.stack([np.asarray(m.N, dtype=float) for m in pt.modes])[keys[0].astype(int)]  # (K, 2, 2)
+    work = 0.0
+    for J, row in ((J1, 0), (J2, 1)):
+        a, b = (N[:, row, 0] * keys[1])[None, :], N[:, row, 1][None, :]
+        work = work + 0.5 * J * ((a + b * w1) ** 2 - (a + b * w0) ** 2)
+    return (work * (-1.0 / (float(pt.battery.voc(soc0)) * dt_s)))[:, column.ravel()]
 
 
 def off_torques(powertrain, step: StepModel, out, t1_given, t2_given):

@@ -293,3 +293,28 @@ def test_speed_jump_energy_is_the_change_of_kinetic_energy(gm):
     w1, w2 = N[0, 0] * w + N[0, 1] * w_out, N[1, 0] * w + N[1, 1] * w_out
     expected = 0.5 * (J[0] * w**2 + J[2] * (w1**2 - (N[0, 1] * w_out) ** 2) + J[3] * (w2**2 - (N[1, 1] * w_out) ** 2))
     assert e[2] == pytest.approx(expected, rel=1e-12)
+
+
+def test_priced_inertial_work_telescopes_to_the_speed_jumps(gm, coarse):
+    """Σ jumps = Σ refunded inertial work + the two end terms, for any sequence of options (the separable
+    form the choice prices, :func:`inertia_current_a`, against the replay's :func:`speed_jump_energy_j`)."""
+    from splitsearch.powertrain.step import kinetic_energy_j
+    from splitsearch.study.estimate import inertia_current_a, speed_jump_energy_j
+
+    _, pt = gm
+    speeds = _speeds(cycles.load("FTP75").truncated(150))
+    table = build_options(pt, speeds, 1.0, coarse, 0.55)
+    refund = inertia_current_a(pt, table, 1.0, 0.55) * float(pt.battery.voc(0.55))  # W per step (Δt = 1 s)
+    rng = np.random.default_rng(3)
+    option = np.array([rng.choice(np.flatnonzero(table.feasible[u])) for u in table.step_pair])
+    w_e, mode = table.engine_speed_radps[option], table.mode[option]
+    jumps = speed_jump_energy_j(pt, w_e, mode, speeds[:-1])
+    assert np.abs(jumps).max() > 1e3  # the sequence jumps a lot: the identity is not trivial
+
+    def ke(w, m, v):
+        N, w_out = pt.modes[m].N, float(pt.output_speed_radps(v))
+        return kinetic_energy_j(pt.inertias, w, w_out, N[0, 0] * w + N[0, 1] * w_out, N[1, 0] * w + N[1, 1] * w_out)
+
+    ends = ke(w_e[-1], mode[-1], speeds[-1]) - ke(0.0, mode[0], speeds[0])
+    total = refund[table.step_pair, option].sum() + ends
+    assert jumps.sum() == pytest.approx(total, rel=1e-9)
