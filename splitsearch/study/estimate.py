@@ -23,11 +23,11 @@ item 4; in the spirit of Zhang and Peng's PEARS): rank many designs fast, leave 
    drawn from the battery at unit efficiency, and the fuel is SOC-corrected exactly as the DDP's
    (:func:`splitsearch.dp.soc_correction.soc_corrected_fuel_g`).
 
-Simplifications (stated; the DDP has none of them): no engine dynamics in the choice (any engine
-speed, and engine on/off, from one step to the next; the replay charges only the jumps' kinetic
-energy); the mode of a dual-mode design is chosen per step with no synchronism check (the DDP shifts only where the joining MG is at rest); the
-battery's power limits at the start SOC and no SOC window within the cycle. The estimate is
-therefore optimistic; it is meant to rank designs.
+Simplifications (stated; the DDP has none of them): no engine dynamics (any engine speed, and
+engine on/off, from one step to the next; only the jumps' kinetic energy is priced, at unit
+efficiency); the mode of a dual-mode design is chosen per step with no synchronism check (the DDP
+shifts only where the joining MG is at rest); the battery's power limits at the start SOC and no
+SOC window within the cycle. The estimate is meant to rank designs.
 """
 
 from __future__ import annotations
@@ -53,15 +53,16 @@ TABLE_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "feasible", "bal
 
 
 @njit(cache=True)
-def _group_candidates(fuel_g, current_a, u, lo, hi, out, n_out, stack):
-    """Append to ``out`` the options of group [lo, hi) (one mode and engine speed across the throttles,
-    or one mode's engine-off MG1 torques) that can minimise fuel + λ·current for some λ ≥ 0: where
-    the group's feasible currents are strictly monotone in option order, its lower convex hull from
-    the least-fuel vertex towards lower currents (a monotone chain, no sort); otherwise every feasible one."""
+def _group_candidates(fuel_g, current_a, lo, hi, out, n_out, stack):
+    """Append to ``out`` the options of group [lo, hi) of one row (one mode and engine speed across the
+    throttles, or one mode's engine-off options of one kind) that can minimise fuel + λ·current for
+    some λ ≥ 0: where the group's feasible currents are strictly monotone in option order, its lower
+    convex hull from the least-fuel vertex towards lower currents (a monotone chain, no sort);
+    otherwise every feasible one."""
     n, up, down, last = 0, True, True, np.nan
     for j in range(lo, hi):
-        if fuel_g[u, j] < np.inf:
-            x = current_a[u, j]
+        if fuel_g[j] < np.inf:
+            x = current_a[j]
             if n:
                 up &= x > last
                 down &= x < last
@@ -69,27 +70,27 @@ def _group_candidates(fuel_g, current_a, u, lo, hi, out, n_out, stack):
             n += 1
     if n <= 2 or not (up or down):
         for j in range(lo, hi):
-            if fuel_g[u, j] < np.inf:
+            if fuel_g[j] < np.inf:
                 out[n_out] = j
                 n_out += 1
         return n_out
     top = 0
     for c in range(hi - lo):
         j = lo + c if up else hi - 1 - c  # by increasing current
-        if fuel_g[u, j] == np.inf:
+        if fuel_g[j] == np.inf:
             continue
-        x, y = current_a[u, j], fuel_g[u, j]
+        x, y = current_a[j], fuel_g[j]
         while top >= 2:
             a, b = stack[top - 2], stack[top - 1]
-            ax, ay = current_a[u, a], fuel_g[u, a]
-            if (current_a[u, b] - ax) * (y - ay) - (fuel_g[u, b] - ay) * (x - ax) > 0:
+            ax, ay = current_a[a], fuel_g[a]
+            if (current_a[b] - ax) * (y - ay) - (fuel_g[b] - ay) * (x - ax) > 0:
                 break
             top -= 1
         stack[top] = j
         top += 1
     best = 0
     for c in range(1, top):
-        if fuel_g[u, stack[c]] < fuel_g[u, stack[best]]:
+        if fuel_g[stack[c]] < fuel_g[stack[best]]:
             best = c
     for c in range(best + 1):
         out[n_out] = stack[c]
@@ -98,12 +99,14 @@ def _group_candidates(fuel_g, current_a, u, lo, hi, out, n_out, stack):
 
 
 @njit(cache=True)
-def lower_hulls(fuel_g, current_a, group_starts):
+def lower_hulls(fuel_g, current_a, group_starts, extra_a, extra_key):
     """Per row (a step's options): the options that minimise fuel + λ·current for some λ ≥ 0 — the
     lower-left convex hull in the (current, fuel) plane, walked from the least-fuel option (ties: the
-    least current) towards lower currents — and the λ from which each is chosen. Each group of
-    options (``group_starts``: their boundaries) is first reduced to its own hull
-    (:func:`_group_candidates`), which loses no option the whole row's hull could hold.
+    least current) towards lower currents — and the λ from which each is chosen. The current priced
+    is ``current_a[u, j] + extra_a[u, extra_key[j]]`` (a term shared by groups of options, e.g.
+    :func:`inertia_current_a`; zeros for none). Each group of options (``group_starts``: their
+    boundaries) is first reduced to its own hull (:func:`_group_candidates`), which loses no option
+    the whole row's hull could hold.
 
     Returns (vertices, breaks, counts): ``vertices[u, i]`` is chosen for λ in
     [``breaks[u, i]``, ``breaks[u, i + 1]``) for i < ``counts[u]`` (entries beyond are not set); a
@@ -114,15 +117,20 @@ def lower_hulls(fuel_g, current_a, group_starts):
     counts = np.zeros(U, np.int64)
     idx = np.empty(O, np.int64)  # the candidates still to the left of the walk (current below it)
     stack = np.empty(O, np.int64)
+    cur_a = np.empty(O)  # the row's priced currents
     for u in range(U):
+        fuel = fuel_g[u]
+        for j in range(O):
+            if fuel[j] < np.inf:
+                cur_a[j] = current_a[u, j] + extra_a[u, extra_key[j]]
         n_c = 0
         for g in range(group_starts.size - 1):
-            n_c = _group_candidates(fuel_g, current_a, u, group_starts[g], group_starts[g + 1], idx, n_c, stack)
+            n_c = _group_candidates(fuel, cur_a, group_starts[g], group_starts[g + 1], idx, n_c, stack)
         cur = -1
         for c in range(n_c):
             j = idx[c]
-            f = fuel_g[u, j]
-            if cur < 0 or f < fuel_g[u, cur] or (f == fuel_g[u, cur] and current_a[u, j] < current_a[u, cur]):
+            f = fuel[j]
+            if cur < 0 or f < fuel[cur] or (f == fuel[cur] and cur_a[j] < cur_a[cur]):
                 cur = j
         if cur < 0:
             continue
@@ -130,16 +138,16 @@ def lower_hulls(fuel_g, current_a, group_starts):
         vertices[u, 0] = cur
         breaks[u, 0] = 0.0
         while True:
-            fc, ic = fuel_g[u, cur], current_a[u, cur]
+            fc, ic = fuel[cur], cur_a[cur]
             nxt, slope, kept = -1, np.inf, 0
             for c in range(n_c):
                 j = idx[c]
-                di = ic - current_a[u, j]
+                di = ic - cur_a[j]
                 if di > 0.0:
                     idx[kept] = j  # only options with less current than this vertex can follow it
                     kept += 1
-                    s = (fuel_g[u, j] - fc) / di
-                    if s < slope or (s == slope and current_a[u, j] < current_a[u, nxt]):
+                    s = (fuel[j] - fc) / di
+                    if s < slope or (s == slope and cur_a[j] < cur_a[nxt]):
                         nxt, slope = j, s
             n_c = kept
             if nxt < 0:
@@ -177,10 +185,11 @@ class Hulls:
     counts: np.ndarray
 
     @classmethod
-    def of(cls, table: OptionTable, current_a: np.ndarray | None = None) -> "Hulls":
-        """The hulls of ``table`` in the (current, fuel) plane; ``current_a``: the current to price (default the table's)."""
-        current = table.current_a if current_a is None else current_a
-        v, b, c = lower_hulls(table.fuel_g, current, table.group_starts)  # reads the currents of feasible options only
+    def of(cls, table: OptionTable, extra: tuple | None = None) -> "Hulls":
+        """The hulls of ``table`` in the (current, fuel) plane; ``extra``: (extra_a, extra_key) added to
+        the table's currents (:func:`lower_hulls`; e.g. :func:`inertia_current_a`), none by default."""
+        extra_a, key = extra if extra is not None else (np.zeros((len(table.pairs_mps), 1)), np.zeros(table.n_options, np.int64))
+        v, b, c = lower_hulls(table.fuel_g, table.current_a, table.group_starts, extra_a, key)  # reads feasible options only
         width = max(int(c.max()) if c.size else 1, 1)
         v, b = v[:, :width].copy(), b[:, :width].copy()
         pad = np.arange(width)[None, :] >= c[:, None]
@@ -193,9 +202,11 @@ class Hulls:
         return self.vertices[np.arange(len(i)), i]
 
 
-def soc_change(table: OptionTable, choice: np.ndarray, weights: np.ndarray, dt_per_capacity: float, current_a: np.ndarray | None = None) -> float:
-    """ΔSOC over the cycle for a choice per distinct step, by the Coulomb count at the start SOC."""
-    current = (table.current_a if current_a is None else current_a)[np.arange(len(choice)), choice]
+def soc_change(table: OptionTable, choice: np.ndarray, weights: np.ndarray, dt_per_capacity: float, extra: tuple | None = None) -> float:
+    """ΔSOC over the cycle for a choice per distinct step, by the Coulomb count at the start SOC (the
+    priced current: ``extra`` as :meth:`Hulls.of`)."""
+    rows = np.arange(len(choice))
+    current = table.current_a[rows, choice] + (extra[0][rows, extra[1][choice]] if extra is not None else 0.0)
     return float(-dt_per_capacity * np.dot(weights, current))
 
 
@@ -210,7 +221,7 @@ class Balance:
     iterations: list = field(default_factory=list)
 
 
-def balance(table: OptionTable, hulls: Hulls, dt_per_capacity: float, current_a: np.ndarray | None = None) -> Balance:
+def balance(table: OptionTable, hulls: Hulls, dt_per_capacity: float, extra: tuple | None = None) -> Balance:
     """Bisection on λ over the sorted breakpoints of every hull, where the choices change:
     ΔSOC(λ) is non-decreasing and constant between breakpoints, so the result is the breakpoint
     pair around ΔSOC = 0, the side nearer zero kept."""
@@ -218,7 +229,7 @@ def balance(table: OptionTable, hulls: Hulls, dt_per_capacity: float, current_a:
     history = []
 
     def probe(lam):
-        d = soc_change(table, hulls.choice(lam), weights, dt_per_capacity, current_a)
+        d = soc_change(table, hulls.choice(lam), weights, dt_per_capacity, extra)
         history.append((float(lam), d))
         return d
 
@@ -297,7 +308,7 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
                "feasible": False, "balanced": False, "equivalence_factor": float("nan"), "fuel_g": float("nan"),
                "fuel_economy_mpg": float("nan"), "soc_end": float("nan"), "soc_corrected_mpg": float("nan"), "reason": "",
                "infeasible_step": None, "binding_limit": None, "distance_m": distance_m}
-    priced = table.current_a + inertia_current_a(powertrain, table, dt_s, soc_start)  # the options' currents with their inertial work refunded
+    priced = inertia_current_a(powertrain, table, dt_s, soc_start)  # the options' inertial work refunded, priced with their currents
     hulls = Hulls.of(table, priced)
     marks.append(("hulls", time.perf_counter()))
     dead = np.flatnonzero(hulls.counts[table.step_pair] == 0)
@@ -357,8 +368,9 @@ def speed_jump_energy_j(powertrain, engine_speed_radps, mode, output_start_mps) 
     return energy(w_e, N) - energy(np.r_[0.0, w_e[:-1]], np.concatenate([N[:1], N[:-1]]))
 
 
-def inertia_current_a(powertrain, table: OptionTable, dt_s: float, soc0: float) -> np.ndarray:
-    """(U, O): the current that prices, per step and option, the engine-speed jumps of :func:`speed_jump_energy_j`.
+def inertia_current_a(powertrain, table: OptionTable, dt_s: float, soc0: float) -> tuple[np.ndarray, np.ndarray]:
+    """The current that prices, per step and option, the engine-speed jumps of :func:`speed_jump_energy_j`,
+    as (extra_a, key) for :func:`lower_hulls`: (U, K) per distinct (mode, engine speed) and the (O,) key of each option.
 
     Summed over a trajectory, the jumps' energy telescopes: Σ_k [KE(o_k, v_k) − KE(o_{k−1}, v_k)] =
     −Σ_k W_k(o_k) + KE(o_last, v_N) − KE(rest, v_0), where W_k(o) = KE(o, v_{k+1}) − KE(o, v_k) is the
@@ -378,7 +390,7 @@ def inertia_current_a(powertrain, table: OptionTable, dt_s: float, soc0: float) 
     for J, row in ((J1, 0), (J2, 1)):
         a, b = (N[:, row, 0] * keys[1])[None, :], N[:, row, 1][None, :]
         work = work + 0.5 * J * ((a + b * w1) ** 2 - (a + b * w0) ** 2)
-    return (work * (-1.0 / (float(pt.battery.voc(soc0)) * dt_s)))[:, column.ravel()]
+    return np.ascontiguousarray(work * (-1.0 / (float(pt.battery.voc(soc0)) * dt_s))), column.ravel().astype(np.int64)
 
 
 def off_torques(powertrain, step: StepModel, out, t1_given, t2_given):

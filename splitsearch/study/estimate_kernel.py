@@ -162,6 +162,34 @@ def _limits_ok(t1, t2, lo1, hi1, lo2, hi2, brake):
             and (t2 <= hi2 + TORQUE_TOL_NM or braking) and brake <= TORQUE_TOL_NM)
 
 
+@_njit(inline="always")
+def _engine_off(h, G, grid, acc, tout, l10, l11, l12, l13, mg2_given, lo2, hi2, lo1, hi1):
+    """Engine-off option ``h`` (the locked model's output row ``l1*``; the MG limits at the brake rule's
+    speeds): (usable, T_MG1, T_MG2, T_brake), as ``estimate_options.off_given_mg1`` (h < G),
+    ``off_given_mg2`` (G <= h < 2G) and ``off_brake_only`` (h = 2G)."""
+    if h < G:  # MG1 given, MG2 from the output row (StepModel.mg2_with_brake: held at either limit while decelerating)
+        if l13 == 0.0:
+            return False, 0.0, 0.0, 0.0  # engine held: MG2 does not reach the output
+        t1 = grid[h]
+        t2 = (acc - l10 * 0.0 - l11 * tout - l12 * t1) / l13
+        if acc < 0 and (t2 < lo2 or t2 > hi2):
+            t2 = lo2 if t2 < lo2 else hi2
+            return True, t1, t2, (acc - l10 * 0.0 - l11 * tout - l12 * t1 - l13 * t2) / l11
+        return True, t1, t2, 0.0
+    if h < 2 * G:  # MG2 given within its limits, MG1 from the output row (StepModel.mg1_with_brake)
+        t2 = grid[h - G]
+        if not (mg2_given and lo2 - TORQUE_TOL_NM <= t2 <= hi2 + TORQUE_TOL_NM):
+            return False, 0.0, 0.0, 0.0
+        t1 = (acc - l10 * 0.0 - l11 * tout - l13 * t2) / l12
+        if acc < 0 and (t1 < lo1 or t1 > hi1):
+            t1 = lo1 if t1 < lo1 else hi1
+            return True, t1, t2, (acc - l10 * 0.0 - l11 * tout - l12 * t1 - l13 * t2) / l11
+        return True, t1, t2, 0.0
+    if not acc < 0:  # the brake alone, decelerating only
+        return False, 0.0, 0.0, 0.0
+    return True, 0.0, 0.0, (acc - l11 * tout) / l11
+
+
 @_njit
 def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_off_torque, engine_off,
                   mg1_axes, mg1_eff, mg1_curves, mg2_axes, mg2_eff, mg2_curves, mirrored, mg_max_speed, battery, accessory_w,
@@ -230,31 +258,10 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
                                 t2 = (r02 * r1b - r12 * r0b) / det
                                 brake = b
                         j = base + e * H + h
-                    elif h < G:  # engine off, MG1 given (estimate_options.off_given_mg1)
-                        if l13 == 0.0:
-                            continue  # engine held: MG2 does not reach the output
-                        t1 = mg1_off_torque[h]
-                        t2 = (acc - l10 * 0.0 - l11 * tout - l12 * t1) / l13
-                        brake = 0.0
-                        if acc < 0 and (t2 < regen or t2 > top2):  # StepModel.mg2_with_brake: MG2 held at either limit
-                            t2 = regen if t2 < regen else top2
-                            brake = (acc - l10 * 0.0 - l11 * tout - l12 * t1 - l13 * t2) / l11
-                        j = base + E * H + h
-                    elif h < 2 * G:  # engine off, MG2 given within its limits (off_given_mg2)
-                        t2 = mg1_off_torque[h - G]
-                        if not (mg2_given and regen - TORQUE_TOL_NM <= t2 <= top2 + TORQUE_TOL_NM):
+                    else:
+                        usable, t1, t2, brake = _engine_off(h, G, mg1_off_torque, acc, tout, l10, l11, l12, l13, mg2_given, regen, top2, blo1, bhi1)
+                        if not usable:
                             continue
-                        t1 = (acc - l10 * 0.0 - l11 * tout - l13 * t2) / l12
-                        brake = 0.0
-                        if acc < 0 and (t1 < blo1 or t1 > bhi1):  # StepModel.mg1_with_brake: MG1 held at either limit
-                            t1 = blo1 if t1 < blo1 else bhi1
-                            brake = (acc - l10 * 0.0 - l11 * tout - l12 * t1 - l13 * t2) / l11
-                        j = base + E * H + h
-                    else:  # engine off, the brake alone while decelerating (off_brake_only)
-                        if not acc < 0:
-                            continue
-                        t1, t2 = 0.0, 0.0
-                        brake = (acc - l11 * tout) / l11
                         j = base + E * H + h
                     if not _limits_ok(t1, t2, lo1, hi1, lo2, hi2, brake):
                         continue

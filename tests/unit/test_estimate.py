@@ -304,7 +304,8 @@ def test_priced_inertial_work_telescopes_to_the_speed_jumps(gm, coarse):
     _, pt = gm
     speeds = _speeds(cycles.load("FTP75").truncated(150))
     table = build_options(pt, speeds, 1.0, coarse, 0.55)
-    refund = inertia_current_a(pt, table, 1.0, 0.55) * float(pt.battery.voc(0.55))  # W per step (Δt = 1 s)
+    extra, key = inertia_current_a(pt, table, 1.0, 0.55)
+    refund = extra[:, key] * float(pt.battery.voc(0.55))  # W per step (Δt = 1 s)
     rng = np.random.default_rng(3)
     option = np.array([rng.choice(np.flatnonzero(table.feasible[u])) for u in table.step_pair])
     w_e, mode = table.engine_speed_radps[option], table.mode[option]
