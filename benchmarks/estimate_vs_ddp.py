@@ -3,15 +3,19 @@
 Run (heavy: the DDP takes ~1-2 min of one core per two-mode FTP75 point; results are cached):
 ``nice -n 15 .venv/bin/python benchmarks/estimate_vs_ddp.py [--cycle FTP75] [--ddp-only] [--out results/estimate_vs_ddp]``
 
-The points (``POINTS``, 36): the four two-PG finalists of the design study (the GM and Timken two-modes
+First the random sample of ``benchmarks/estimate_sample.py`` (seed 20261214: 14 rank-passed two-PG and
+8 power-split three-PG designs, single-mode, each at the MG rating the drivability stage sizes it to,
+rounded up to 5 kW): the population the estimator is meant to rank. Then the earlier points
+(``POINTS``, 36, their own groups): the four two-PG finalists of the design study (the GM and Timken two-modes
 and their MG-relabelled twins) at MG ratings 40-80 kW (both machines at the same rating, the pack by
 the ``carry-mg-power`` rule), a subset of the Appendix C sweep (PT1, PT2 at MG1 = 10, 30, 50 kW of
 60 kW and three K1/K2 pairs) and the two modes of the GM three-PG two-mode (Table 3.1) as single-mode designs.
 The DDP reference uses ``mg1_control = "next_speed"`` and the vehicle file's Table 5.2 grids,
 charge-sustained by ``interpolate`` (as ``splitsearch ddp`` does), and is cached per point as
-``OUT/ddp/<key>.json`` (key: sha256 of the point, the cycle and the DP grids). Prints Spearman's rank
-correlation and the mean absolute error (% of the DDP's SOC-corrected mpg) over the points both
-methods find feasible, writes ``OUT/estimate_vs_ddp.csv`` and the scatter plot ``OUT/estimate_vs_ddp.png``.
+``OUT/ddp/<key>.json`` (key: sha256 of the point, the cycle, the DP grids and ``DDP_CODE``), so an
+interrupted run resumes. Prints Spearman's rank correlation and the mean absolute error (% of the
+DDP's SOC-corrected mpg) over the points both methods find feasible, overall, per set (random sample,
+earlier points) and per group, writes ``OUT/estimate_vs_ddp.csv`` and the scatter plot ``OUT/estimate_vs_ddp.png``.
 """
 
 from __future__ import annotations
