@@ -24,7 +24,7 @@ def estimate_cli(
     from_stage: Annotated[str, typer.Option("--from-stage", help=f"With --from-screen: the stage table whose survivors to estimate ({', '.join(STAGE_NAMES)}).")] = "mode-shift",
     engine_speed_step: Annotated[float, typer.Option("--engine-speed-step-rpm", help="Engine-speed grid step over the \\[ddp] range (rpm).")] = DEFAULT_ENGINE_SPEED_STEP_RPM,
     throttle_step: Annotated[float, typer.Option("--throttle-step", help="Throttle grid step over \\[ddp] throttle (0-1).")] = DEFAULT_THROTTLE_STEP,
-    mg1_torque_step: Annotated[float, typer.Option("--mg1-torque-step-nm", help="Engine off: MG1 torque grid step over the \\[ddp] range (N·m).")] = DEFAULT_MG1_TORQUE_STEP_NM,
+    mg1_torque_step: Annotated[float, typer.Option("--mg1-torque-step-nm", help="Engine off: the torque grid step over the \\[ddp] MG1 range (N·m), for MG1 given (MG2 solved) and MG2 given (MG1 solved).")] = DEFAULT_MG1_TORQUE_STEP_NM,
     no_engine_off: Annotated[bool, typer.Option("--no-engine-off", metavar="", help="No engine-off options (default: as the \\[ddp] section).")] = False,
     soc_start: Annotated[Optional[float], typer.Option("--soc-start", help="Start (and target) SOC; default as the DDP: \\[ddp] soc_final or the battery's initial SOC.")] = None,
     end: EndOption = None,
