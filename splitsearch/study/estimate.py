@@ -25,9 +25,11 @@ item 4; in the spirit of Zhang and Peng's PEARS): rank many designs fast, leave 
 
 Simplifications (stated; the DDP has none of them): no engine dynamics (any engine speed, and
 engine on/off, from one step to the next; only the jumps' kinetic energy is priced, at unit
-efficiency); the mode of a dual-mode design is chosen per step with no synchronism check (the DDP
-shifts only where the joining MG is at rest); the battery's power limits at the start SOC and no
-SOC window within the cycle. The estimate is meant to rank designs.
+efficiency); a dual-mode design holds one mode between the step boundaries where a synchronous shift
+is kinematically possible (:func:`splitsearch.study.estimate_hulls.shift_segments`: the joining MG
+can rest for the engine at rest or at some speed of the grid's range), not only where the engine
+actually is at that speed (the DDP); the battery's power limits at the start SOC and no SOC window
+within the cycle. The estimate is meant to rank designs.
 """
 
 from __future__ import annotations
@@ -44,120 +46,13 @@ from splitsearch.dp.soc_correction import soc_corrected_fuel_g
 from splitsearch.errors import ConfigError
 from splitsearch.powertrain.step import OutputMotion, StepModel, kinetic_energy_j
 from splitsearch.sim.ecms import fuel_factor_g_per_j
+from splitsearch.study.estimate_hulls import Balance, Hulls, balance, balance_segments, lower_hulls, mode_hulls, shift_segments, soc_change  # noqa: F401
 from splitsearch.study.estimate_options import (EstimateGrid, OptionTable, binding_limit, build_options, off_brake_only, off_given_mg1,
                                                 off_given_mg2, output_motion)
 from splitsearch.units import fuel_economy_mpg
 
 TABLE_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "feasible", "balanced", "equivalence_factor", "fuel_g",
                  "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "reason", "seconds")
-
-
-@njit(cache=True)
-def _group_candidates(fuel_g, current_a, lo, hi, out, n_out, stack):
-    """Append to ``out`` the options of group [lo, hi) of one row (one mode and engine speed across the
-    throttles, or one mode's engine-off options of one kind) that can minimise fuel + λ·current for
-    some λ ≥ 0: where the group's feasible currents are strictly monotone in option order, its lower
-    convex hull from the least-fuel vertex towards lower currents (a monotone chain, no sort);
-    otherwise every feasible one."""
-    n, up, down, last = 0, True, True, np.nan
-    for j in range(lo, hi):
-        if fuel_g[j] < np.inf:
-            x = current_a[j]
-            if n:
-                up &= x > last
-                down &= x < last
-            last = x
-            n += 1
-    if n <= 2 or not (up or down):
-        for j in range(lo, hi):
-            if fuel_g[j] < np.inf:
-                out[n_out] = j
-                n_out += 1
-        return n_out
-    top = 0
-    for c in range(hi - lo):
-        j = lo + c if up else hi - 1 - c  # by increasing current
-        if fuel_g[j] == np.inf:
-            continue
-        x, y = current_a[j], fuel_g[j]
-        while top >= 2:
-            a, b = stack[top - 2], stack[top - 1]
-            ax, ay = current_a[a], fuel_g[a]
-            if (current_a[b] - ax) * (y - ay) - (fuel_g[b] - ay) * (x - ax) > 0:
-                break
-            top -= 1
-        stack[top] = j
-        top += 1
-    best = 0
-    for c in range(1, top):
-        if fuel_g[stack[c]] < fuel_g[stack[best]]:
-            best = c
-    for c in range(best + 1):
-        out[n_out] = stack[c]
-        n_out += 1
-    return n_out
-
-
-@njit(cache=True)
-def lower_hulls(fuel_g, current_a, group_starts, extra_a, extra_key):
-    """Per row (a step's options): the options that minimise fuel + λ·current for some λ ≥ 0 — the
-    lower-left convex hull in the (current, fuel) plane, walked from the least-fuel option (ties: the
-    least current) towards lower currents — and the λ from which each is chosen. The current priced
-    is ``current_a[u, j] + extra_a[u, extra_key[j]]`` (a term shared by groups of options, e.g.
-    :func:`inertia_current_a`; zeros for none). Each group of options (``group_starts``: their
-    boundaries) is first reduced to its own hull (:func:`_group_candidates`), which loses no option
-    the whole row's hull could hold.
-
-    Returns (vertices, breaks, counts): ``vertices[u, i]`` is chosen for λ in
-    [``breaks[u, i]``, ``breaks[u, i + 1]``) for i < ``counts[u]`` (entries beyond are not set); a
-    row with no feasible option (fuel +inf everywhere) has count 0."""
-    U, O = fuel_g.shape
-    vertices = np.empty((U, O), np.int64)  # only [u, :counts[u]] is written (Hulls.of pads the rest)
-    breaks = np.empty((U, O))
-    counts = np.zeros(U, np.int64)
-    idx = np.empty(O, np.int64)  # the candidates still to the left of the walk (current below it)
-    stack = np.empty(O, np.int64)
-    cur_a = np.empty(O)  # the row's priced currents
-    for u in range(U):
-        fuel = fuel_g[u]
-        for j in range(O):
-            if fuel[j] < np.inf:
-                cur_a[j] = current_a[u, j] + extra_a[u, extra_key[j]]
-        n_c = 0
-        for g in range(group_starts.size - 1):
-            n_c = _group_candidates(fuel, cur_a, group_starts[g], group_starts[g + 1], idx, n_c, stack)
-        cur = -1
-        for c in range(n_c):
-            j = idx[c]
-            f = fuel[j]
-            if cur < 0 or f < fuel[cur] or (f == fuel[cur] and cur_a[j] < cur_a[cur]):
-                cur = j
-        if cur < 0:
-            continue
-        n = 1
-        vertices[u, 0] = cur
-        breaks[u, 0] = 0.0
-        while True:
-            fc, ic = fuel[cur], cur_a[cur]
-            nxt, slope, kept = -1, np.inf, 0
-            for c in range(n_c):
-                j = idx[c]
-                di = ic - cur_a[j]
-                if di > 0.0:
-                    idx[kept] = j  # only options with less current than this vertex can follow it
-                    kept += 1
-                    s = (fuel[j] - fc) / di
-                    if s < slope or (s == slope and cur_a[j] < cur_a[nxt]):
-                        nxt, slope = j, s
-            n_c = kept
-            if nxt < 0:
-                break
-            vertices[u, n] = nxt
-            breaks[u, n] = max(slope, breaks[u, n - 1])
-            n += 1
-            cur = nxt
-        counts[u] = n
-    return vertices, breaks, counts
 
 
 @njit(cache=True)
@@ -174,84 +69,6 @@ def integrate_soc(power_w, soc0, soc_axis, voc_v, r_dis_ohm, r_chg_ohm, dt_per_c
         disc = max(voc * voc - 4.0 * power_w[k] * r, 0.0)
         soc[k + 1] = soc[k] - (voc - np.sqrt(disc)) / (2.0 * r) * dt_per_capacity
     return soc
-
-
-@dataclass
-class Hulls:
-    """Each distinct step's hull (:func:`lower_hulls`), trimmed to the longest."""
-
-    vertices: np.ndarray
-    breaks: np.ndarray
-    counts: np.ndarray
-
-    @classmethod
-    def of(cls, table: OptionTable, extra: tuple | None = None) -> "Hulls":
-        """The hulls of ``table`` in the (current, fuel) plane; ``extra``: (extra_a, extra_key) added to
-        the table's currents (:func:`lower_hulls`; e.g. :func:`inertia_current_a`), none by default."""
-        extra_a, key = extra if extra is not None else (np.zeros((len(table.pairs_mps), 1)), np.zeros(table.n_options, np.int64))
-        v, b, c = lower_hulls(table.fuel_g, table.current_a, table.group_starts, extra_a, key)  # reads feasible options only
-        width = max(int(c.max()) if c.size else 1, 1)
-        v, b = v[:, :width].copy(), b[:, :width].copy()
-        pad = np.arange(width)[None, :] >= c[:, None]
-        v[pad], b[pad] = -1, np.inf
-        return cls(v, b, c)
-
-    def choice(self, lam: float) -> np.ndarray:
-        """The option of each distinct step at λ (right-continuous at a breakpoint)."""
-        i = np.maximum((self.breaks <= lam).sum(axis=1) - 1, 0)
-        return self.vertices[np.arange(len(i)), i]
-
-
-def soc_change(table: OptionTable, choice: np.ndarray, weights: np.ndarray, dt_per_capacity: float, extra: tuple | None = None) -> float:
-    """ΔSOC over the cycle for a choice per distinct step, by the Coulomb count at the start SOC (the
-    priced current: ``extra`` as :meth:`Hulls.of`)."""
-    rows = np.arange(len(choice))
-    current = table.current_a[rows, choice] + (extra[0][rows, extra[1][choice]] if extra is not None else 0.0)
-    return float(-dt_per_capacity * np.dot(weights, current))
-
-
-@dataclass
-class Balance:
-    """The charge-balancing bisection: λ (g per A over a step), ΔSOC there, and every probe."""
-
-    lam: float
-    soc_change: float
-    balanced: bool
-    reason: str
-    iterations: list = field(default_factory=list)
-
-
-def balance(table: OptionTable, hulls: Hulls, dt_per_capacity: float, extra: tuple | None = None) -> Balance:
-    """Bisection on λ over the sorted breakpoints of every hull, where the choices change:
-    ΔSOC(λ) is non-decreasing and constant between breakpoints, so the result is the breakpoint
-    pair around ΔSOC = 0, the side nearer zero kept."""
-    weights = np.bincount(table.step_pair, minlength=len(table.pairs_mps)).astype(float)
-    history = []
-
-    def probe(lam):
-        d = soc_change(table, hulls.choice(lam), weights, dt_per_capacity, extra)
-        history.append((float(lam), d))
-        return d
-
-    d0 = probe(0.0)
-    if d0 >= 0:
-        return Balance(0.0, d0, d0 == 0, "" if d0 == 0 else "ends above the start SOC even at the least fuel (the battery cannot be used more)", history)
-    cuts = np.unique(hulls.breaks[np.isfinite(hulls.breaks) & (hulls.breaks > 0)])
-    if not cuts.size or probe(cuts[-1]) < 0:
-        top = history[-1][1]
-        return Balance(float(cuts[-1]) if cuts.size else 0.0, top, False, f"cannot sustain the charge: at most a SOC change of {top:+.4f} over the cycle", history)
-    lo, hi = -1, cuts.size - 1  # ΔSOC < 0 at lo (index -1: λ = 0), ≥ 0 at hi
-    d_lo, d_hi = d0, history[-1][1]
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        d = probe(cuts[mid])
-        if d < 0:
-            lo, d_lo = mid, d
-        else:
-            hi, d_hi = mid, d
-    lam_lo = 0.0 if lo < 0 else float(cuts[lo])
-    lam, d = (float(cuts[hi]), d_hi) if abs(d_hi) <= abs(d_lo) else (lam_lo, d_lo)
-    return Balance(lam, d, True, "", history)
 
 
 @dataclass
@@ -309,25 +126,23 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
                "fuel_economy_mpg": float("nan"), "soc_end": float("nan"), "soc_corrected_mpg": float("nan"), "reason": "",
                "infeasible_step": None, "binding_limit": None, "distance_m": distance_m}
     priced = inertia_current_a(powertrain, table, dt_s, soc_start)  # the options' inertial work refunded, priced with their currents
-    hulls = Hulls.of(table, priced)
-    marks.append(("hulls", time.perf_counter()))
-    dead = np.flatnonzero(hulls.counts[table.step_pair] == 0)
-    if dead.size:
-        k = int(dead[0])
+    bal, option, k, why = _choose(powertrain, table, priced, speeds, grid, dt_s)
+    marks.append(("hulls and bisection", time.perf_counter()))
+    if k is not None:
         limit, margin = binding_limit(powertrain, table.pairs_mps[table.step_pair[k]], dt_s, grid, soc_start)
         summary.update(infeasible_step=k, binding_limit=limit, seconds=time.perf_counter() - start,
                        reason=(f"no operating point drives step {k} (t = {k * dt_s:g} s, {speeds[k]:.2f} -> {speeds[k + 1]:.2f} m/s): "
                                f"binding {limit} (best option's margin {margin:+.3f})"))
         return EstimateResult(summary, {}, None, table)
-    bal = balance(table, hulls, dt_per_capacity, priced)
-    marks.append(("bisection", time.perf_counter()))
+    if why:
+        summary.update(reason=why, seconds=time.perf_counter() - start)
+        return EstimateResult(summary, {}, None, table)
     per_lam = (fuel_factor if fuel_factor is not None else fuel_factor_g_per_j(powertrain)) * float(battery.voc(soc_start)) * dt_s  # λ = s · FC̄ · V_oc · Δt
     summary.update(equivalence_factor=bal.lam / per_lam, balanced=bal.balanced, soc_change_coulomb=bal.soc_change,
                    bisection_probes=len(bal.iterations))
     if not bal.balanced and bal.soc_change < 0:
         summary.update(reason=bal.reason, seconds=time.perf_counter() - start)
         return EstimateResult(summary, {}, bal, table)
-    option = hulls.choice(bal.lam)[table.step_pair]
     frame = chosen_columns(powertrain, table, option, speeds, dt_s)
     jump_j = speed_jump_energy_j(powertrain, frame["engine_speed_radps"], frame["mode"] - 1, speeds[:-1])
     frame["speed_jump_power_w"] = jump_j / dt_s
@@ -347,6 +162,33 @@ def estimate(powertrain, cycle, grid: EstimateGrid, soc_start: float, dt_s: floa
     marks.append(("replay", time.perf_counter()))
     summary["stage_ms"] = {name: 1e3 * (t - (marks[i - 1][1] if i else start)) for i, (name, t) in enumerate(marks)}
     return EstimateResult(summary, frame, bal, table)
+
+
+def _choose(powertrain, table: OptionTable, priced: tuple, speeds_mps: np.ndarray, grid: EstimateGrid, dt_s: float):
+    """(balance, the option of every step, the first step no option drives or None, why no mode
+    sequence drives the cycle or ''). One mode: the hulls' choice. Two modes: one mode per run of steps
+    between synchronous shift points (:func:`splitsearch.study.estimate_hulls.shift_segments`)."""
+    dt_per_capacity = dt_s / powertrain.battery.capacity_c
+    if len(powertrain.modes) < 2:
+        hulls = Hulls.of(table, priced)
+        dead = np.flatnonzero(hulls.counts[table.step_pair] == 0)
+        if dead.size:
+            return None, None, int(dead[0]), ""
+        bal = balance(table, hulls, dt_per_capacity, priced)
+        return bal, hulls.choice(bal.lam)[table.step_pair], None, ""
+    by_mode = mode_hulls(table, priced)
+    alive = np.stack([h.counts > 0 for h in by_mode])[:, table.step_pair]  # (modes, steps)
+    dead = np.flatnonzero(~alive.any(axis=0))
+    if dead.size:
+        return None, None, int(dead[0]), ""
+    starts = shift_segments(powertrain, speeds_mps, grid.engine_speed_radps, powertrain.config.controller.shift_speed_tolerance_radps)
+    bad = np.flatnonzero(~(np.minimum.reduceat(alive.astype(np.int8), starts, axis=1) > 0).any(axis=0))
+    if bad.size:
+        a, b = int(starts[bad[0]]), int(starts[bad[0] + 1] - 1 if bad[0] + 1 < starts.size else alive.shape[1] - 1)
+        return None, None, None, (f"no single mode drives steps {a}-{b} (t = {a * dt_s:g}-{(b + 1) * dt_s:g} s) and no synchronous "
+                                  "shift is possible between them")
+    bal, choice = balance_segments(table, by_mode, starts, dt_per_capacity, priced)
+    return bal, choice.per_step(choice.option), None, ""
 
 
 def speed_jump_energy_j(powertrain, engine_speed_radps, mode, output_start_mps) -> np.ndarray:

@@ -319,3 +319,56 @@ def test_priced_inertial_work_telescopes_to_the_speed_jumps(gm, coarse):
     ends = ke(w_e[-1], mode[-1], speeds[-1]) - ke(0.0, mode[0], speeds[0])
     total = refund[table.step_pair, option].sum() + ends
     assert jumps.sum() == pytest.approx(total, rel=1e-9)
+
+
+def test_shift_segments_are_where_the_joining_mg_can_rest(gm):
+    """GM two-mode: the joining MG (Eq. 4.8) rests where ω_e = 2 ω_out, so a shift is possible at rest
+    and where 2 ω_out lies within the engine-speed range (± the tolerance), nowhere else."""
+    from splitsearch.study.estimate_hulls import shift_segments
+
+    config, pt = gm
+    grid = EstimateGrid.from_section(config.ddp)
+    v = np.array([0.0, 0.0, 2.0, 5.0, 8.0, 11.0, 14.0, 9.0, 3.0, 0.0, 0.0])
+    starts = shift_segments(pt, v, grid.engine_speed_radps, 10.0)
+    w_out = pt.output_speed_radps(v[:-1])
+    expected = [0]
+    for k in range(1, len(v) - 1):
+        ok = True
+        for mode in pt.modes:
+            a, b = float(mode.N[pt.join_mg, 0]), float(mode.N[pt.join_mg, 1])
+            w = np.linspace(grid.engine_speed_radps[0], grid.engine_speed_radps[-1], 20001)
+            ok &= abs(b * w_out[k]) <= 10.0 or bool(np.any(np.abs(a * w + b * w_out[k]) <= 10.0))
+        if ok:
+            expected.append(k)
+    assert starts.tolist() == expected
+    assert 1 in expected and 6 not in expected  # at rest, and 14 m/s is beyond 3000 rpm / 2
+
+
+def test_segment_choice_holds_the_least_mode_per_segment(gm, coarse):
+    """One mode per segment: the chosen mode's summed fuel + λ·current is the least over the modes of
+    that segment (a plain sum over its steps), and ΔSOC(λ) is non-decreasing."""
+    from splitsearch.study.estimate import inertia_current_a
+    from splitsearch.study.estimate_hulls import mode_hulls, segment_choice, shift_segments
+
+    config, pt = gm
+    speeds = _speeds(cycles.load("FTP75").truncated(300))
+    table = build_options(pt, speeds, 1.0, coarse, 0.55)
+    priced = inertia_current_a(pt, table, 1.0, 0.55)
+    by_mode = mode_hulls(table, priced)
+    starts = shift_segments(pt, speeds, coarse.engine_speed_radps, 10.0)
+    assert 2 < starts.size < len(speeds) - 1
+    d = []
+    for lam in (0.0, 0.05, 0.2, 1.0, 5.0):
+        c = segment_choice(table, by_mode, starts, lam, priced)
+        ends = np.r_[starts[1:], len(speeds) - 1]
+        for s, (a, b) in enumerate(zip(starts, ends)):
+            sums = [float(np.sum(c.fuel_g[m, a:b] + lam * c.current_a[m, a:b])) for m in range(2)]
+            assert sums[c.segment_mode[s]] == pytest.approx(min(sums), rel=1e-12, abs=1e-12)
+        # each mode's pick is its hull's least fuel + λ·current among that mode's feasible options
+        u = table.step_pair[10]
+        for m in range(2):
+            cols = np.flatnonzero((table.mode == m) & table.feasible[u])
+            cost = table.fuel_g[u, cols] + lam * (table.current_a[u, cols] + priced[0][u, priced[1][cols]])
+            assert c.fuel_g[m, 10] + lam * c.current_a[m, 10] == pytest.approx(cost.min(), rel=1e-9, abs=1e-9)
+        d.append(-c.per_step(c.current_a).sum())
+    assert np.all(np.diff(d) >= -1e-9)
