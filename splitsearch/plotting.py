@@ -101,6 +101,15 @@ def plot_engine_map(engine, speed_radps, torque_nm, mask, path: Path, title: str
     return out
 
 
+def _mpg_caption(summary: dict) -> str:
+    """The fuel economy as the tables give it: SOC-corrected first, the raw figure and SOC change beside it."""
+    raw = f"{summary['fuel_economy_mpg']:.1f} mpg raw"
+    if summary.get("soc_start") is not None and summary.get("soc_end") is not None:
+        raw += f", SOC {summary['soc_start']:.3f} → {summary['soc_end']:.3f}"
+    corrected = summary.get("soc_corrected_mpg")
+    return raw if corrected is None or corrected != corrected else f"{corrected:.1f} mpg SOC-corrected; {raw}"
+
+
 def plot_ddp(bench, powertrain, folder, prefix: str = "ddp_") -> list[Path]:
     """Fig. 5.2-style panels (speed, SOC, engine command, MG1 torque) and the engine points on BSFC
     (``{prefix}fig52.png``, ``{prefix}engine_map.png``)."""
@@ -119,7 +128,7 @@ def plot_ddp(bench, powertrain, folder, prefix: str = "ddp_") -> list[Path]:
     axes[3].set_ylabel("MG1 torque [N·m]")
     axes[3].set_xlabel("time [s]")
     axes[0].set_title(f"DDP — {s['vehicle']} — {s['design']}" + (f" / {s['mode2']}" if s.get("mode2") else "")
-                      + f" — {s['cycle']} ({s['fuel_economy_mpg']:.1f} mpg)")
+                      + f" — {s['cycle']}\n{_mpg_caption(s)}")
     if s.get("mode2") and "mode" in f:  # a two-mode design: which mode, on the speed panel
         twin = axes[0].twinx()
         twin.step(f["time_s"], f["mode"], color="C4", lw=0.8, where="post", label="mode")
