@@ -40,8 +40,10 @@ def estimate_cli(
     """Near-optimal fuel estimate without dynamic programming, for ranking designs (in the spirit of PEARS).
 
     Per step of the cycle, every feasible operating point of the design (engine speed x throttle,
-    or engine off x MG1 torque; both modes of a dual-mode design) through the same step model and
-    limits as the DDP, quasi-static (no engine dynamics, shifts without a synchronism check); one
+    or engine off with either MG's torque given, or the brake alone) through the same step model and
+    limits as the DDP, quasi-static (no engine dynamics; an engine-speed jump between steps pays its
+    kinetic energy from the battery; a dual-mode design holds one mode between the step boundaries
+    where a synchronous shift is possible); one
     equivalence factor for the whole cycle, found by bisection so that the battery ends where it
     started; fuel, mpg and SOC-corrected mpg as the DDP reports them. Milliseconds per design and
     cycle (the DDP takes minutes); optimistic, so use it to rank and `splitsearch ddp` for the answer.
