@@ -29,7 +29,7 @@ from splitsearch.plotting import _pyplot, _save
 from splitsearch.sim import RuleBasedController, simulate
 from splitsearch.study import report
 from splitsearch.study.jobs import DDPJob
-from splitsearch.study.pipeline import _ddp_setup, _load_cycle, _soc_target
+from splitsearch.study.pipeline import _ddp_setup, load_cycle, _soc_target
 from splitsearch.units import MPS_PER_MPH, fuel_economy_mpg
 
 CONTROLLERS = ("rule-based", "sdp", "ecms", "ddp")
@@ -83,8 +83,8 @@ def compare_run(
     if step_s is not None and not 0 < step_s <= 1:
         raise ConfigError(f"--step {step_s}: must be in (0, 1] s")
     powertrain, config, section, grids = _ddp_setup(DDPJob(vehicle, cycle_names[0] if cycle_names else "", run_dir, design, mode2, mg1_control=mg1_control))
-    traces = [_load_cycle(name, end_s) for name in cycle_names]
-    tune_trace = _load_cycle(tune_equivalence, end_s) if tune_equivalence else None
+    traces = [load_cycle(name, end_s) for name in cycle_names]
+    tune_trace = load_cycle(tune_equivalence, end_s) if tune_equivalence else None
     soc_target = _soc_target(None, section, config, grids)
     run_dir = report.prepare_run_dir(run_dir)
     total = 2 + 4 * len(traces)

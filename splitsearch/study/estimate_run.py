@@ -3,7 +3,6 @@ of one design or every survivor of a screening run, on one or more cycles, into 
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -11,7 +10,6 @@ import pandas as pd
 
 from splitsearch.errors import ConfigError, SplitsearchError
 from splitsearch.parallel import make_runner
-from splitsearch.powertrain import cycles
 from splitsearch.powertrain.sizing import with_mg_ratings
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 from splitsearch.screen.registry import STAGE_NAMES
@@ -19,6 +17,7 @@ from splitsearch.sim.ecms import fuel_factor_g_per_j
 from splitsearch.study import report
 from splitsearch.study.estimate import TABLE_COLUMNS, EstimateResult, estimate
 from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP, EstimateGrid
+from splitsearch.study.pipeline import load_cycle
 from splitsearch.study.plots import plot_estimate
 
 RUN_COLUMNS = ("design_id", *TABLE_COLUMNS, "infeasible_step", "binding_limit", "soc_min", "soc_max", "soc_window_ok", "mode_changes",
@@ -57,13 +56,6 @@ def _config(job: EstimateJob):
     return config
 
 
-def _cycle(name: str, end_s: float | None):
-    if end_s is not None and not (math.isfinite(end_s) and end_s > 0):
-        raise ConfigError(f"--end {end_s}: must be a finite time > 0 s")
-    trace = cycles.load(name)
-    return trace if end_s is None else trace.truncated(end_s)
-
-
 def prepared(job: EstimateJob):
     """(powertrain, grid, start SOC, cycles) of a job, every input validated."""
     config, grid, soc, traces = settings(job)
@@ -79,7 +71,7 @@ def settings(job: EstimateJob):
     soc = job.soc_start if job.soc_start is not None else (config.ddp.soc_final or config.battery.soc_initial)
     if not (isinstance(soc, (int, float)) and config.battery.soc_min <= soc <= config.battery.soc_max):
         raise ConfigError(f"--soc-start {soc!r}: must lie in the battery's SOC window [{config.battery.soc_min:g}, {config.battery.soc_max:g}]")
-    traces = [_cycle(name, job.end_s) for name in job.cycles]
+    traces = [load_cycle(name, job.end_s) for name in job.cycles]
     return config, grid, float(soc), traces
 
 

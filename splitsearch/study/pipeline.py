@@ -254,7 +254,7 @@ def describe_design(code: str, ratios: list[float]) -> dict:
     return out
 
 
-def _load_cycle(cycle: str, end_s: float | None):
+def load_cycle(cycle: str, end_s: float | None):
     """A shipped or user cycle, cut at ``end_s`` when given."""
     if end_s is not None and not (math.isfinite(end_s) and end_s > 0):
         raise ConfigError(f"--end {end_s}: must be a finite time > 0 s")
@@ -277,8 +277,8 @@ def simulate_run(job: SimulationJob, progress=None) -> dict:
     config = load_vehicle_config(job.vehicle) if not hasattr(job.vehicle, "ddp") else job.vehicle  # a file, or a config (CLI overrides)
     controller = job.controller or config.controller.type
     powertrain = build_powertrain(config, job.design, job.mode2)
-    trace = _load_cycle(job.cycle, job.end_s)
-    tune_trace = _load_cycle(job.tune_equivalence, None) if job.tune_equivalence else None
+    trace = load_cycle(job.cycle, job.end_s)
+    tune_trace = load_cycle(job.tune_equivalence, None) if job.tune_equivalence else None
     if job.step_s is not None and not 0 < job.step_s <= 1:
         raise ConfigError(f"--step {job.step_s}: must be in (0, 1] s")
     if job.policy is not None and not Path(job.policy).is_file():
@@ -323,7 +323,7 @@ def _ddp_solve(job: DDPJob, progress=None, validate_only: bool = False, before_w
     """Build the powertrain, grids and cycle of ``job`` (every input validated), then solve."""
     if job.charge not in CHARGE_METHODS:
         raise ConfigError(f"--charge {job.charge!r}: allowed: {', '.join(CHARGE_METHODS)}")
-    trace = _load_cycle(job.cycle, job.end_s)
+    trace = load_cycle(job.cycle, job.end_s)
     powertrain, config, section, grids = _ddp_setup(job, trace, n_workers)
     target = _soc_target(job.soc_target, section, config, grids)
     if validate_only:

@@ -540,13 +540,25 @@ def test_vectorised_interior_path_is_bit_identical_to_the_scalar_path(control, r
     assert fast_rows > 1000  # the fast path was taken
 
 
+def _pruned_step_is_bit_identical(problem, tr, J, V, n_states):
+    """Assert that one step's pruned kernel results equal the unpruned kernel's, bit for bit; return
+    the pruning's (needed pairs, full rows) for the caller's own checks."""
+    from splitsearch.dp.backward import best_of_step, speed_weights
+    from splitsearch.dp.prune import needed_pairs
+
+    fast, slow = best_of_step(problem, tr, J, V, n_states, prune=True), best_of_step(problem, tr, J, V, n_states, prune=False)
+    for a, b in zip(fast, slow):
+        assert np.array_equal(a, b)
+    i0, i1, f = speed_weights(problem, tr)
+    return needed_pairs(np.ascontiguousarray(tr.src, dtype=np.int64), tr.fuel_g, tr.battery_power_w, i0, i1, f, problem.grids.soc,
+                        problem.battery_cols, problem.dt_per_capacity, np.ascontiguousarray(J), np.ascontiguousarray(V), n_states)
+
+
 def test_pruned_kernel_with_full_rows_is_bit_identical(repo_root):
     """The Prius's small battery moves the SOC by more than a grid cell at high power: those rows are
     outside the linear bound and evaluated at every SOC (``full``), the others pair by pair; both
     together must give the unpruned kernel's results bit for bit, in row order (ties to the first)."""
     from splitsearch.dp import Grids, DPProblem
-    from splitsearch.dp.backward import best_of_step, speed_weights
-    from splitsearch.dp.prune import needed_pairs
     from splitsearch.dp.transitions import all_transitions
     from splitsearch.powertrain import cycles
 
@@ -560,12 +572,7 @@ def test_pruned_kernel_with_full_rows_is_bit_identical(repo_root):
     for k in (22, 30, 45, 50):
         tr = all_transitions(problem, k)
         J, V = back.cost_to_go[k + 1], back.violation[k + 1]
-        fast, slow = best_of_step(problem, tr, J, V, n_states, prune=True), best_of_step(problem, tr, J, V, n_states, prune=False)
-        for a, b in zip(fast, slow):
-            assert np.array_equal(a, b)
-        i0, i1, f = speed_weights(problem, tr)
-        needed, full = needed_pairs(np.ascontiguousarray(tr.src, dtype=np.int64), tr.fuel_g, tr.battery_power_w, i0, i1, f, grids.soc,
-                                    problem.battery_cols, problem.dt_per_capacity, np.ascontiguousarray(J), np.ascontiguousarray(V), n_states)
+        needed, full = _pruned_step_is_bit_identical(problem, tr, J, V, n_states)
         seen_full, seen_pairs = seen_full + int(full.sum()), seen_pairs + needed.size
     assert seen_full > 0 and seen_pairs > 0  # both paths were taken
 
@@ -577,8 +584,6 @@ def test_pruned_kernel_is_bit_identical_and_skips_most_pairs(random_tables, repo
     a real backward pass (where most pairs must be skipped, or the pruning is not working) and on
     random J and V with feasible and infeasible neighbours (every branch)."""
     from splitsearch.dp import Grids, DPProblem
-    from splitsearch.dp.backward import best_of_step, speed_weights
-    from splitsearch.dp.prune import needed_pairs
     from splitsearch.dp.transitions import all_transitions
     from splitsearch.powertrain import cycles
     from splitsearch.powertrain.sizing import with_mg_ratings
@@ -598,12 +603,7 @@ def test_pruned_kernel_is_bit_identical_and_skips_most_pairs(random_tables, repo
         if random_tables:
             J = np.cumsum(rng.uniform(0, 8, J.shape), axis=1)[:, ::-1].copy()
             V = rng.uniform(-0.01, 0.004, V.shape)
-        fast, slow = best_of_step(problem, tr, J, V, n_states, prune=True), best_of_step(problem, tr, J, V, n_states, prune=False)
-        for a, b in zip(fast, slow):
-            assert np.array_equal(a, b)
-        i0, i1, f = speed_weights(problem, tr)
-        needed, full = needed_pairs(np.ascontiguousarray(tr.src, dtype=np.int64), tr.fuel_g, tr.battery_power_w, i0, i1, f, grids.soc,
-                                    problem.battery_cols, problem.dt_per_capacity, np.ascontiguousarray(J), np.ascontiguousarray(V), n_states)
+        needed, full = _pruned_step_is_bit_identical(problem, tr, J, V, n_states)
         assert np.all(np.diff(needed) > 0)  # row order, each pair once
         assert not np.isin(needed // grids.soc.size, np.flatnonzero(full)).any()  # a full row is not listed pair by pair
         needed_share.append((needed.size + full.sum() * grids.soc.size) / (tr.src.size * grids.soc.size))
