@@ -181,17 +181,17 @@ def _interior_row(r, p, fuel, J0, J1, V0, V1, w, soc, cols, dt_per_capacity, soc
 
 
 @_njit(inline="always")
-def _row_block(r, j_lo, j_hi, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
+def _whole_row(r, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
                p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost):
-    """Transition ``r`` at the current SOCs j_lo ≤ j < j_hi for :func:`best_transitions`: the
+    """Transition ``r`` at every current SOC for :func:`best_transitions`: the
     vectorised :func:`_interior_row` where its battery power is narrow, :func:`_pair_value` elsewhere."""
     n_soc = soc.shape[0]
     s, a0, a1, w, p, fuel = src[r], i0[r], i1[r], f[r], power_w[r], fuel_g[r]
     fast = p_lo < p < p_hi
     if fast:
         _interior_row(r, p, fuel, J_next[a0], J_next[a1], V_next[a0], V_next[a1], w, soc, cols, dt_per_capacity, soc_grid,
-                      inv_dsoc, best_cost[s], best_row[s], best_next[s], least_v[s], least_v_cost[s], j_lo, j_hi)
-    for j in range(j_lo, j_hi):
+                      inv_dsoc, best_cost[s], best_row[s], best_next[s], least_v[s], least_v_cost[s], 0, n_soc)
+    for j in range(n_soc):
         if fast and 0 < j < n_soc - 1:
             continue
         nxt, ok = next_soc(p, soc[j], cols, j, dt_per_capacity)
@@ -246,7 +246,7 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
     p_lo, p_hi = narrow_power_band(cols, soc_grid, dt_per_capacity) if on_grid else (np.inf, -np.inf)
     if needed is None:
         for r in range(n_rows):
-            _row_block(r, 0, n_soc, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
+            _whole_row(r, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
                        p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost)
     else:
         # rows in order: a ``full`` row at every SOC on the whole-row path (vectorised where its battery
@@ -254,7 +254,7 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
         ptr, n_needed = 0, needed.shape[0]
         for r in range(n_rows):
             if full is not None and full[r]:
-                _row_block(r, 0, n_soc, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
+                _whole_row(r, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
                            p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost)
             end = (r + 1) * n_soc
             while ptr < n_needed and needed[ptr] < end:

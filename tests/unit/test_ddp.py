@@ -579,7 +579,7 @@ def test_pruned_kernel_with_full_rows_is_bit_identical(repo_root):
 
 @pytest.mark.parametrize("random_tables", [False, True])
 def test_pruned_kernel_is_bit_identical_and_skips_most_pairs(random_tables, repo_root):
-    """dp.prune skips (transition, SOC block) pairs by an exact lower bound against an exact upper
+    """dp.prune skips (transition, SOC) pairs by an exact lower bound against an exact upper
     bound: the step's results must be bit-identical to the unpruned kernel's, on the cost-to-go of
     a real backward pass (where most pairs must be skipped, or the pruning is not working) and on
     random J and V with feasible and infeasible neighbours (every branch)."""
