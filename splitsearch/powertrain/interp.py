@@ -11,11 +11,21 @@ from splitsearch.jit import njit_cached
 
 
 @njit_cached(inline="always")
-def _cell(axis, v, inv_step):
-    """numpy's ``clip(searchsorted(axis, v, side="right") - 1, 0, len(axis) - 2)``: the last index
-    with ``axis[i] <= v``, guessed from the mean spacing (exact on an evenly spaced axis) and then
-    walked to the exact answer."""
+def axis_cell(axis, v, inv_step):
+    """numpy's ``clip(searchsorted(axis, v, side="right") - 1, 0, len(axis) - 2)`` for ``v`` up to the
+    axis's end: the last index with ``axis[i] <= v`` (0 below the axis), guessed from the mean spacing (exact on an evenly
+    spaced axis) and corrected by one step down and one up, branch-free: ``inv_step`` < 0 marks such a
+    nearly even axis (:func:`inverse_step`), where the guess is at most one cell off (a
+    data-dependent walk there costs a mispredicted branch about every other point: ~10 ns). On any
+    other axis the guess is walked to the answer (measured faster than a branch-free bisection)."""
     n = axis.shape[0]
+    if inv_step < 0.0:
+        g = (v - axis[0]) * -inv_step
+        i = int(g) if g > 0.0 else 0
+        i = i if i < n - 2 else n - 2
+        i -= np.int64((axis[i] > v) & (i > 0))
+        i += np.int64((axis[i + 1] <= v) & (i < n - 2))
+        return i
     g = (v - axis[0]) * inv_step
     i = int(g) if g > 0.0 else 0
     if i > n - 1:
@@ -30,34 +40,45 @@ def _cell(axis, v, inv_step):
 
 
 @njit_cached(inline="always")
+def inverse_step(axis):
+    """1 / the mean spacing of an increasing axis, negated where the axis is nearly even (every point
+    within 0.4 of a step of its even place: the guess of :func:`axis_cell` is then at most one cell off)."""
+    n = axis.shape[0]
+    step = (axis[-1] - axis[0]) / (n - 1)
+    even = True
+    for i in range(n):
+        even &= abs(axis[i] - (axis[0] + i * step)) < 0.4 * step
+    return -1.0 / step if even else 1.0 / step
+
+
+@njit_cached(inline="always")
 def _bilinear_at(x_axis, y_axis, table, xv, yv, extrapolate_y_low, inv_x, inv_y):
     """The bilinear value at one point (x clamped; y clamped, or extrapolated below the first column)."""
     xc = min(max(xv, x_axis[0]), x_axis[-1])
-    ix = _cell(x_axis, xc, inv_x)
+    ix = axis_cell(x_axis, xc, inv_x)
     fx = (xc - x_axis[ix]) / (x_axis[ix + 1] - x_axis[ix])
     yc = min(yv, y_axis[-1]) if extrapolate_y_low else min(max(yv, y_axis[0]), y_axis[-1])
-    iy = _cell(y_axis, yc, inv_y)
+    iy = axis_cell(y_axis, yc, inv_y)
     fy = (yc - y_axis[iy]) / (y_axis[iy + 1] - y_axis[iy])
     return (1 - fx) * ((1 - fy) * table[ix, iy] + fy * table[ix, iy + 1]) + fx * ((1 - fy) * table[ix + 1, iy] + fy * table[ix + 1, iy + 1])
 
 
-@njit_cached()
+@njit_cached(error_model="numpy")
 def _bilinear_flat(x_axis, y_axis, table, x, y, extrapolate_y_low):
     out = np.empty(x.shape[0])
-    inv_x, inv_y = (x_axis.shape[0] - 1) / (x_axis[-1] - x_axis[0]), (y_axis.shape[0] - 1) / (y_axis[-1] - y_axis[0])
+    inv_x, inv_y = inverse_step(x_axis), inverse_step(y_axis)
     for k in range(x.shape[0]):
         out[k] = _bilinear_at(x_axis, y_axis, table, x[k], y[k], extrapolate_y_low, inv_x, inv_y)
     return out
 
 
-@njit_cached()
+@njit_cached(error_model="numpy")
 def _electrical_power_flat(speed_axis, torque_axis, efficiency_map, speed, torque, mirror):
     """Eq. (2.10) per point: P = T·ω·η^k (k = −1 motoring, +1 generating), η from the map at
     (|ω|, ±T) where the map covers forward speeds only (``mirror``: a backwards-turning machine is
     the mirror image of a forwards-turning one)."""
     out = np.empty(speed.shape[0])
-    inv_x = (speed_axis.shape[0] - 1) / (speed_axis[-1] - speed_axis[0])
-    inv_y = (torque_axis.shape[0] - 1) / (torque_axis[-1] - torque_axis[0])
+    inv_x, inv_y = inverse_step(speed_axis), inverse_step(torque_axis)
     for k in range(speed.shape[0]):
         w, t = speed[k], torque[k]
         mech = t * w

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-from numba import njit
+from splitsearch.jit import njit_cached
 
 from splitsearch.dp.soc_correction import describe as describe_correction
 from splitsearch.dp.soc_correction import soc_corrected_fuel_g
@@ -55,7 +55,7 @@ TABLE_COLUMNS = ("design", "mode2", "vehicle", "cycle", "grid", "feasible", "bal
                  "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "reason", "seconds")
 
 
-@njit(cache=True)
+@njit_cached()
 def integrate_soc(power_w, soc0, soc_axis, voc_v, r_dis_ohm, r_chg_ohm, dt_per_capacity):
     """SOC at every step boundary for battery powers held over each step: Eqs. (2.12)-(2.13) with
     the physical root I = (V_oc − sqrt(V_oc² − 4PR)) / 2R at the SOC of each step's start (as

@@ -8,12 +8,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numba import njit
+from splitsearch.jit import njit_cached
 
 from splitsearch.study.estimate_options import OptionTable
 
 
-@njit(cache=True)
+@njit_cached()
 def _group_candidates(fuel_g, current_a, lo, hi, out, n_out, stack):
     """Append to ``out`` the options of group [lo, hi) of one row (one mode and engine speed across the
     throttles, or one mode's engine-off options of one kind) that can minimise fuel + λ·current for
@@ -59,7 +59,7 @@ def _group_candidates(fuel_g, current_a, lo, hi, out, n_out, stack):
     return n_out
 
 
-@njit(cache=True)
+@njit_cached(error_model="numpy")  # divisions only by positive current differences: no check needed
 def lower_hulls(fuel_g, current_a, group_starts, extra_a, extra_key):
     """Per row (a step's options): the options that minimise fuel + λ·current for some λ ≥ 0 — the
     lower-left convex hull in the (current, fuel) plane, walked from the least-fuel option (ties: the
@@ -272,7 +272,7 @@ class SegmentChoice:
         return values[self.step_mode, np.arange(values.shape[1])]
 
 
-@njit(cache=True)
+@njit_cached()
 def _segment_probe(lam, vertices, breaks, counts, fuel_g, current_a, extra_a, extra_key, step_pair, starts):
     """(mode per segment, option per mode and pair, the chosen steps' summed priced current) at λ: each
     mode's hull vertex at λ (as :meth:`Hulls.choice`), then per segment the mode of least summed

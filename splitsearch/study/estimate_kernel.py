@@ -20,74 +20,53 @@ leaves its limits while decelerating) / :meth:`StepModel.mg2_with_brake` / :meth
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+
+from splitsearch.jit import njit_cached
+from splitsearch.powertrain.interp import axis_cell, inverse_step
 
 TORQUE_TOL_NM = 1e-9  # as limits_ok
 
 
 def _njit(fn=None, **options):
-    """``numba.njit`` with its on-disk cache where numba finds a writable place, else in memory."""
-
-    def decorate(f):
-        try:
-            return njit(cache=True, **options)(f)
-        except RuntimeError as exc:  # no cache locator (read-only install)
-            if "no locator available" not in str(exc):
-                raise
-            return njit(cache=False, **options)(f)
-
-    return decorate(fn) if fn is not None else decorate
+    """:func:`splitsearch.jit.njit_cached`, usable bare (``@_njit``) or with options."""
+    return njit_cached(**options)(fn) if fn is not None else njit_cached(**options)
 
 
 @_njit(inline="always")
-def _right(axis, x):
-    """np.searchsorted(axis, x, side="right") for a scalar (a bisection; numba's allocates)."""
-    lo, hi = 0, axis.size
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if x < axis[mid]:
-            hi = mid
-        else:
-            lo = mid + 1
-    return lo
-
-
-@_njit(inline="always")
-def _interp(x, xp, fp):
-    """np.interp for a scalar on an increasing axis (clamped at both ends)."""
+def _interp_pair(x, xp, fa, fb, inv):
+    """np.interp of two curves ``fa``, ``fb`` on one increasing axis at a scalar (clamped at both ends;
+    ``inv``: the axis's :func:`splitsearch.powertrain.interp.inverse_step`), the cell found once."""
     if x <= xp[0]:
-        return fp[0]
+        return fa[0], fb[0]
     if x >= xp[-1]:
-        return fp[-1]
-    i = _right(xp, x) - 1
-    return fp[i] + (fp[i + 1] - fp[i]) * ((x - xp[i]) / (xp[i + 1] - xp[i]))
+        return fa[-1], fb[-1]
+    i = axis_cell(xp, x, inv)  # np.searchsorted(xp, x, side="right") - 1 inside the axis
+    w = (x - xp[i]) / (xp[i + 1] - xp[i])
+    return fa[i] + (fa[i + 1] - fa[i]) * w, fb[i] + (fb[i + 1] - fb[i]) * w
 
 
 @_njit(inline="always")
-def _curve(speed, axis, curve, mirrored):
-    return _interp(abs(speed) if mirrored else speed, axis, curve)
-
-
-@_njit(inline="always")
-def _torque_limits(speed, axis, motor, gen, mirrored):
+def _torque_limits(speed, axis, motor, gen, mirrored, inv):
     """:meth:`MotorGenerator.torque_limits`: (min, max) at a speed."""
-    m = _curve(speed, axis, motor, mirrored)
-    g = _curve(speed, axis, gen, mirrored)
+    m, g = _interp_pair(abs(speed) if mirrored else speed, axis, motor, gen, inv)
     return (-g, m) if speed >= 0 else (-m, g)
 
 
 @_njit(inline="always")
-def _axis_cell(axis, x):
+def _axis_cell(axis, x, inv):
     """Index and fraction on an axis, clamped (as :func:`components.bilinear`)."""
     xc = min(max(x, axis[0]), axis[-1])
-    i = min(max(_right(axis, xc) - 1, 0), axis.size - 2)
+    i = axis_cell(axis, xc, inv)
     return i, (xc - axis[i]) / (axis[i + 1] - axis[i])
 
 
 @_njit(inline="always")
-def _axis_cell_from(axis, x, i):
+def _axis_cell_from(axis, x, i, inv):
     """:func:`_axis_cell` by walking from index ``i`` (the previous option's: torques move little between
-    neighbouring throttles), the same cell as the bisection."""
+    neighbouring throttles), the same cell as the bisection; on a nearly even axis (``inv`` < 0) the
+    branch-free guess of :func:`splitsearch.powertrain.interp.axis_cell` instead."""
+    if inv < 0.0:
+        return _axis_cell(axis, x, inv)
     xc = min(max(x, axis[0]), axis[-1])
     n = axis.size
     i = min(max(i, 0), n - 2)
@@ -99,19 +78,19 @@ def _axis_cell_from(axis, x, i):
 
 
 @_njit(inline="always")
-def _speed_cell(speed, speed_axis, mirrored):
+def _speed_cell(speed, speed_axis, mirrored, inv):
     """The speed half of :func:`_electrical` (shared by every torque at one speed): the flip sign, index, fraction."""
     sign = -1.0 if (mirrored and speed < 0) else 1.0
-    ix, fx = _axis_cell(speed_axis, sign * speed)
+    ix, fx = _axis_cell(speed_axis, sign * speed, inv)
     return sign, ix, fx
 
 
 @_njit(inline="always")
-def _electrical(speed, torque, cell, torque_axis, eff, hint):
+def _electrical(speed, torque, cell, torque_axis, eff, hint, inv):
     """Eq. (2.10): electrical power (W, > 0 drawn) at a speed (its :func:`_speed_cell`) and torque,
     the efficiency bilinear on the map (mirrored, η(ω, T) = η(−ω, −T), for maps of speeds ≥ 0)."""
     sign, ix, fx = cell
-    iy, fy = _axis_cell_from(torque_axis, sign * torque, hint)
+    iy, fy = _axis_cell_from(torque_axis, sign * torque, hint, inv)
     eta = (1 - fx) * ((1 - fy) * eff[ix, iy] + fy * eff[ix, iy + 1]) + fx * ((1 - fy) * eff[ix + 1, iy] + fy * eff[ix + 1, iy + 1])
     mech = torque * speed
     return (mech / eta if mech > 0 else mech * eta), iy
@@ -190,7 +169,7 @@ def _engine_off(h, G, grid, acc, tout, l10, l11, l12, l13, mg2_given, lo2, hi2, 
     return True, 0.0, 0.0, (acc - l11 * tout) / l11
 
 
-@_njit
+@_njit(error_model="numpy")
 def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_off_torque, engine_off,
                   mg1_axes, mg1_eff, mg1_curves, mg2_axes, mg2_eff, mg2_curves, mirrored, mg_max_speed, battery, accessory_w,
                   fuel_out, current_out, feasible_out):
@@ -206,6 +185,7 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
     per_mode = E * H + (2 * G + 1 if engine_off else 0)
     a1, t1ax = mg1_axes[0], mg1_axes[1]
     a2, t2ax = mg2_axes[0], mg2_axes[1]
+    ia1, it1, ia2, it2 = inverse_step(a1), inverse_step(t1ax), inverse_step(a2), inverse_step(t2ax)
     for u in range(U):
         w0, w1, acc, tout = out[u, 0], out[u, 1], out[u, 2], out[u, 3]
         mid = 0.5 * (w0 + w1)
@@ -227,13 +207,13 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
                 m1, m2 = 0.5 * (s1a + s1b), 0.5 * (s2a + s2b)
                 if max(abs(s1a), abs(s1b)) > mg_max_speed[0] or max(abs(s2a), abs(s2b)) > mg_max_speed[1]:
                     continue  # every option at this engine speed breaks an MG speed limit (fuel stays +inf)
-                lo1, hi1 = _torque_limits(m1, a1, mg1_curves[0], mg1_curves[1], mirrored[0])
-                lo2, hi2 = _torque_limits(m2, a2, mg2_curves[0], mg2_curves[1], mirrored[1])
-                c1, c2 = _speed_cell(m1, a1, mirrored[0]), _speed_cell(m2, a2, mirrored[1])
+                lo1, hi1 = _torque_limits(m1, a1, mg1_curves[0], mg1_curves[1], mirrored[0], ia1)
+                lo2, hi2 = _torque_limits(m2, a2, mg2_curves[0], mg2_curves[1], mirrored[1], ia2)
+                c1, c2 = _speed_cell(m1, a1, mirrored[0], ia1), _speed_cell(m2, a2, mirrored[1], ia2)
                 hint1, hint2 = t1ax.size // 2, t2ax.size // 2
                 # the brake rule's limits (StepModel._brake_rule_limits, _more_brake): at the start engine speed and mid output speed
-                regen, top2 = _torque_limits(n10 * w + n11 * mid, a2, mg2_curves[0], mg2_curves[1], mirrored[1])
-                blo1, bhi1 = _torque_limits(n00 * w + n01 * mid, a1, mg1_curves[0], mg1_curves[1], mirrored[0])
+                regen, top2 = _torque_limits(n10 * w + n11 * mid, a2, mg2_curves[0], mg2_curves[1], mirrored[1], ia2)
+                blo1, bhi1 = _torque_limits(n00 * w + n01 * mid, a1, mg1_curves[0], mg1_curves[1], mirrored[0], ia1)
                 for h in range(H if on else 2 * G + 1):
                     if on:
                         te = engine_torque[e, h]
@@ -265,8 +245,8 @@ def option_kernel(out, M, M_locked, N, engine_speed, engine_torque, fuel_g, mg1_
                         j = base + E * H + h
                     if not _limits_ok(t1, t2, lo1, hi1, lo2, hi2, brake):
                         continue
-                    p1, hint1 = _electrical(m1, t1, c1, t1ax, mg1_eff, hint1)
-                    p2, hint2 = _electrical(m2, t2, c2, t2ax, mg2_eff, hint2)
+                    p1, hint1 = _electrical(m1, t1, c1, t1ax, mg1_eff, hint1, it1)
+                    p2, hint2 = _electrical(m2, t2, c2, t2ax, mg2_eff, hint2, it2)
                     p = (p1 + p2) + accessory_w
                     ok, current = _battery(p, battery)
                     if ok:
