@@ -217,3 +217,27 @@ def test_user_component_json_validated(tmp_path):
     good = tmp_path / "good_engine.json"
     good.write_text(json.dumps(_json("FC_PRIUS_JPN")))
     assert Engine.load(str(good)).rated_power_w == pytest.approx(Engine.load("FC_PRIUS_JPN").rated_power_w)
+
+
+@pytest.mark.parametrize("jitter", [0.0, 1e-7, 0.15, 0.39, 3.0])
+def test_axis_cell_is_numpys_clipped_searchsorted(jitter):
+    """The compiled cell finder against ``clip(searchsorted(axis, v, "right") - 1, 0, n - 2)``: on an
+    even axis, one jittered by up to ``jitter`` steps (up to 0.15 surely the branch-free guess path;
+    0.39 either path), an uneven one (the walk), at every axis point, just beside each, between them
+    and below the axis."""
+    from splitsearch.powertrain.interp import axis_cell, inverse_step
+
+    rng = np.random.default_rng(11)
+    n, step = 18, 52.36
+    axis = np.arange(n) * step + rng.uniform(-jitter, jitter, n) * step * (jitter < 1)
+    if jitter >= 1:  # an uneven axis (as MC_PM49's torque axis): gaps of 1-3 steps
+        axis = np.cumsum(rng.uniform(1, 3, n)) * step
+    axis = np.sort(axis)
+    inv = inverse_step(axis)
+    if jitter <= 0.15 or jitter >= 1:
+        assert (inv < 0) == (jitter <= 0.15)
+    eps = np.spacing(axis)
+    values = np.r_[axis, axis - eps, axis + eps, rng.uniform(axis[0], axis[-1], 2000), axis[0] - 5.0]
+    values = np.minimum(values, axis[-1])  # callers clamp at the top (bilinear) or return early (np.interp)
+    expected = np.clip(np.searchsorted(axis, values, side="right") - 1, 0, n - 2)
+    assert [axis_cell(axis, v, inv) for v in values] == list(expected)
