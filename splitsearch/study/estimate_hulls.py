@@ -13,7 +13,7 @@ from splitsearch.jit import njit_cached
 from splitsearch.study.estimate_options import OptionTable
 
 
-@njit_cached()
+@njit_cached(inline="always")  # a called helper that writes arrays it is given pays numba's reference counting per call
 def _group_candidates(fuel_g, current_a, lo, hi, out, n_out, stack):
     """Append to ``out`` the options of group [lo, hi) of one row (one mode and engine speed across the
     throttles, or one mode's engine-off options of one kind) that can minimise fuel + λ·current for
