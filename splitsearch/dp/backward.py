@@ -77,19 +77,33 @@ def soc_step(problem: DPProblem, tr: StepTransitions, soc: np.ndarray):
 
 def speed_weights(problem: DPProblem, tr: StepTransitions):
     """Rows of J_{k+1} on either side of each transition's next engine speed and the linear weight
-    on the upper one; an engine-off destination is its own row; rows are offset by the destination mode."""
+    on the upper one; an engine-off destination is its own row; rows are offset by the destination mode.
+    Under ``mg1_control = next_speed`` an engine-on destination is a grid speed, its index the
+    transition's ``mg1_idx``: its own row (weight 0), the top speed as weight 1 on the last cell —
+    what the interpolation gives, read off the index instead of computed from the speed."""
     g = problem.grids
     w = g.engine_speed_radps
-    a = np.clip((tr.dest_speed - w[0]) / (w[1] - w[0]), 0.0, len(w) - 1.0)
-    a = np.where(np.abs(a - np.round(a)) <= 1e-9, np.round(a), a)  # a grid speed (landing, cranking) is exactly its row
-    i0 = np.minimum(np.floor(a).astype(np.int64), len(w) - 2)
-    f = a - i0
     off = ~TransitionKind.ends_on(tr.kind)
     base = 0 if tr.dest_mode is None else tr.dest_mode.astype(np.int64) * g.n_states
+    if g.mg1_control == "next_speed":
+        i0 = np.minimum(tr.mg1_idx.astype(np.int64), len(w) - 2)
+        f = np.where(off, 0.0, (tr.mg1_idx == len(w) - 1).astype(float))
+    else:
+        a = np.clip((tr.dest_speed - w[0]) / (w[1] - w[0]), 0.0, len(w) - 1.0)
+        a = np.where(np.abs(a - np.round(a)) <= 1e-9, np.round(a), a)  # a grid speed (cranking) is exactly its row
+        i0 = np.minimum(np.floor(a).astype(np.int64), len(w) - 2)
+        f = np.where(off, 0.0, a - i0)
     i1 = np.where(off, g.n_on, i0 + 1) + base
     i0 = np.where(off, g.n_on, i0) + base
-    f = np.where(off, 0.0, f)
     return np.ascontiguousarray(i0, dtype=np.int64), np.ascontiguousarray(i1, dtype=np.int64), np.ascontiguousarray(f, dtype=float)
+
+
+def kernel_inputs(problem: DPProblem, tr: StepTransitions, src=None) -> tuple:
+    """What :func:`best_of_step` hands the kernel for ``tr``: (i0, i1, f) of :func:`speed_weights`,
+    the source rows, fuel and battery power, as contiguous arrays."""
+    i0, i1, f = speed_weights(problem, tr)
+    src = np.ascontiguousarray(tr.src if src is None else src, dtype=np.int64)
+    return i0, i1, f, src, np.ascontiguousarray(tr.fuel_g, dtype=float), np.ascontiguousarray(tr.battery_power_w, dtype=float)
 
 
 def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_next: np.ndarray, n_states: int, soc=None, src=None,
@@ -106,9 +120,10 @@ def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_
     else:
         soc = np.atleast_1d(np.asarray(soc, dtype=float))
         cols = battery_columns(problem.powertrain.battery, soc)
-    i0, i1, f = speed_weights(problem, tr)
-    src = np.ascontiguousarray(tr.src if src is None else src, dtype=np.int64)
-    fuel, power = np.ascontiguousarray(tr.fuel_g, dtype=float), np.ascontiguousarray(tr.battery_power_w, dtype=float)
+    if tr.prepared is not None and src is None:
+        i0, i1, f, src, fuel, power = tr.prepared
+    else:
+        i0, i1, f, src, fuel, power = kernel_inputs(problem, tr, src)
     J_next, V_next = np.ascontiguousarray(J_next), np.ascontiguousarray(V_next)
     needed = full = None
     if prune and on_grid and len(soc) >= 3:
@@ -144,6 +159,7 @@ class StepCache:
         held = self.entries.pop(key, None)
         if held is None:
             tr = all_transitions(self.problem, k, detail=False)
+            tr.prepared = kernel_inputs(self.problem, tr)  # once per evaluation, not per step
             self.evaluations += 1
         else:
             tr = held[0]

@@ -47,6 +47,7 @@ class StepTransitions:
     battery_power_w: np.ndarray  # MG electrical power + accessories (W, > 0 discharging)
     detail: dict = field(default_factory=dict)  # torques and speeds, for trajectories and audits
     dest_mode: np.ndarray | None = None  # mode after the step (dual-mode designs); None: all 0
+    prepared: tuple | None = None  # the backward pass's kernel inputs, kept with a cached step (dp.backward.StepCache)
 
 
 class _Batches:
