@@ -16,6 +16,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from splitsearch.dp.landing import grid_landing
 from splitsearch.dp.problem import DPProblem
 
 
@@ -56,34 +57,39 @@ class _Batches:
     def __init__(self, step, out):
         self.step, self.out, self.parts = step, out, []
 
-    def add(self, src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, fuel_gps=None):
+    def add(self, src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, fuel_gps=None, power_w=None):
         """Queue candidates; ``fuel_gps`` (their fuel rates, when known) marks them as already checked
-        against every limit (:func:`limits_ok`), so :meth:`check` only costs them."""
-        self.parts.append((src, thr, mg1i, int(kind), w_e0, w_e1, t_e, t1, t2, t_brake, bool(fuel_on), fuel_gps))
+        against every limit (:func:`limits_ok`), so :meth:`check` only costs them; ``power_w`` (with
+        ``fuel_gps``: their battery power, when known) leaves the step model nothing to evaluate for them."""
+        self.parts.append((src, thr, mg1i, int(kind), w_e0, w_e1, t_e, t1, t2, t_brake, bool(fuel_on), fuel_gps, power_w))
 
     def check(self, dt: float, detail: bool = True) -> StepTransitions:
         """Eq. (5.12) on every candidate not checked yet (:func:`limits_ok`, batch by batch); fuel and
-        battery power of those kept (and, with ``detail``, their torques and mid-step speeds)."""
-        kept = []
-        for src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, fuel in self.parts:
+        battery power of those kept (and, with ``detail``, their torques and mid-step speeds). Each
+        batch is evaluated by the step model once, where its figures are not known already."""
+        parts = []
+        for src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, fuel, power in self.parts:
             arrays = [np.broadcast_to(x, np.shape(src)) for x in (src, thr, mg1i, w_e0, w_e1, t_e, t1, t2, t_brake)]
+            s = None
             if fuel is None:
-                rows = np.flatnonzero(limits_ok(self.step.evaluate(self.out, *arrays[3:])))
-                arrays = [x[rows] for x in arrays]
-                fuel = np.full(rows.size, np.nan)
+                s = self.step.evaluate(self.out, *arrays[3:])
+                rows = np.flatnonzero(limits_ok(s))
+                arrays, s = [x[rows] for x in arrays], s.subset(rows)
+                fuel = s.fuel_rate_gps() if fuel_on else np.zeros(rows.size)
+            if s is None and (power is None or detail):
+                s = self.step.evaluate(self.out, *arrays[3:])
             n = arrays[0].size
-            kept.append(arrays[:3] + [np.full(n, kind)] + arrays[3:] + [np.full(n, fuel_on), fuel])
-        src, thr, mg1i, kinds, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, fuel = (np.concatenate(c) for c in zip(*kept))
-        s = self.step.evaluate(self.out, w_e0, w_e1, t_e, t1, t2, t_brake)
-        unknown = np.isnan(fuel)
-        if unknown.any():
-            fuel[unknown] = s.subset(np.flatnonzero(unknown)).fuel_rate_gps()
-        fuel = np.where(fuel_on, fuel, 0.0)
+            part = [arrays[0], arrays[1], arrays[2], np.full(n, kind), arrays[4], np.where(fuel_on, fuel, 0.0),
+                    s.battery_power_w() if power is None else power]
+            if detail:
+                part += [s.engine_torque_nm, s.mg1_torque_nm, s.mg2_torque_nm, s.brake_torque_nm, s.engine_mid_radps, s.mg1_mid_radps,
+                         s.mg2_mid_radps]
+            parts.append(part)
+        cat = [np.concatenate(c) for c in zip(*parts)]
+        src, thr, mg1i, kinds, w_e1, fuel, power = cat[:7]
         return StepTransitions(
-            src=src, throttle_idx=thr, mg1_idx=mg1i, kind=kinds, dest_speed=w_e1,
-            fuel_g=fuel * dt, battery_power_w=s.battery_power_w(),
-            detail={"t_e": s.engine_torque_nm, "t1": s.mg1_torque_nm, "t2": s.mg2_torque_nm, "t_brake": s.brake_torque_nm,
-                    "w_e_mid": s.engine_mid_radps, "w1_mid": s.mg1_mid_radps, "w2_mid": s.mg2_mid_radps} if detail else {},
+            src=src, throttle_idx=thr, mg1_idx=mg1i, kind=kinds, dest_speed=w_e1, fuel_g=fuel * dt, battery_power_w=power,
+            detail=dict(zip(("t_e", "t1", "t2", "t_brake", "w_e_mid", "w1_mid", "w2_mid"), cat[7:])) if detail else {},
         )
 
 
@@ -105,12 +111,14 @@ def limits_ok(s) -> np.ndarray:
 
 
 def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: bool | None = None, mode: int = 0,
-                      detail: bool = True) -> StepTransitions:
+                      detail: bool = True, compiled: bool = True) -> StepTransitions:
     """The SOC-independent part of step k for every engine-speed state and control (vectorised).
 
     Each transition is checked against Eq. (5.12): engine speed within its grid, |ω̇_e| within
     the limit, MG speeds at both ends of the step and MG torques (at mid-step speed) within
-    their limits, and a friction-brake torque that only brakes.
+    their limits, and a friction-brake torque that only brakes. ``compiled``: the on -> on landing
+    rows from the grid's speeds by :mod:`splitsearch.dp.landing` (bit-identical; False: the step
+    model's numpy path, the reference).
     """
     g, dt = problem.grids, problem.dt_s
     step = problem.steps[mode]
@@ -122,7 +130,7 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
                 else problem.powertrain.engine.torque_from_throttle(g.throttle[None, :], on_speeds[:, None]))
     batches = _Batches(step, out)
     if g.mg1_control == "next_speed":
-        _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, source_speeds is None)
+        _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, source_speeds is None, compiled)
     else:
         _on_to_on_torque_grid(problem, step, out, on_speeds, t_e_grid, batches)
     if from_off:
@@ -132,7 +140,7 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
     return batches.check(dt, detail)
 
 
-def _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, grid_sources: bool):
+def _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, grid_sources: bool, compiled: bool = True):
     """On -> on, throttle x next grid engine speed from every on state; MG1 and MG2 torques from
     rows 0 and 1 of Ω̇ = M T (engine and output accelerations imposed), so the engine lands exactly
     on the grid; MG1's torque is checked against its limits like any other.
@@ -143,6 +151,12 @@ def _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, grid_sou
     table (:attr:`DPProblem.landing_fuel_gps`). Same arithmetic elementwise as one flat evaluation,
     rows in the same (source, throttle, next speed) order."""
     g, dt = problem.grids, problem.dt_s
+    if grid_sources and compiled:  # the same rows, bit for bit, from the compiled chain (dp.landing)
+        src, thr_i, nxt, t1, t2, t_brake, fuel, power = grid_landing(problem, step, out)
+        w, H = g.engine_speed_radps, t_e_grid.shape[1]
+        batches.add(src, thr_i, nxt, TransitionKind.ON_ON, w[src], w[nxt], t_e_grid.reshape(-1)[src * H + thr_i], t1, t2, t_brake, True,
+                    fuel, power)
+        return
     w0 = on_speeds[:, None, None]
     w1 = g.engine_speed_radps[None, None, :]
     dw_e = (w1 - w0) / dt  # (E, 1, n)
@@ -303,9 +317,10 @@ def subset(tr: StepTransitions, rows: np.ndarray) -> StepTransitions:
     )
 
 
-def all_transitions(problem: DPProblem, k: int, detail: bool = True) -> StepTransitions:
+def all_transitions(problem: DPProblem, k: int, detail: bool = True, compiled: bool = True) -> StepTransitions:
     """Step k for every mode, source states numbered mode × n_states + state, with shifts
     (``detail``: with the torques and mid-step speeds, which the backward pass does not need)."""
     n_states = problem.grids.n_states
     modes = [int(problem.rule_modes[k])] if problem.rule_modes is not None else range(problem.n_modes)
-    return concat([with_shifts(problem, k, stage_transitions(problem, k, mode=m, detail=detail), m, m * n_states) for m in modes])
+    return concat([with_shifts(problem, k, stage_transitions(problem, k, mode=m, detail=detail, compiled=compiled), m, m * n_states)
+                   for m in modes])

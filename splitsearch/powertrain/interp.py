@@ -72,21 +72,87 @@ def _bilinear_flat(x_axis, y_axis, table, x, y, extrapolate_y_low):
     return out
 
 
+@njit_cached(inline="always")
+def electrical_power_at(speed_axis, torque_axis, efficiency_map, w, t, mirror, inv_x, inv_y):
+    """Eq. (2.10) at one point: P = T·ω·η^k (k = −1 motoring, +1 generating), η from the map at
+    (|ω|, ±T) where the map covers forward speeds only (``mirror``: a backwards-turning machine is
+    the mirror image of a forwards-turning one); ``inv_*``: the axes' :func:`inverse_step`."""
+    mech = t * w
+    if mirror and w < 0:
+        w, t = -w, -t
+    eta = _bilinear_at(speed_axis, torque_axis, efficiency_map, w, t, False, inv_x, inv_y)
+    return mech / eta if mech > 0 else mech * eta
+
+
+@njit_cached(inline="always")
+def speed_cell(speed_axis, w, mirror, inv_x):
+    """The speed half of :func:`electrical_power_at` for a machine speed, shared by every torque at
+    that speed: (the mirror's sign, the speed cell's index and weight)."""
+    sign = -1.0 if (mirror and w < 0) else 1.0
+    xc = min(max(sign * w, speed_axis[0]), speed_axis[-1])
+    ix = axis_cell(speed_axis, xc, inv_x)
+    return sign, ix, (xc - speed_axis[ix]) / (speed_axis[ix + 1] - speed_axis[ix])
+
+
+@njit_cached(inline="always")
+def electrical_power_from_cell(torque_axis, efficiency_map, w, t, cell, hint):
+    """:func:`electrical_power_at` (the same value, bit for bit) with the speed's :func:`speed_cell`
+    given and the torque's cell walked from index ``hint`` (a neighbouring torque's: a few steps at
+    most); returns (power W, the torque cell as the next hint)."""
+    sign, ix, fx = cell
+    mech = t * w
+    yc = min(max(sign * t, torque_axis[0]), torque_axis[-1])
+    n = torque_axis.shape[0]
+    iy = min(max(hint, 0), n - 2)
+    while iy > 0 and yc < torque_axis[iy]:
+        iy -= 1
+    while iy < n - 2 and yc >= torque_axis[iy + 1]:
+        iy += 1
+    fy = (yc - torque_axis[iy]) / (torque_axis[iy + 1] - torque_axis[iy])
+    e = efficiency_map
+    eta = (1 - fx) * ((1 - fy) * e[ix, iy] + fy * e[ix, iy + 1]) + fx * ((1 - fy) * e[ix + 1, iy] + fy * e[ix + 1, iy + 1])
+    return (mech / eta if mech > 0 else mech * eta), iy
+
+
 @njit_cached(error_model="numpy")
 def _electrical_power_flat(speed_axis, torque_axis, efficiency_map, speed, torque, mirror):
-    """Eq. (2.10) per point: P = T·ω·η^k (k = −1 motoring, +1 generating), η from the map at
-    (|ω|, ±T) where the map covers forward speeds only (``mirror``: a backwards-turning machine is
-    the mirror image of a forwards-turning one)."""
+    """:func:`electrical_power_at` per point."""
     out = np.empty(speed.shape[0])
     inv_x, inv_y = inverse_step(speed_axis), inverse_step(torque_axis)
     for k in range(speed.shape[0]):
-        w, t = speed[k], torque[k]
-        mech = t * w
-        if mirror and w < 0:
-            w, t = -w, -t
-        eta = _bilinear_at(speed_axis, torque_axis, efficiency_map, w, t, False, inv_x, inv_y)
-        out[k] = mech / eta if mech > 0 else mech * eta
+        out[k] = electrical_power_at(speed_axis, torque_axis, efficiency_map, speed[k], torque[k], mirror, inv_x, inv_y)
     return out
+
+
+@njit_cached(inline="always")
+def interp_at(x, xp, fp):
+    """``np.interp(x, xp, fp)`` at a scalar with numpy's arithmetic (``compiled_base.c``): the ends'
+    values outside and at the ends, ``fp[j]`` at a grid point, else slope·(x − xp[j]) + fp[j] (from
+    the other end if that is NaN); NaN for a NaN ``x``."""
+    n = xp.shape[0]
+    if x != x:
+        return x
+    if x < xp[0]:
+        return fp[0]
+    if x >= xp[n - 1]:
+        return fp[n - 1]
+    lo, hi = 0, n - 1  # the last j with xp[j] <= x
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if xp[mid] <= x:
+            lo = mid
+        else:
+            hi = mid
+    j = lo
+    if xp[j] == x:
+        return fp[j]
+    slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+    r = slope * (x - xp[j]) + fp[j]
+    if r != r:
+        r = slope * (x - xp[j + 1]) + fp[j + 1]
+        if r != r and fp[j] == fp[j + 1]:
+            r = fp[j]
+    return r
 
 
 def bilinear(x_axis, y_axis, table, x, y, extrapolate_y_low: bool = False):

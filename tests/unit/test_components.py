@@ -241,3 +241,25 @@ def test_axis_cell_is_numpys_clipped_searchsorted(jitter):
     values = np.minimum(values, axis[-1])  # callers clamp at the top (bilinear) or return early (np.interp)
     expected = np.clip(np.searchsorted(axis, values, side="right") - 1, 0, n - 2)
     assert [axis_cell(axis, v, inv) for v in values] == list(expected)
+
+
+def test_compiled_interp_at_is_numpys_interp():
+    """The scalar np.interp of the compiled DP code: bit for bit numpy's, on the MG torque curves,
+    at random speeds, at every axis point and beside it, beyond both ends and at NaN."""
+    from numba import njit
+
+    from splitsearch.powertrain.interp import interp_at
+
+    @njit
+    def many(x, xp, fp):
+        out = np.empty(x.size)
+        for i in range(x.size):
+            out[i] = interp_at(x[i], xp, fp)
+        return out
+
+    mg = MotorGenerator.load("MC_PM49")
+    rng = np.random.default_rng(13)
+    xp = mg.speed_radps
+    x = np.r_[rng.uniform(-100, 1.2 * xp[-1], 20000), xp, np.nextafter(xp, np.inf), np.nextafter(xp, -np.inf), np.nan]
+    for fp in (mg.max_torque_nm_vs_speed, mg.max_gen_torque_nm_vs_speed):
+        assert np.array_equal(many(x, xp, fp), np.interp(x, xp, fp), equal_nan=True)
