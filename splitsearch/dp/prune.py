@@ -158,7 +158,9 @@ def needed_pairs(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_
 
     The cost test runs per block of :data:`BLOCK` SOCs first: W is at most its block maximum and u·D
     at most the largest product of u's and D's bounds over the block, so a transition failing that
-    fails at every SOC of the block; only the blocks that pass it are tested SOC by SOC."""
+    fails at every SOC of the block; only the blocks that pass it are tested SOC by SOC. Before the
+    blocks, the same test over all of them at once (their largest W, D's range over every SOC) passes
+    over a row that would fail every block's (HMMWV two-mode FTP75 steps: 13.3 -> 12.3 ms a step)."""
     n_rows, n = src.shape[0], soc.shape[0]
     n_blocks = (n + BLOCK - 1) // BLOCK
     p_lo, p_hi = narrow_power_band(cols, soc, dt_per_capacity)
@@ -207,6 +209,19 @@ def needed_pairs(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_
             b = j // BLOCK
             D_lo[0, d, b], D_hi[0, d, b] = min(D_lo[0, d, b], d_dis[d, j]), max(D_hi[0, d, b], d_dis[d, j])
             D_lo[1, d, b], D_hi[1, d, b] = min(D_lo[1, d, b], d_chg[d, j]), max(D_hi[1, d, b], d_chg[d, j])
+    # the same test over every block at once (the blocks' largest W, D's range over every SOC): a row
+    # failing it fails every block's test and is passed over without them
+    W_all, v_all = np.full(n_pairs, -np.inf), np.zeros(n_pairs, dtype=np.bool_)
+    for q in range(n_pairs):
+        for b in range(n_blocks):
+            W_all[q] = max(W_all[q], W_max[q, b])
+            v_all[q] |= v_any[q, b]
+    D_lo_all, D_hi_all = np.full((2, n_dest), np.inf), np.full((2, n_dest), -np.inf)
+    for side in range(2):
+        for d in range(n_dest):
+            for b in range(n_blocks):
+                D_lo_all[side, d] = min(D_lo_all[side, d], D_lo[side, d, b])
+                D_hi_all[side, d] = max(D_hi_all[side, d], D_hi[side, d, b])
     out = np.empty(max(4 * n_rows, 1024), dtype=np.int64)
     n_out = 0
     full = np.zeros(n_rows, dtype=np.bool_)
@@ -216,10 +231,13 @@ def needed_pairs(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_
             continue
         q, p = pair[src[r], dest[r]], power_w[r]
         side = 0 if p >= 0.0 else 1
-        Dd = d_dis[dest[r]] if p >= 0.0 else d_chg[dest[r]]
-        Wq, vq = W[q], v_need[q]
         base = fuel_g[r] * (1.0 - MARGIN)
         ul, uh = u_lo[r], u_hi[r]
+        lo, hi = D_lo_all[side, dest[r]], D_hi_all[side, dest[r]]
+        if not (v_all[q] or base <= W_all[q] + max(max(ul * lo, ul * hi), max(uh * lo, uh * hi))):
+            continue
+        Dd = d_dis[dest[r]] if p >= 0.0 else d_chg[dest[r]]
+        Wq, vq = W[q], v_need[q]
         for b in range(n_blocks):
             lo, hi = D_lo[side, dest[r], b], D_hi[side, dest[r], b]
             reach = max(max(ul * lo, ul * hi), max(uh * lo, uh * hi))
