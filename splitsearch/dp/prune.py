@@ -145,6 +145,36 @@ def _grown(buf):
 
 
 @_njit()
+def pair_tables(pair, n_pairs, ub, ub_v, j_low, v_low, n_blocks):
+    """Per (state, destination) pair q of :func:`needed_pairs` and grid SOC: W = ub − J_low where the
+    pair can be feasible (else −inf) and whether a violation can matter (``v_need``), with their
+    maximum and any over each block of :data:`BLOCK` SOCs."""
+    n_states, n_dest = pair.shape
+    n = ub.shape[1]
+    W = np.empty((n_pairs, n))
+    W_max = np.full((n_pairs, n_blocks), -np.inf)
+    v_need = np.zeros((n_pairs, n), dtype=np.bool_)
+    v_any = np.zeros((n_pairs, n_blocks), dtype=np.bool_)
+    for s in range(n_states):
+        for d in range(n_dest):
+            q = pair[s, d]
+            if q < 0:
+                continue
+            Wq, vq, ubs, ubvs, jl, vl = W[q], v_need[q], ub[s], ub_v[s], j_low[d], v_low[d]
+            for j in range(n):  # branch-free: vector instructions
+                Wq[j] = ubs[j] - jl[j] if vl[j] <= FEASIBLE_TOL else -np.inf
+                # the kernel records a least violation in (0, FEASIBLE_TOL] as 0: where a candidate is
+                # feasible only a pair below min(ub_v, 0) can change V
+                thr = min(ubvs[j], 0.0) if ubvs[j] <= FEASIBLE_TOL else ubvs[j]
+                vq[j] = (vl[j] < thr) | ((vl[j] <= ubvs[j]) & (ubs[j] == np.inf))
+            for b in range(n_blocks):
+                for j in range(b * BLOCK, min((b + 1) * BLOCK, n)):
+                    W_max[q, b] = max(W_max[q, b], Wq[j])
+                    v_any[q, b] |= vq[j]
+    return W, W_max, v_need, v_any
+
+
+@_njit()
 def needed_pairs(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next, n_states):
     """The (transition, grid SOC) pairs the kernel must evaluate: (pairs, full) with ``pairs`` the flat
     indices row × n_SOC + SOC in row order, and ``full`` the rows to evaluate at every SOC (those the
@@ -183,26 +213,7 @@ def needed_pairs(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_
         if eligible[r] and pair[src[r], dest[r]] < 0:
             pair[src[r], dest[r]] = n_pairs
             n_pairs += 1
-    W = np.empty((n_pairs, n))
-    W_max = np.full((n_pairs, n_blocks), -np.inf)
-    v_need = np.zeros((n_pairs, n), dtype=np.bool_)
-    v_any = np.zeros((n_pairs, n_blocks), dtype=np.bool_)
-    for s in range(n_states):
-        for d in range(n_dest):
-            q = pair[s, d]
-            if q < 0:
-                continue
-            Wq, vq, ubs, ubvs, jl, vl = W[q], v_need[q], ub[s], ub_v[s], j_low[d], v_low[d]
-            for j in range(n):  # branch-free: vector instructions
-                Wq[j] = ubs[j] - jl[j] if vl[j] <= FEASIBLE_TOL else -np.inf
-                # the kernel records a least violation in (0, FEASIBLE_TOL] as 0: where a candidate is
-                # feasible only a pair below min(ub_v, 0) can change V
-                thr = min(ubvs[j], 0.0) if ubvs[j] <= FEASIBLE_TOL else ubvs[j]
-                vq[j] = (vl[j] < thr) | ((vl[j] <= ubvs[j]) & (ubs[j] == np.inf))
-            for b in range(n_blocks):
-                for j in range(b * BLOCK, min((b + 1) * BLOCK, n)):
-                    W_max[q, b] = max(W_max[q, b], Wq[j])
-                    v_any[q, b] |= vq[j]
+    W, W_max, v_need, v_any = pair_tables(pair, n_pairs, ub, ub_v, j_low, v_low, n_blocks)
     D_lo, D_hi = np.full((2, n_dest, n_blocks), np.inf), np.full((2, n_dest, n_blocks), -np.inf)
     for d in range(n_dest):
         for j in range(n):
