@@ -140,10 +140,12 @@ class StepCache:
     still, 996 distinct steps in all) reuse one evaluation. At most ``limit`` entries are held; when
     one more would not fit, the entry whose next use lies furthest back in the pass is dropped
     (Belady's rule: the order of use is known in advance, so no other rule keeps more hits; FTP75:
-    1,371 evaluations for 1,874 steps with 32 entries, against 1,705 when the first 32 repeating
-    steps held their places). ``evaluations`` counts the steps evaluated."""
+    1,392 evaluations for 1,874 steps with 16 entries, 1,371 with 32, 996 with room for all, against
+    1,705 when the first 32 repeating steps held their places; HWFET: 605 of 765 with 16). An entry of
+    the HMMWV two-mode holds about 84 k transitions, 7 MB with the kernel's inputs, so 16 entries keep
+    the solve under 1 GB. ``evaluations`` counts the steps evaluated."""
 
-    def __init__(self, problem: DPProblem, limit: int = 32):
+    def __init__(self, problem: DPProblem, limit: int = 16):
         v, rule = problem.speeds_mps, problem.rule_modes
         self.problem, self.limit, self.entries = problem, limit, {}
         self.keys = [(v[k], v[k + 1]) + ((int(rule[k]), int(rule[k + 1])) if rule is not None else ()) for k in range(problem.n_steps)]
