@@ -139,3 +139,17 @@ def gear_ratio_ok(k) -> bool:
         return False
     return math.isfinite(value) and value > 1.0
 
+
+
+RATIOS_FOR_RULE = "a design with more PGs than gear ratios given uses the last one for the rest"
+
+
+def ratios_for(ratios, n_pgs: int) -> list[float]:
+    """The gear ratios K of an ``n_pgs``-PG design from a list of them (:data:`RATIOS_FOR_RULE`):
+    the list's first ``n_pgs`` entries, its last entry repeated for PGs beyond it (the thesis's
+    K = 2 is one ratio for every PG). The one rule wherever a ratio list meets a design: the
+    screening stages, ``show``, and every powertrain built from a vehicle file (estimate, simulate, ddp)."""
+    values = [float(k) for k in ratios]
+    if not values:
+        raise ValueError("ratios_for: no gear ratio given")
+    return (values + values[-1:] * max(0, n_pgs - len(values)))[:n_pgs]

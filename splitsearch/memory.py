@@ -21,6 +21,7 @@ DEFAULT_SHARE = 0.5
 GB = 1e9
 LAUNCH_BYTES_PER_INPUT = 100
 DDP_BYTES_PER_CANDIDATE = 320
+ESTIMATE_BYTES_PER_OPTION = 64  # measured peak 25-36 B per (distinct step, option) of the estimator (HMMWV FTP75), rounded up
 
 
 def machine_memory_bytes() -> int:
@@ -67,3 +68,9 @@ def ddp_bytes(n_steps: int, n_modes: int, n_states: int, n_soc: int, n_candidate
     cells = float(n_modes) * n_states * n_soc
     tables = 2 * (n_steps + 1) * cells * 8 + n_steps * cells * 4 * 2 + 8 * cells * 8
     return (tables + float(n_candidates) * DDP_BYTES_PER_CANDIDATE) * max(1, workers)
+
+
+def estimate_bytes(n_distinct_steps: int, n_options: int, workers: int = 1) -> float:
+    """Fuel estimator: the option table (distinct steps × options: fuel, current, feasibility) and its
+    hulls, per worker."""
+    return float(n_distinct_steps) * n_options * ESTIMATE_BYTES_PER_OPTION * max(1, workers)

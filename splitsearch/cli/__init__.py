@@ -35,7 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     except (typer.Exit, typer.Abort) as exc:
         return getattr(exc, "exit_code", 130)
     except MemoryError as exc:  # past the memory guard (a raised --memory-limit): still one line
-        typer.echo(f"error: out of memory: {exc or 'allocation failed'}; use coarser grids or a lower --memory-limit", err=True)
+        typer.echo(f"error: out of memory: {exc or 'allocation failed'}; use coarser grids (this allocation was not foreseen by the memory guard)", err=True)
         return 2
     except Exception as exc:
         # Usage errors (unknown option, bad value) come from typer's bundled click: duck-typed

@@ -26,7 +26,7 @@ from splitsearch.study.sweep import apply_overrides
 DEFAULT_RUN = Path("results/default")
 DEFAULT_SIMULATE_RUN = Path("results/simulate")  # simulate and ddp never overwrite the main job's folder by default
 DEFAULT_DDP_RUN = Path("results/ddp")
-EXIT_NOTHING_BENCHMARKED = 3  # ddp --from-screen: no survivor, or none feasible
+EXIT_NOTHING_BENCHMARKED = 3  # ddp --from-screen: no survivor, or none feasible; estimate --from-screen: no survivor
 DEFAULT_CONFIG = Path("configs/default.toml")
 
 class _QuietHelp:
@@ -58,7 +58,7 @@ app = typer.Typer(
         "compare the controllers (compare), sweep MG sizes "
         "and gear ratios (sweep), and the clutched topologies (modes). 'run' does the main job from a "
         "config: the design study from enumeration to benchmarked finalists. Exit codes: 0 ok, 2 bad input "
-        "(one error: line), 3 ddp --from-screen benchmarked nothing, 1 internal error."
+        "(one error: line), 3 ddp/estimate --from-screen had no survivor (or ddp benchmarked nothing), 1 internal error."
     ),
     rich_markup_mode="markdown",
     no_args_is_help=True,
@@ -89,6 +89,9 @@ EndOption = Annotated[Optional[float], typer.Option("--end", help="Stop the cycl
 NoPlotsOption = Annotated[bool, typer.Option("--no-plots", metavar="", help="Skip the PNG plots.")]
 K1Option = Annotated[Optional[float], typer.Option("--k1", help="Override PG1's ratio K = R/S (Eq. 5.13; > 1).")]
 K2Option = Annotated[Optional[float], typer.Option("--k2", help="Override PG2's ratio K = R/S (> 1).")]
+K3Option = Annotated[Optional[float], typer.Option("--k3", help=(
+    "Override PG3's ratio K (three-PG designs). The ratios apply in the order of the code as given; "
+    "a design with more PGs than the vehicle file's \\[design] gear_ratios uses the last one for the rest, as screen and show."))]
 Mg1KwOption = Annotated[Optional[float], typer.Option("--mg1-kw", help="Override MG1's rated power in kW (the map is torque-scaled).")]
 Mg2KwOption = Annotated[Optional[float], typer.Option("--mg2-kw", help="Override MG2's rated power in kW.")]
 BatteryRuleOption = Annotated[str, typer.Option("--battery-rule", help=(
@@ -123,11 +126,11 @@ def _root(
         os.environ[memory.ENV] = repr(memory_limit)
 
 
-def _overridden(vehicle: Path, k1, k2, mg1_kw, mg2_kw, battery_rule):
-    """The vehicle file, or its config with the --k1/--k2/--mg1-kw/--mg2-kw overrides (the sweep's rule)."""
-    if all(v is None for v in (k1, k2, mg1_kw, mg2_kw)):
+def _overridden(vehicle: Path, k1, k2, mg1_kw, mg2_kw, battery_rule, k3=None):
+    """The vehicle file, or its config with the --k1/--k2/--k3/--mg1-kw/--mg2-kw overrides (the sweep's rule)."""
+    if all(v is None for v in (k1, k2, k3, mg1_kw, mg2_kw)):
         return vehicle
-    return apply_overrides(load_vehicle_config(vehicle), k1, k2, mg1_kw, mg2_kw, battery_rule)
+    return apply_overrides(load_vehicle_config(vehicle), k1, k2, mg1_kw, mg2_kw, battery_rule, k3)
 
 
 def _previous(stage: str) -> str:

@@ -8,10 +8,10 @@ from typing import Annotated, Optional
 import typer
 
 from splitsearch.cli.app import (EXIT_NOTHING_BENCHMARKED, BatteryRuleOption, Command, DesignOption, EndOption, JobsOption, K1Option,
-                                 K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _overridden, _with_progress, app)
+                                 K2Option, K3Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _overridden, _with_progress, app)
 from splitsearch.screen.registry import STAGE_NAMES
 from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
-from splitsearch.study.estimate_run import EstimateJob, estimate_run
+from splitsearch.study.estimate_run import EstimateJob, estimate_run, last_stage
 
 
 @app.command("estimate", cls=Command)
@@ -21,8 +21,9 @@ def estimate_cli(
     design: DesignOption = None,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design (both modes' options at every step).")] = None,
     from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Estimate every survivor of this screening run folder's --from-stage table.")] = None,
-    from_stage: Annotated[str, typer.Option("--from-stage", help=f"With --from-screen: the stage table whose survivors to estimate ({', '.join(STAGE_NAMES)}).")] = "mode-shift",
-    engine_speed_step: Annotated[float, typer.Option("--engine-speed-step-rpm", help="Engine-speed grid step over the \\[ddp] range (rpm).")] = DEFAULT_ENGINE_SPEED_STEP_RPM,
+    from_stage: Annotated[Optional[str], typer.Option("--from-stage", help=(
+        f"With --from-screen: the stage table whose survivors to estimate ({', '.join(STAGE_NAMES)}); default: the last of them in the folder."))] = None,
+    engine_speed_step: Annotated[float, typer.Option("--engine-speed-step-rpm", metavar="RPM", help="Engine-speed grid step over the \\[ddp] range (rpm).")] = DEFAULT_ENGINE_SPEED_STEP_RPM,
     throttle_step: Annotated[float, typer.Option("--throttle-step", help="Throttle grid step over \\[ddp] throttle (0-1).")] = DEFAULT_THROTTLE_STEP,
     mg1_torque_step: Annotated[float, typer.Option("--mg1-torque-step-nm", help="Engine off: the torque grid step over the \\[ddp] MG1 range (N·m), for MG1 given (MG2 solved) and MG2 given (MG1 solved).")] = DEFAULT_MG1_TORQUE_STEP_NM,
     no_engine_off: Annotated[bool, typer.Option("--no-engine-off", metavar="", help="No engine-off options (default: as the \\[ddp] section).")] = False,
@@ -30,6 +31,7 @@ def estimate_cli(
     end: EndOption = None,
     k1: K1Option = None,
     k2: K2Option = None,
+    k3: K3Option = None,
     mg1_kw: Mg1KwOption = None,
     mg2_kw: Mg2KwOption = None,
     battery_rule: BatteryRuleOption = "carry-mg-power",
@@ -48,26 +50,51 @@ def estimate_cli(
     started; fuel, mpg and SOC-corrected mpg as the DDP reports them. Milliseconds per design and
     cycle (the DDP takes minutes); optimistic, so use it to rank and `splitsearch ddp` for the answer.
 
-    Writes RUN/estimate.parquet and .csv (one row per design and cycle), RUN/estimate.json (the
-    summaries) and, for one design, RUN/estimate_trajectory_CYCLE.parquet (one row per step) and
-    RUN/estimate_CYCLE_trace.png, RUN/estimate_CYCLE_engine_map.png.
+    Writes RUN/estimate.parquet and .csv (one row per design and cycle; the design under its canonical code
+    and id, as the enumerate table's, with design_as_given where the code given differs), RUN/estimate.json
+    (the summaries) and, for one design, RUN/estimate_trajectory_CYCLE.parquet (one row per step),
+    RUN/estimate_CYCLE_trace.png and RUN/estimate_CYCLE_engine_map.png; the estimate files of an earlier
+    run in RUN are replaced. Gear ratios: the vehicle file's \\[design] gear_ratios with --k1/--k2/--k3,
+    in the order of the code as given; a design with more PGs than ratios uses the last one for the
+    rest (as screen and show). Exit 0 with the table written even when no design is feasible (a
+    result: the reasons are in it); exit 3 when --from-screen has no survivors.
     """
     names = tuple(c.strip() for c in cycles.split(",") if c.strip())
     if from_screen is not None:
         if design or mode2:
             raise typer.BadParameter("give either --from-screen or --design/--mode2", param_hint="--from-screen")
-        if any(v is not None for v in (k1, k2, mg1_kw, mg2_kw)):
-            raise typer.BadParameter("--k1/--k2/--mg1-kw/--mg2-kw apply to one design: not with --from-screen", param_hint="--from-screen")
-    job = EstimateJob(_overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule), names, run, design, mode2, soc_start, end,
+        if any(v is not None for v in (k1, k2, k3, mg1_kw, mg2_kw)):
+            raise typer.BadParameter("--k1/--k2/--k3/--mg1-kw/--mg2-kw apply to one design: not with --from-screen", param_hint="--from-screen")
+        if from_stage is None:
+            from_stage = last_stage(from_screen)
+            typer.echo(f"estimating the survivors of {from_stage} (the last stage in {from_screen})")
+    elif from_stage is not None:
+        raise typer.BadParameter("applies to --from-screen only", param_hint="--from-stage")
+    job = EstimateJob(_overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule, k3), names, run, design, mode2, soc_start, end,
                       engine_speed_step, throttle_step, mg1_torque_step, False if no_engine_off else None, plots=not no_plots)
     table = _with_progress("estimating", lambda progress: estimate_run(job, from_screen, jobs, (lambda d, n: progress(d / n)) if progress else None, from_stage))
     for _, r in table.iterrows():
-        name = f"{r['design']}" + (f" / {r['mode2']}" if r["mode2"] else "")
+        typer.echo(_line(r))
+    written = table.attrs.get("written", [])
+    typer.echo("wrote " + ", ".join(str(p) for p in written))
+    if not len(table):
+        typer.echo(f"nothing estimated: no survivors in {from_screen / from_stage}.parquet", err=True)
+        raise typer.Exit(EXIT_NOTHING_BENCHMARKED)
+    if not table["feasible"].any():
+        common = table["reason"].fillna("").str.split(":").str[0].value_counts()
+        typer.echo(f"no design is feasible on any cycle: {len(table)} row(s), most often '{common.index[0]}' ({int(common.iloc[0])}); "
+                   f"the reasons are above and in {run / 'estimate.csv'}")
+
+
+def _line(r) -> str:
+    """One printed line per design and cycle: the canonical code (and the code as given), the verdict, the time."""
+    name = f"{r['design']}" + (f" / {r['mode2']}" if r["mode2"] else "") + (f" (given as {r['design_as_given']})" if r.get("design_as_given") else "")
+    if r["feasible"] and not (r.get("distance_m") or 0) > 0:
+        verdict = f"no distance driven: no fuel economy (fuel {r['fuel_g']:.1f} g, SOC {r['soc_start']:.3f} -> {r['soc_end']:.3f})"
+    elif r["feasible"]:
         verdict = (f"{r['soc_corrected_mpg']:.2f} mpg SOC-corrected ({r['fuel_economy_mpg']:.2f} raw, SOC {r['soc_start']:.3f} -> {r['soc_end']:.3f}), "
-                   f"equivalence factor {r['equivalence_factor']:.3f}" if r["feasible"] else f"infeasible: {r['reason']}")
-        typer.echo(f"{name} | {r['cycle']} | {verdict} | {1000 * r['seconds']:.0f} ms")
-    typer.echo(f"wrote {run / 'estimate.parquet'}, .csv and estimate.json" + ("" if from_screen is not None else ", the per-step trajectories" + ("" if no_plots else " and plots")))
-    if not len(table) or not table["feasible"].any():
-        why = f"no survivors in {from_screen}" if not len(table) else "no design is feasible on any cycle"
-        typer.echo(f"error: nothing estimated: {why}", err=True)
-        raise typer.Exit(EXIT_NOTHING_BENCHMARKED if from_screen is not None else 2)
+                   f"equivalence factor {r['equivalence_factor']:.3f}")
+    else:
+        verdict = f"infeasible: {r['reason']}"
+    seconds = r["seconds"] if isinstance(r["seconds"], (int, float)) and r["seconds"] == r["seconds"] else 0.0
+    return f"{name} | {r['cycle']} | {verdict} | {1000 * seconds:.0f} ms"

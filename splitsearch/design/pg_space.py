@@ -162,3 +162,38 @@ def mg_swapped(code: str) -> str:
     rows = list(design.rows)
     rows[2], rows[3] = rows[3], rows[2]
     return canonical_code(" ".join(rows))
+
+
+def canonical_order(design: Design) -> tuple[int, ...] | None:
+    """The PG order that makes ``design``'s code canonical (its columns sorted as :func:`column_indices`),
+    or None for a design outside this space (its code is already its only form)."""
+    try:
+        column_indices(design)
+    except DesignCodeError:
+        return None
+    index = column_index(design.n_pgs)
+    keys = ["".join(row[j] for row in design.rows) for j in range(design.n_pgs)]
+    return tuple(sorted(range(design.n_pgs), key=lambda j: index[keys[j]]))
+
+
+def reordered(design: Design, order: tuple[int, ...]) -> Design:
+    """The same design with its PGs (code columns, and kinds) taken in ``order``."""
+    kinds = tuple(design.kinds[j] for j in order) if design.kinds else ()
+    out = Design(tuple("".join(row[j] for j in order) for row in design.rows), design.mg2_on_output, kinds)
+    out.validate()
+    return out
+
+
+def canonical_pair(code: str, mode2: str | None = None) -> tuple[Design, Design | None]:
+    """A design and its second mode with the PGs in the canonical order of the first (the enumerate
+    table's code and ``design_id``, e.g. the GM three-PG's ``R00 00C SR0 0SS CC0`` becomes
+    ``0R0 00C RS0 S0S CC0``); the second mode's PGs follow the same relabelling, so the pair stays one
+    machine. A design outside this space keeps its code. :class:`DesignCodeError` for a bad code."""
+    first = Design.parse(code)
+    second = Design.parse(mode2) if mode2 else None
+    order = canonical_order(first)
+    if order is None or order == tuple(range(first.n_pgs)):
+        return first, second
+    if second is not None and second.n_pgs != first.n_pgs:
+        return first, second
+    return reordered(first, order), (reordered(second, order) if second is not None else None)

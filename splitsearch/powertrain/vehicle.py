@@ -17,7 +17,7 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from splitsearch.powertrain.components import Battery, Engine, MotorGenerator
-from splitsearch.config import GEAR_RATIO_RULE, Grid, Strict, gear_ratio_ok, load_model
+from splitsearch.config import GEAR_RATIO_RULE, Grid, Strict, gear_ratio_ok, load_model, ratios_for
 from splitsearch.design.codes import Design
 from splitsearch.errors import ConfigError, DesignCodeError, SingularDesignError
 from splitsearch.units import RADPS_PER_RPM
@@ -79,7 +79,8 @@ class BatterySection(Strict):
 class DesignSection(Strict):
     code: Optional[str] = Field(None, description="design code; omit to choose the design at run time")
     mode2: Optional[str] = Field(None, description="second-mode code of a dual-mode design")
-    gear_ratios: list[float] = Field(default_factory=lambda: [2.0, 2.0], min_length=1, description="K = R/S per PG")
+    gear_ratios: list[float] = Field(default_factory=lambda: [2.0, 2.0], min_length=1,
+                                     description="K = R/S per PG; a design with more PGs than entries uses the last entry for the rest")
 
     @model_validator(mode="after")
     def _ratios(self):
@@ -392,9 +393,7 @@ def build_powertrain(
     d = Design.parse(code)
     second = mode2 if mode2 is not None else (config.design.mode2 if design is None else None)
     d2 = Design.parse(second) if second else None
-    ratios = list(gear_ratios or config.design.gear_ratios)
-    if len(ratios) < d.n_pgs:
-        raise ConfigError(f"[design.gear_ratios] {ratios}: design {d.code!r} has {d.n_pgs} PGs, give one K each")
+    ratios = ratios_for(gear_ratios or config.design.gear_ratios, max(d.n_pgs, d2.n_pgs if d2 else 0))  # the last K repeated, as the screens
     for item in [d] + ([d2] if d2 else []):
         verdict = check_design(item)
         if not verdict["passed"]:

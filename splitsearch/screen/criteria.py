@@ -9,7 +9,7 @@ from typing import Literal, Optional
 
 from pydantic import Field, model_validator
 
-from splitsearch.config import GEAR_RATIO_RULE, Grid, Strict, gear_ratio_ok, load_model
+from splitsearch.config import GEAR_RATIO_RULE, Grid, Strict, gear_ratio_ok, load_model, ratios_for
 from splitsearch.errors import ConfigError
 from splitsearch.units import MPS_PER_MPH
 
@@ -102,8 +102,7 @@ class ScreeningCriteria(Strict):
     def ratios_for(self, n_pgs: int) -> list[float]:
         """The screening ratios of an ``n_pgs``-PG design: ``gear_ratios``, the last entry repeated
         for PGs beyond the list (the default K = 2 is one ratio for every PG, as in the thesis)."""
-        ratios = list(self.gear_ratios)
-        return (ratios + ratios[-1:] * max(0, n_pgs - len(ratios)))[:n_pgs]
+        return ratios_for(self.gear_ratios, n_pgs)
 
     def digest(self) -> str:
         """A hash of the criteria (recorded in summary.json)."""

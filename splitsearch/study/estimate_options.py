@@ -43,6 +43,7 @@ from splitsearch.units import RADPS_PER_RPM
 DEFAULT_ENGINE_SPEED_STEP_RPM = 200.0
 DEFAULT_THROTTLE_STEP = 0.1
 DEFAULT_MG1_TORQUE_STEP_NM = 60.0
+MAX_OPTION_GRID_POINTS = 100_000  # per grid axis; the memory guard (estimate_memory_bytes) bounds the product
 
 
 @dataclass(frozen=True)
@@ -67,6 +68,10 @@ class EstimateGrid:
             span = base.stop - base.start
             if not (isinstance(step, (int, float)) and np.isfinite(step) and 0 < step <= span):
                 raise ConfigError(f"{name} {step!r}: must be > 0 and at most the [ddp.{key}] range ({span:g})")
+            count = np.floor(span / step + 1e-9) + 1  # before any allocation (Grid.count)
+            if count > MAX_OPTION_GRID_POINTS:
+                raise ConfigError(f"{name} {step!r}: makes {count:.3g} points over the [ddp.{key}] range ({span:g}), "
+                                  f"more than {MAX_OPTION_GRID_POINTS:g}; use a step >= {span / (MAX_OPTION_GRID_POINTS - 1):.3g}")
             grids[key] = Grid(start=base.start, stop=base.stop, step=float(step)).values()
         return cls(grids["engine_speed_rpm"] * RADPS_PER_RPM, grids["throttle"], grids["mg1_torque_nm"],
                    section.engine_off if engine_off is None else bool(engine_off))

@@ -61,7 +61,18 @@ def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
     with report.Generation(run_dir) as gen:
         gen.write_table(table, "enumerate")
         gen.update_summary("enumerate", summary)
+        _drop_downstream(gen)
     return table, summary
+
+
+DOWNSTREAM_TABLES = (*STAGE_NAMES, "clutched", "modes")  # built on an enumeration: a new one replaces them
+DOWNSTREAM_KEYS = (*STAGE_NAMES, "clutches", "funnel", "screening_criteria")
+
+
+def _drop_downstream(gen: report.Generation) -> None:
+    """A new enumeration replaces the run folder's screening: the stage tables, their summary
+    entries and the funnel of the earlier one go with its commit (those this generation writes stay)."""
+    gen.remove([f"{name}.{ext}" for name in DOWNSTREAM_TABLES for ext in ("parquet", "csv")] + ["funnel.png"], DOWNSTREAM_KEYS)
 
 
 def _enumerate_three_pg(run_dir: Path) -> tuple[pd.DataFrame, dict]:
@@ -74,6 +85,7 @@ def _enumerate_three_pg(run_dir: Path) -> tuple[pd.DataFrame, dict]:
     with report.Generation(run_dir) as gen:
         gen.write_table(table, "enumerate")
         gen.write_table(rank, "rank")
+        _drop_downstream(gen)
         summary["seconds"]["total_with_writing"] = round(time.perf_counter() - start, 3)
         gen.update_summary("enumerate", summary)
         gen.update_summary("rank", info)

@@ -87,7 +87,7 @@ def _recover_locked(run_dir: Path) -> None:
         except (OSError, ValueError, KeyError, TypeError):
             names = None  # a journal is written atomically: unreadable means not ours
         if names is not None:
-            _move_into_place(run_dir / f".gen-{journal.name[len('.commit-'):-len('.json')]}", run_dir, names)
+            _move_into_place(run_dir / f".gen-{journal.name[len('.commit-'):-len('.json')]}", run_dir, names, _removals(journal))
         journal.unlink(missing_ok=True)
     for path in run_dir.iterdir():
         name = path.name
@@ -95,11 +95,22 @@ def _recover_locked(run_dir: Path) -> None:
             shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
 
 
-def _move_into_place(folder: Path, run_dir: Path, names: list[str]) -> None:
+def _removals(journal: Path) -> list[str]:
+    try:
+        names = json.loads(journal.read_text()).get("remove", [])
+    except (OSError, ValueError, AttributeError):
+        return []
+    return [n for n in names if isinstance(n, str) and "/" not in n and n not in ("", ".", "..")]
+
+
+def _move_into_place(folder: Path, run_dir: Path, names: list[str], remove: list[str] = ()) -> None:
     for name in names:
         source = folder / name
         if source.exists():
             os.replace(source, run_dir / name)
+    for name in remove:  # the earlier generation's files this one replaces (Generation.remove)
+        if name not in names:
+            (run_dir / name).unlink(missing_ok=True)
     shutil.rmtree(folder, ignore_errors=True)
 
 
@@ -122,6 +133,8 @@ class Generation:
         self.id = uuid.uuid4().hex[:12]
         self.folder = self.run_dir / f".gen-{self.id}"
         self._summary: dict = {}
+        self._remove: set[str] = set()
+        self._drop: set[str] = set()
 
     def __enter__(self) -> "Generation":
         self._lock = _locked(self.run_dir)
@@ -163,17 +176,27 @@ class Generation:
         self._summary[key] = value
 
     def summary(self) -> dict:
-        return {**_read_summary_file(self.run_dir), **self._summary}
+        old = {k: v for k, v in _read_summary_file(self.run_dir).items() if k not in self._drop}
+        return {**old, **self._summary}
+
+    def remove(self, names, summary_keys=()) -> None:
+        """Files of the run folder (names, no paths) and ``summary.json`` entries that belong to an
+        earlier generation this one replaces: removed at the commit, after the new files are in
+        place (a file this generation writes is kept). The journal lists them, so an interrupted
+        commit rolls forward to the new set; before the commit point the old set stays whole."""
+        self._remove.update(n for n in names if (self.run_dir / n).is_file())
+        self._drop.update(k for k in summary_keys if k not in self._summary)
 
     def commit(self) -> list[Path]:
         """Write the journal (the commit point) and move every file into place, under the folder's lock."""
         try:
-            if self._summary:
+            if self._summary or self._drop:
                 (self.folder / SUMMARY).write_text(json_text(self.summary()))
             names = sorted(p.name for p in self.folder.iterdir())
+            remove = sorted(self._remove - set(names))
             journal = self.run_dir / f".commit-{self.id}.json"
-            _atomic_write(journal, lambda p: p.write_text(json.dumps({"files": names})))
-            _move_into_place(self.folder, self.run_dir, names)
+            _atomic_write(journal, lambda p: p.write_text(json.dumps({"files": names, "remove": remove})))
+            _move_into_place(self.folder, self.run_dir, names, remove)
             journal.unlink(missing_ok=True)
         except OSError as exc:
             shutil.rmtree(self.folder, ignore_errors=True)

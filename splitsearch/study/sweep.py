@@ -54,7 +54,7 @@ from splitsearch import __version__
 from splitsearch.design.codes import Design
 from splitsearch.dp import Grids, solve
 from splitsearch.dp.infeasibility import describe as describe_infeasibility
-from splitsearch.config import GEAR_RATIO_RULE, gear_ratio_ok
+from splitsearch.config import GEAR_RATIO_RULE, gear_ratio_ok, ratios_for
 from splitsearch.errors import ConfigError
 from splitsearch.powertrain import cycles as cycle_registry
 from splitsearch.powertrain.components import BATTERIES, ENGINES, MACHINES
@@ -80,15 +80,16 @@ COLUMNS = (
 
 # ----------------------------------------------------------------------------------- overrides
 def apply_overrides(config, k1: float | None = None, k2: float | None = None, mg1_kw: float | None = None,
-                    mg2_kw: float | None = None, battery: str = "carry-mg-power"):
-    """A new VehicleConfig with PG ratios K1, K2 (Eq. 5.13) and MG ratings set (pure: ``model_copy``).
+                    mg2_kw: float | None = None, battery: str = "carry-mg-power", k3: float | None = None):
+    """A new VehicleConfig with PG ratios K1, K2, K3 (Eq. 5.13) and MG ratings set (pure: ``model_copy``);
+    PGs before a K given and not in the file take the file's last K (:func:`splitsearch.config.ratios_for`).
 
     When an MG rating is given and ``battery == "carry-mg-power"``, the pack's parallel strings
     follow the battery rule (:func:`splitsearch.powertrain.sizing.strings_to_carry` with MG1 + MG2
     rated power; the same rule as the drivability stage's sizing). Raises
     :class:`ConfigError` naming the option, the value and what is allowed.
     """
-    for name, value in (("--k1", k1), ("--k2", k2)):
+    for name, value in (("--k1", k1), ("--k2", k2), ("--k3", k3)):
         if value is not None and not (isinstance(value, (int, float)) and gear_ratio_ok(value)):
             raise ConfigError(f"{name} {value!r}: must be {GEAR_RATIO_RULE}")
     for name, value in (("--mg1-kw", mg1_kw), ("--mg2-kw", mg2_kw)):
@@ -97,12 +98,12 @@ def apply_overrides(config, k1: float | None = None, k2: float | None = None, mg
     if battery not in BATTERY_RULES:
         raise ConfigError(f"--battery-rule {battery!r}: allowed: {', '.join(BATTERY_RULES)}")
     update = {}
-    if k1 is not None or k2 is not None:
-        ratios = list(config.design.gear_ratios) + [2.0] * max(0, 2 - len(config.design.gear_ratios))
-        if k1 is not None:
-            ratios[0] = float(k1)
-        if k2 is not None:
-            ratios[1] = float(k2)
+    if k1 is not None or k2 is not None or k3 is not None:
+        n = 3 if k3 is not None else 2
+        ratios = ratios_for(config.design.gear_ratios, max(n, len(config.design.gear_ratios)))
+        for j, value in enumerate((k1, k2, k3)):
+            if value is not None:
+                ratios[j] = float(value)
         update["design"] = config.design.model_copy(update={"gear_ratios": ratios})
     return with_mg_ratings(config.model_copy(update=update), mg1_kw, mg2_kw, battery)
 
