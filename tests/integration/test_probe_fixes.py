@@ -1,0 +1,170 @@
+"""What a cold probe of ``enumerate --pgs 3``, the screens and ``estimate`` found (defects D1-D9): each
+test fails on the code before the fix."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import pandas as pd
+import pytest
+
+from splitsearch.cli import main
+from splitsearch.config import ratios_for
+from splitsearch.design.codes import Design
+from splitsearch.design.pg_space import canonical_code, canonical_pair
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.screen.criteria import ScreeningCriteria
+from splitsearch.study import report
+from splitsearch.study.pipeline import enumerate_run
+from splitsearch.study.sweep import apply_overrides
+
+GM3 = "R00 00C SR0 0SS CC0"  # Table 3.1's GM three-PG, mode 1, in the thesis's PG order
+GM3_CANONICAL = "0R0 00C RS0 S0S CC0"  # its row in the enumerate table (d9a80ff5376)
+RANK_FAILS = "00C 00R CC0 RR0 SSS"  # a three-PG design of the space the rank stage rejects
+FAST = ["--end", "30", "--engine-speed-step-rpm", "500", "--throttle-step", "0.25", "--mg1-torque-step-nm", "150"]
+
+
+def _estimate(repo_root, run, *extra):
+    return main(["estimate", "--vehicle", str(repo_root / "configs/hmmwv.toml"), "--run", str(run), *FAST, *extra])
+
+
+def _one_error_line(capsys, needle):
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and needle in err[0], err
+
+
+# ------------------------------------------------------------------ D5: one gear-ratio rule
+def test_a_vehicle_file_meets_a_three_pg_design_as_the_screens_do(repo_root):
+    config = load_vehicle_config(repo_root / "configs/hmmwv.toml")  # gear_ratios = [2.0, 2.0]
+    pt = build_powertrain(config, GM3)
+    assert list(pt.gear_ratios) == ScreeningCriteria(gear_ratios=config.design.gear_ratios).ratios_for(3) == [2.0, 2.0, 2.0]
+    assert list(build_powertrain(apply_overrides(config, k3=2.5), GM3).gear_ratios) == [2.0, 2.0, 2.5]
+    assert list(build_powertrain(apply_overrides(config, k2=3.0), GM3).gear_ratios) == [2.0, 3.0, 3.0]  # the last K repeated
+    assert ratios_for([2.0, 2.5, 3.0], 2) == [2.0, 2.5]
+
+
+# ------------------------------------------------------------------ D6: canonical codes and ids
+def test_canonical_pair_equals_canonical_code_for_every_pg_order():
+    """Slow twin: the PG relabelling (a sort of the columns) against the enumerator's code of the sorted
+    column indices, over every order of the GM three-PG's PGs; the second mode follows the same order."""
+    design = Design.parse(GM3)
+    for order in itertools.permutations(range(3)):
+        code = " ".join("".join(row[j] for j in order) for row in design.rows)
+        first, _ = canonical_pair(code)
+        assert first.code == canonical_code(code) == GM3_CANONICAL
+        assert first.design_id == "d9a80ff5376"
+    first, second = canonical_pair("0C C0 0S SR", "0C C0 RS SR")  # the GM two-mode with its PGs swapped
+    assert (first.code, second.code) == ("C0 0C S0 RS", "C0 0C SR RS")
+
+
+def test_estimate_prints_and_writes_the_canonical_code_and_id(repo_root, tmp_path, capsys):
+    assert _estimate(repo_root, tmp_path / "run", "--design", GM3) == 0
+    out = capsys.readouterr().out
+    assert f"{GM3_CANONICAL} (given as {GM3})" in out
+    row = pd.read_parquet(tmp_path / "run" / "estimate.parquet").iloc[0]
+    assert (row["design"], row["design_id"], row["design_as_given"]) == (GM3_CANONICAL, "d9a80ff5376", GM3)
+
+
+# ------------------------------------------------------------------ D2, D5, D7: --from-screen on a three-PG run
+def _stage(tmp_path, designs, name="mechanical-point"):
+    table = pd.DataFrame({"design_id": [Design.parse(d).design_id if d[0] != "Z" else "dzz" for d in designs], "design": designs,
+                          "kind": "split+split+ratio", "passed": True})
+    report.write_table(table, tmp_path / "screen", name)
+    return tmp_path / "screen"
+
+
+def test_three_pg_from_screen_defaults_to_the_last_stage_and_fills_failed_rows(repo_root, tmp_path, capsys):
+    screen = _stage(tmp_path, [GM3_CANONICAL, RANK_FAILS])
+    report.write_table(pd.DataFrame({"design_id": ["x"], "design": [GM3_CANONICAL], "kind": ["k"], "passed": [True]}), screen, "rank")
+    assert _estimate(repo_root, tmp_path / "run", "--from-screen", str(screen)) == 0
+    out = capsys.readouterr().out
+    assert "survivors of mechanical-point" in out
+    table = pd.read_parquet(tmp_path / "run" / "estimate.parquet")
+    assert table["design_id"].tolist() == [Design.parse(GM3_CANONICAL).design_id, Design.parse(RANK_FAILS).design_id]
+    assert table["feasible"].iloc[0] and table["vehicle"].notna().all() and table["seconds"].notna().all()
+    assert table["reason"].iloc[1].startswith("cannot build the powertrain") and table["cycle"].nunique() == 1
+
+
+def test_from_screen_without_a_stage_table_names_what_is_there(repo_root, tmp_path, capsys):
+    report.write_table(pd.DataFrame({"design_id": ["a"], "design": [GM3], "kind": ["k"]}), tmp_path / "screen", "enumerate")
+    assert _estimate(repo_root, tmp_path / "run", "--from-screen", str(tmp_path / "screen")) == 2
+    _one_error_line(capsys, "it has enumerate")
+
+
+@pytest.mark.parametrize("designs, needle", [
+    (["ZZZ 00C SR0 0SS CC0"], "row 0"),  # a tampered code
+    ([GM3_CANONICAL, GM3], "the same design"),  # one design twice (another PG order)
+])
+def test_a_tampered_stage_table_is_refused(repo_root, tmp_path, capsys, designs, needle):
+    screen = _stage(tmp_path, designs)
+    assert _estimate(repo_root, tmp_path / "run", "--from-screen", str(screen), "--from-stage", "mechanical-point") == 2
+    _one_error_line(capsys, needle)
+    assert not (tmp_path / "run").exists()
+
+
+# ------------------------------------------------------------------ D3, D9: refused in advance
+@pytest.mark.parametrize("extra, needle", [
+    (["--throttle-step", "1e-9"], "--throttle-step"),
+    (["--engine-speed-step-rpm", "1e-6", "--throttle-step", "1e-6"], "--engine-speed-step-rpm"),
+    (["--mg1-torque-step-nm", "1e-9"], "--mg1-torque-step-nm"),
+    (["--throttle-step", "2e-5", "--engine-speed-step-rpm", "20"], "option table"),  # 5e6 options a step: over the 1 GB limit
+    (["--cycles", "FTP75,FTP75"], "given twice"),
+])
+def test_huge_grids_are_refused_before_allocating(repo_root, tmp_path, capsys, monkeypatch, extra, needle):
+    monkeypatch.setenv("SPLITSEARCH_MEMORY_LIMIT_GB", "1")
+    assert _estimate(repo_root, tmp_path / "run", "--design", "C0 0C S0 RS", *extra) == 2
+    _one_error_line(capsys, needle)
+
+
+# ------------------------------------------------------------------ D4, D9: results, not errors
+def test_nothing_feasible_is_a_result_and_the_wrote_line_is_exact(repo_root, tmp_path, capsys):
+    run = tmp_path / "run"
+    assert _estimate(repo_root, run, "--design", "C0 0C S0 RS", "--mg1-kw", "2", "--mg2-kw", "2") == 0
+    out = capsys.readouterr().out
+    assert "no design is feasible on any cycle" in out and "infeasible:" in out
+    wrote = next(line for line in out.splitlines() if line.startswith("wrote "))[len("wrote "):].split(", ")
+    assert sorted(wrote) == sorted(str(p) for p in run.iterdir() if not p.name.startswith("."))
+
+
+def test_a_vehicle_at_rest_reports_no_distance(repo_root, tmp_path, capsys):
+    assert _estimate(repo_root, tmp_path / "run", "--design", "C0 0C S0 RS", "--end", "15") == 0
+    out = capsys.readouterr().out
+    assert "no distance driven" in out and "inf mpg" not in out
+
+
+# ------------------------------------------------------------------ D1: a rerun replaces the earlier run's files
+def test_an_estimate_rerun_leaves_no_file_of_the_earlier_run(repo_root, tmp_path):
+    run = tmp_path / "run"
+    assert _estimate(repo_root, run, "--design", "C0 0C S0 RS", "--cycles", "FTP75") == 0
+    (run / "notes.txt").write_text("mine")
+    assert _estimate(repo_root, run, "--design", "C0 0C S0 RS", "--cycles", "HWFET", "--no-plots") == 0
+    assert sorted(p.name for p in run.iterdir() if not p.name.startswith(".")) == [
+        "estimate.csv", "estimate.json", "estimate.parquet", "estimate_trajectory_HWFET.parquet", "notes.txt"]
+
+
+def test_an_interrupted_commit_rolls_forward_to_the_new_set(tmp_path):
+    """The journal is the commit point: with it, recovery moves the new files in and removes the replaced ones."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "old_a.parquet").write_text("old")
+    (run / "kept.parquet").write_text("old")
+    gen = run / ".gen-abc"
+    gen.mkdir()
+    (gen / "kept.parquet").write_text("new")
+    (run / ".commit-abc.json").write_text(json.dumps({"files": ["kept.parquet"], "remove": ["old_a.parquet"]}))
+    report.recover(run)
+    assert sorted(p.name for p in run.iterdir()) == ["kept.parquet"] and (run / "kept.parquet").read_text() == "new"
+
+
+def test_enumerate_over_a_run_drops_the_earlier_screening(tmp_path):
+    run = tmp_path / "run"
+    table = pd.DataFrame({"design_id": ["a"], "design": ["C0 0C S0 RS"], "kind": ["k"], "passed": [True]})
+    for name in ("rank", "mechanical-point"):
+        report.write_table(table, run, name)
+        report.update_summary(run, name, {"in": 1, "passed": 1, "from": "enumerate"})
+    report.update_summary(run, "funnel", [{"stage": "rank"}])
+    (run / "funnel.png").write_bytes(b"png")
+    enumerate_run(run, 2)
+    assert sorted(p.name for p in run.iterdir() if not p.name.startswith(".")) == ["enumerate.csv", "enumerate.parquet", "summary.json"]
+    assert set(report.read_summary(run)) == {"enumerate"}
