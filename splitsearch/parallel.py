@@ -82,3 +82,15 @@ def chunked(items: Sequence[T], n_chunks: int) -> list[list[T]]:
 
 def flatten(chunks: Iterable[list[R]]) -> list[R]:
     return [x for chunk in chunks for x in chunk]
+
+
+class WithProgress:
+    """A runner that also carries a ``progress(done, total)`` callback for the work it runs
+    (:func:`splitsearch.screen.base.apply_checks` reports designs done through it); ``map`` is the inner runner's."""
+
+    def __init__(self, runner: Runner, progress: Callable[[int, int], None]):
+        self.runner = runner
+        self.progress = progress
+
+    def map(self, fn, items, progress=None):
+        return self.runner.map(fn, items, progress)

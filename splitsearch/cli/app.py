@@ -7,6 +7,7 @@ import contextlib
 import json
 import os
 import sys
+import time
 from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional, get_args
@@ -186,3 +187,39 @@ def _with_progress(label: str, work):
         return work(lambda fraction: bar.update(task, completed=fraction))
 
 
+
+
+def _duration(seconds: float) -> str:
+    seconds = max(0, int(round(seconds)))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}" if seconds >= 3600 else f"{seconds // 60}:{seconds % 60:02d}"
+
+
+@contextlib.contextmanager
+def _counted(label: str, interval_s: float = 10.0):
+    """A counted progress ``update(done, total, label=None)``: done/total, elapsed and ETA, as a bar on a
+    terminal, else one line on stderr every ``interval_s`` (and at the end), so a pipe or a log sees it too."""
+    start = time.monotonic()
+    state = {"last": start, "tasks": {}}  # off a terminal: the first line after interval_s, the last one always
+    if sys.stderr.isatty():
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("ETA"),
+                      TimeRemainingColumn(), transient=True) as bar:
+            def update(done, total, name=None):
+                key = name or label
+                if key not in state["tasks"]:
+                    state["tasks"][key] = bar.add_task(key, total=total)
+                bar.update(state["tasks"][key], completed=done, total=total)
+
+            yield update
+        return
+
+    def update(done, total, name=None):
+        now = time.monotonic()
+        if done and (done >= total or now - state["last"] >= interval_s):
+            state["last"] = now
+            elapsed = now - start
+            eta = _duration(elapsed / done * (total - done))
+            typer.echo(f"{name or label}: {done}/{total} ({100 * done / max(total, 1):.0f}%), elapsed {_duration(elapsed)}, ETA {eta}", err=True)
+
+    yield update

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import typer
 
 from splitsearch.cli.app import (EXIT_NOTHING_BENCHMARKED, BatteryRuleOption, Command, DesignOption, EndOption, JobsOption, K1Option,
-                                 K2Option, K3Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _overridden, _with_progress, app)
+                                 K2Option, K3Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _counted, _overridden, app)
 from splitsearch.screen.registry import STAGE_NAMES
 from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
 from splitsearch.study.estimate_run import EstimateJob, estimate_run, last_stage
@@ -72,7 +72,8 @@ def estimate_cli(
         raise typer.BadParameter("applies to --from-screen only", param_hint="--from-stage")
     job = EstimateJob(_overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule, k3), names, run, design, mode2, soc_start, end,
                       engine_speed_step, throttle_step, mg1_torque_step, False if no_engine_off else None, plots=not no_plots)
-    table = _with_progress("estimating", lambda progress: estimate_run(job, from_screen, jobs, (lambda d, n: progress(d / n)) if progress else None, from_stage))
+    with _counted("estimating") as update:
+        table = estimate_run(job, from_screen, jobs, update if from_screen is not None else None, from_stage)
     for _, r in table.iterrows():
         typer.echo(_line(r))
     written = table.attrs.get("written", [])

@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from splitsearch.cli.app import Command, DEFAULT_RUN, FromStep, JobsOption, RunOption, Stage, _previous, _status, app
+from splitsearch.cli.app import Command, DEFAULT_RUN, FromStep, JobsOption, RunOption, Stage, _counted, _previous, _status, app
 from splitsearch.design.codes import Design
 from splitsearch.design.clutch import Topology
 from splitsearch.config import GEAR_RATIO_RULE, gear_ratio_ok
@@ -80,8 +80,13 @@ def screen_cli(
     if stage is Stage.clutches:
         return _screen_clutches(run, jobs, config, from_step)
 
-    with _status(f"screening: {stage.value}"):
-        table, info = screen_run(run, stage.value, jobs, config, from_step.value if from_step else None)
+    with _counted(f"screening: {stage.value}") as update:
+        def progress(name, done, total, source):
+            if not done:  # a stage starts: how many designs, from which table
+                typer.echo(f"{name}: {total} designs from {source}")
+            update(done, total, name)
+
+        table, info = screen_run(run, stage.value, jobs, config, from_step.value if from_step else None, progress)
 
     rows = read_summary(run).get("funnel", [])
     typer.echo(f"{'step':<18}{'in':>6}{'passed':>8}")

@@ -3,12 +3,16 @@ keeping every input row in order (so the table does not depend on the runner or 
 
 from __future__ import annotations
 
+import itertools
 from typing import Callable, Optional
 
 import pandas as pd
 
 from splitsearch.parallel import Runner, SequentialRunner, chunked, flatten
 from splitsearch.screen.criteria import ScreeningCriteria
+
+
+PROGRESS_CHUNK = 100  # designs per chunk when progress is reported
 
 
 def _run_chunk(item) -> list[dict]:
@@ -36,7 +40,11 @@ def apply_checks(
     if with_mode2:
         codes = [(c, m if isinstance(m, str) and m else None) for c, m in zip(codes, designs["mode2"].tolist())]
     payload = criteria.model_dump_json() if criteria is not None else None
-    results = flatten(runner.map(_run_chunk, [(check, c, payload) for c in chunked(codes, chunks)])) if codes else []
+    report = getattr(runner, "progress", None)  # a WithProgress runner: designs done, in chunks of at most 100 (the table does not depend on it)
+    parts = chunked(codes, max(chunks, -(-len(codes) // PROGRESS_CHUNK)) if report else chunks)
+    ends = list(itertools.accumulate(len(p) for p in parts))
+    counted = (lambda done, _: report(ends[done - 1], len(codes))) if report else None
+    results = flatten(runner.map(_run_chunk, [(check, c, payload) for c in parts], counted)) if codes else []
     out = designs.reset_index(drop=True).copy()
     for column in columns:
         out[column] = [r[column] for r in results]

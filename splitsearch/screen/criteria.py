@@ -81,8 +81,12 @@ class SizingCriteria(Strict):
         return self
 
 
+DEFAULT_VEHICLE = "configs/hmmwv.toml"
+SHIPPED_VEHICLE = Path(__file__).resolve().parent.parent / "data" / "vehicles" / "hmmwv.toml"  # a copy of configs/hmmwv.toml
+
+
 class ScreeningCriteria(Strict):
-    vehicle: str = Field("configs/hmmwv.toml", description="vehicle file (relative to the working folder)")
+    vehicle: str = Field(DEFAULT_VEHICLE, description="vehicle file (relative to the working folder)")
     gear_ratios: list[float] = Field(
         default_factory=lambda: [2.0, 2.0], min_length=2, max_length=3,
         description="K = R/S per PG; a design with more PGs than entries uses the last entry for the rest (see ratios_for)",
@@ -98,6 +102,16 @@ class ScreeningCriteria(Strict):
         if not all(gear_ratio_ok(k) for k in self.gear_ratios):
             raise ValueError(f"gear_ratios {self.gear_ratios}: every K must be {GEAR_RATIO_RULE}")
         return self
+
+    def vehicle_path(self) -> Path:
+        """The vehicle file: ``vehicle`` as given (a file from the working folder, or resolved beside a
+        criteria file by :func:`load_criteria`); the default ``configs/hmmwv.toml`` is also shipped
+        with the package (``splitsearch/data/vehicles/hmmwv.toml``, the same file), so the default
+        criteria work outside the repository."""
+        path = Path(self.vehicle)
+        if not path.is_file() and self.vehicle == DEFAULT_VEHICLE:
+            return SHIPPED_VEHICLE
+        return path
 
     def ratios_for(self, n_pgs: int) -> list[float]:
         """The screening ratios of an ``n_pgs``-PG design: ``gear_ratios``, the last entry repeated

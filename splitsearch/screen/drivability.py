@@ -102,7 +102,7 @@ def launch_profile(criteria: ScreeningCriteria, powertrain) -> LaunchProfile:
 @functools.lru_cache(maxsize=1024)
 def _setup(criteria_json: str):
     criteria = ScreeningCriteria.model_validate_json(criteria_json)
-    config = with_mg_ratings(load_vehicle_config(criteria.vehicle), criteria.mg1_power_kw, criteria.mg2_power_kw, criteria.sizing.battery)
+    config = with_mg_ratings(load_vehicle_config(criteria.vehicle_path()), criteria.mg1_power_kw, criteria.mg2_power_kw, criteria.sizing.battery)
     # any design will do to get the components; the kinematics are rebuilt per design
     powertrain = build_powertrain(config, "C0 0C S0 RS", None, criteria.gear_ratios)
     profile = launch_profile(criteria, powertrain)

@@ -24,7 +24,7 @@ from splitsearch.dp import CHARGE_METHODS, DDPResult, Grids, solve
 from splitsearch.dp.infeasibility import describe as describe_infeasibility
 from splitsearch.errors import ConfigError, SingularDesignError
 from splitsearch.memory import check_memory, ddp_bytes, launch_bytes
-from splitsearch.parallel import make_runner, workers
+from splitsearch.parallel import WithProgress, make_runner, workers
 from splitsearch.powertrain.sizing import with_mg_ratings
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import DPGridSection, build_powertrain, load_vehicle_config
@@ -123,13 +123,15 @@ def screen_run(
     jobs: int = 1,
     config: Path | None = None,
     from_stage: str | None = None,
+    progress=None,
 ) -> ScreenResult:
     """Run one screening stage (or ``all`` in order) on a run folder.
 
     Each stage reads the survivors of the previous stage (``from_stage`` to start from an earlier
     table; ``enumerate`` means every design) and writes ``STAGE.{parquet,csv}`` with every
     design it examined; ``summary.json`` gets the stage's counts, the criteria and their hash,
-    and the funnel.
+    and the funnel. ``progress(stage, done, total, source)``: called with done = 0 before a stage
+    starts (its designs and the table they come from), then as designs are done.
     """
     runner = make_runner(jobs)  # validates jobs before any file is touched
     stages = [get_stage(name) for name in (STAGE_NAMES if stage == "all" else [stage])]
@@ -152,7 +154,10 @@ def screen_run(
         keep = BASE_COLUMNS + (CARRIED_COLUMNS if spec.name != "mode-shift" else ())
         designs = designs[[c for c in keep if c in designs.columns]].reset_index(drop=True)
         start = time.perf_counter()
-        table = spec.run(designs, criteria, runner)
+        if progress is not None:
+            progress(spec.name, 0, len(designs), source)
+        reporting = WithProgress(runner, lambda d, n, name=spec.name, src=source: progress(name, d, n, src)) if progress is not None else runner
+        table = spec.run(designs, criteria, reporting)
         info = _stage_info(table, time.perf_counter() - start, jobs, source)
         if spec.name == "rank":
             info["passed_but_singular_at_some_ratios"] = int((table.loc[table["passed"], "singular_when"] != "").sum())

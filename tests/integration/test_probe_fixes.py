@@ -168,3 +168,22 @@ def test_enumerate_over_a_run_drops_the_earlier_screening(tmp_path):
     enumerate_run(run, 2)
     assert sorted(p.name for p in run.iterdir() if not p.name.startswith(".")) == ["enumerate.csv", "enumerate.parquet", "summary.json"]
     assert set(report.read_summary(run)) == {"enumerate"}
+
+
+# ------------------------------------------------------------------ D8: drivability says what it does, works outside the repo
+def test_drivability_counts_its_designs_outside_the_repository(repo_root, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # no configs/ here: the default criteria's vehicle is the shipped copy
+    rank = pd.DataFrame({"design_id": ["a", "b", "c"], "design": ["C0 0C S0 RS", "R0 CC 0S S0", "C0 0C SR RS"], "kind": "split+split",
+                         "mirror": "", "passed": [True, True, False]})
+    report.write_table(rank, tmp_path / "run", "rank")
+    assert main(["screen", "--stage", "drivability", "--run", "run"]) == 0
+    captured = capsys.readouterr()
+    assert "drivability: 2 designs from rank" in captured.out
+    assert "drivability: 2/2 (100%), elapsed" in captured.err  # the counted line, also off a terminal
+    assert len(pd.read_parquet(tmp_path / "run" / "drivability.parquet")) == 2
+
+
+def test_the_shipped_default_vehicle_is_the_repository_file(repo_root):
+    from splitsearch.screen.criteria import SHIPPED_VEHICLE
+
+    assert SHIPPED_VEHICLE.read_bytes() == (repo_root / "configs" / "hmmwv.toml").read_bytes()
