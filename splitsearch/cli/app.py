@@ -100,7 +100,7 @@ BatteryRuleOption = Annotated[str, typer.Option("--battery-rule", help=(
     "rated power over the SOC window; pack mass counted) or fixed (the vehicle file's pack)."))]
 JobsOption = Annotated[
     int,
-    typer.Option("--jobs", "-j", min=-1, help="Parallel workers (1: sequential, -1: all cores). Results do not depend on it."),
+    typer.Option("--jobs", "-j", min=-1, metavar="N", help="Parallel workers (1: sequential, -1: all cores). Results do not depend on it."),
 ]
 
 

@@ -256,7 +256,10 @@ class Design:
         full = self.D_full()
         if self.n_free_rows == 0:
             return full
-        return _reduce(full, self.n_main_rows, eliminate)
+        try:
+            return _reduce(full, self.n_main_rows, eliminate)
+        except DesignCodeError as exc:  # name the design (the row numbers are its free-rolling rows)
+            raise DesignCodeError(f"design code {self.code!r}: {exc}") from None
 
     def D_kinematic(self) -> sp.Matrix:
         """The 4-shaft matrix (engine, output, MG1, MG2) used by the model and the screening stages.

@@ -177,9 +177,14 @@ def screen_run(
         rows = funnel_rows(gen.summary())
         gen.update_summary("funnel", rows)
         named = (f"vehicle {Path(criteria.vehicle).name}, {criteria.drivability.power_kw:g} kW launch to {criteria.drivability.final_speed_mph:g} mph "
-                 f"in {criteria.drivability.duration_s:g} s, K = {criteria.gear_ratios}, criteria {criteria.digest()}") if criteria is not None else "rank check only"
+                 f"in {criteria.drivability.duration_s:g} s, K = {criteria.ratios_for(_n_pgs(table))}, criteria {criteria.digest()}") if criteria is not None else "rank check only"
         plot_funnel(rows, gen.folder / "funnel.png", named)
     return ScreenResult(stages[-1].name, table, info, run_dir)
+
+
+def _n_pgs(table: pd.DataFrame) -> int:
+    """The most PGs of a stage table's designs (a code's first group has one character per PG); 2 for an empty table."""
+    return max((len(str(code).split()[0]) for code in table["design"] if str(code).split()), default=2)
 
 
 def _stage_info(table: pd.DataFrame, seconds: float, jobs: int, source: str) -> dict:

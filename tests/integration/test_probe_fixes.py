@@ -187,3 +187,27 @@ def test_the_shipped_default_vehicle_is_the_repository_file(repo_root):
     from splitsearch.screen.criteria import SHIPPED_VEHICLE
 
     assert SHIPPED_VEHICLE.read_bytes() == (repo_root / "configs" / "hmmwv.toml").read_bytes()
+
+
+# ------------------------------------------------------------------ D9: the small things
+def test_estimate_help_fits_80_columns_and_promises_what_it_writes(monkeypatch, capsys):
+    monkeypatch.setenv("COLUMNS", "80")
+    assert main(["estimate", "--help"]) == 0
+    text = capsys.readouterr().out
+    assert "--engine-speed-step-rpm" in text and "--k3" in text and "summary.json" not in text
+
+
+def test_a_design_code_error_names_the_code(repo_root, tmp_path, capsys):
+    assert _estimate(repo_root, tmp_path / "run", "--design", "R00 00C SR0 0SS 000") == 2
+    _one_error_line(capsys, "'R00 00C SR0 0SS 000'")
+
+
+def test_the_three_pg_funnel_title_gives_three_ratios(tmp_path, monkeypatch):
+    from splitsearch.study import pipeline
+
+    titles = []
+    monkeypatch.setattr(pipeline, "plot_funnel", lambda rows, path, named: titles.append(named))
+    rank = pd.DataFrame({"design_id": ["a"], "design": [GM3_CANONICAL], "kind": ["split+split+ratio"], "mirror": [""], "passed": [True]})
+    report.write_table(rank, tmp_path / "run", "rank")
+    pipeline.screen_run(tmp_path / "run", "mechanical-point", from_stage="rank")
+    assert "K = [2.0, 2.0, 2.0]" in titles[0]
