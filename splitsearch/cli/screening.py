@@ -12,7 +12,7 @@ import typer
 from splitsearch.cli.app import Command, DEFAULT_RUN, FromStep, JobsOption, RunOption, Stage, _counted, _previous, _status, app
 from splitsearch.design.codes import Design
 from splitsearch.design.clutch import Topology
-from splitsearch.config import GEAR_RATIO_RULE, gear_ratio_ok
+from splitsearch.config import GEAR_RATIO_RULE, gear_ratio_ok, ratios_for
 from splitsearch.errors import ConfigError
 from splitsearch.study.pipeline import describe_design, enumerate_run, screen_run
 from splitsearch.study.plots import plot_design
@@ -176,7 +176,7 @@ def show_cli(
     code: Annotated[str, typer.Argument(help="Design code, e.g. 'C0 0C S0 RS' (quote it).")],
     k1: Annotated[float, typer.Option("--k1", help="Gear ratio K = R/S of PG1.")] = 2.0,
     k2: Annotated[float, typer.Option("--k2", help="Gear ratio K of PG2.")] = 2.0,
-    k3: Annotated[float, typer.Option("--k3", help="Gear ratio K of PG3 (three-PG designs).")] = 2.0,
+    k3: Annotated[Optional[float], typer.Option("--k3", help="Gear ratio K of PG3 (three-PG designs); default: --k2 (the last K repeated, as screen and estimate).")] = None,
     as_json: Annotated[bool, typer.Option("--json", metavar="", help="Print JSON for scripts.")] = False,
     plot: Annotated[bool, typer.Option("--plot", metavar="", help="Draw the lever diagram and MG speed/torque/power vs ratio (PNG).")] = False,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="A second mode to plot beside the first.")] = None,
@@ -189,8 +189,9 @@ def show_cli(
     """
 
     for name, value in (("--k1", k1), ("--k2", k2), ("--k3", k3)):
-        if not gear_ratio_ok(value):
+        if value is not None and not gear_ratio_ok(value):
             raise ConfigError(f"{name} {value:g}: must be {GEAR_RATIO_RULE}")
+    k3 = ratios_for([k1, k2], 3)[2] if k3 is None else k3
     second = Design.parse(mode2) if mode2 else None
     if plot:
         check_plot_path(out)

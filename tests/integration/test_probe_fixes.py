@@ -211,3 +211,8 @@ def test_the_three_pg_funnel_title_gives_three_ratios(tmp_path, monkeypatch):
     report.write_table(rank, tmp_path / "run", "rank")
     pipeline.screen_run(tmp_path / "run", "mechanical-point", from_stage="rank")
     assert "K = [2.0, 2.0, 2.0]" in titles[0]
+
+
+def test_show_repeats_the_last_ratio_for_a_third_pg(capsys):
+    assert main(["show", GM3, "--k2", "3", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["gear_ratios_K"] == [2.0, 3.0, 3.0]
