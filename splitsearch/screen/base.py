@@ -41,7 +41,7 @@ def apply_checks(
         codes = [(c, m if isinstance(m, str) and m else None) for c, m in zip(codes, designs["mode2"].tolist())]
     payload = criteria.model_dump_json() if criteria is not None else None
     report = getattr(runner, "progress", None)  # a WithProgress runner: designs done, in chunks of at most 100 (the table does not depend on it)
-    parts = chunked(codes, max(chunks, -(-len(codes) // PROGRESS_CHUNK)) if report else chunks)
+    parts = chunked(codes, max(chunks, -(-len(codes) // PROGRESS_CHUNK)) if report else chunks) if codes else []
     ends = list(itertools.accumulate(len(p) for p in parts))
     counted = (lambda done, _: report(ends[done - 1], len(codes))) if report else None
     results = flatten(runner.map(_run_chunk, [(check, c, payload) for c in parts], counted)) if codes else []
