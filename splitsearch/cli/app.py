@@ -7,6 +7,7 @@ import contextlib
 import json
 import os
 import sys
+import time
 from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional, get_args
@@ -26,7 +27,7 @@ from splitsearch.study.sweep import apply_overrides
 DEFAULT_RUN = Path("results/default")
 DEFAULT_SIMULATE_RUN = Path("results/simulate")  # simulate and ddp never overwrite the main job's folder by default
 DEFAULT_DDP_RUN = Path("results/ddp")
-EXIT_NOTHING_BENCHMARKED = 3  # ddp --from-screen: no survivor, or none feasible
+EXIT_NOTHING_BENCHMARKED = 3  # ddp --from-screen: no survivor, or none feasible; estimate --from-screen: no survivor
 DEFAULT_CONFIG = Path("configs/default.toml")
 
 class _QuietHelp:
@@ -58,7 +59,7 @@ app = typer.Typer(
         "compare the controllers (compare), sweep MG sizes "
         "and gear ratios (sweep), and the clutched topologies (modes). 'run' does the main job from a "
         "config: the design study from enumeration to benchmarked finalists. Exit codes: 0 ok, 2 bad input "
-        "(one error: line), 3 ddp --from-screen benchmarked nothing, 1 internal error."
+        "(one error: line), 3 ddp/estimate --from-screen had no survivor (or ddp benchmarked nothing), 1 internal error."
     ),
     rich_markup_mode="markdown",
     no_args_is_help=True,
@@ -89,6 +90,9 @@ EndOption = Annotated[Optional[float], typer.Option("--end", help="Stop the cycl
 NoPlotsOption = Annotated[bool, typer.Option("--no-plots", metavar="", help="Skip the PNG plots.")]
 K1Option = Annotated[Optional[float], typer.Option("--k1", help="Override PG1's ratio K = R/S (Eq. 5.13; > 1).")]
 K2Option = Annotated[Optional[float], typer.Option("--k2", help="Override PG2's ratio K = R/S (> 1).")]
+K3Option = Annotated[Optional[float], typer.Option("--k3", help=(
+    "Override PG3's ratio K (three-PG designs). The ratios apply in the order of the code as given; "
+    "a design with more PGs than the vehicle file's \\[design] gear_ratios uses the last one for the rest, as screen and show."))]
 Mg1KwOption = Annotated[Optional[float], typer.Option("--mg1-kw", help="Override MG1's rated power in kW (the map is torque-scaled).")]
 Mg2KwOption = Annotated[Optional[float], typer.Option("--mg2-kw", help="Override MG2's rated power in kW.")]
 BatteryRuleOption = Annotated[str, typer.Option("--battery-rule", help=(
@@ -96,7 +100,7 @@ BatteryRuleOption = Annotated[str, typer.Option("--battery-rule", help=(
     "rated power over the SOC window; pack mass counted) or fixed (the vehicle file's pack)."))]
 JobsOption = Annotated[
     int,
-    typer.Option("--jobs", "-j", min=-1, help="Parallel workers (1: sequential, -1: all cores). Results do not depend on it."),
+    typer.Option("--jobs", "-j", min=-1, metavar="N", help="Parallel workers (1: sequential, -1: all cores). Results do not depend on it."),
 ]
 
 
@@ -123,11 +127,11 @@ def _root(
         os.environ[memory.ENV] = repr(memory_limit)
 
 
-def _overridden(vehicle: Path, k1, k2, mg1_kw, mg2_kw, battery_rule):
-    """The vehicle file, or its config with the --k1/--k2/--mg1-kw/--mg2-kw overrides (the sweep's rule)."""
-    if all(v is None for v in (k1, k2, mg1_kw, mg2_kw)):
+def _overridden(vehicle: Path, k1, k2, mg1_kw, mg2_kw, battery_rule, k3=None):
+    """The vehicle file, or its config with the --k1/--k2/--k3/--mg1-kw/--mg2-kw overrides (the sweep's rule)."""
+    if all(v is None for v in (k1, k2, k3, mg1_kw, mg2_kw)):
         return vehicle
-    return apply_overrides(load_vehicle_config(vehicle), k1, k2, mg1_kw, mg2_kw, battery_rule)
+    return apply_overrides(load_vehicle_config(vehicle), k1, k2, mg1_kw, mg2_kw, battery_rule, k3)
 
 
 def _previous(stage: str) -> str:
@@ -183,3 +187,39 @@ def _with_progress(label: str, work):
         return work(lambda fraction: bar.update(task, completed=fraction))
 
 
+
+
+def _duration(seconds: float) -> str:
+    seconds = max(0, int(round(seconds)))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}" if seconds >= 3600 else f"{seconds // 60}:{seconds % 60:02d}"
+
+
+@contextlib.contextmanager
+def _counted(label: str, interval_s: float = 10.0):
+    """A counted progress ``update(done, total, label=None)``: done/total, elapsed and ETA, as a bar on a
+    terminal, else one line on stderr every ``interval_s`` (and at the end), so a pipe or a log sees it too."""
+    start = time.monotonic()
+    state = {"last": start, "tasks": {}}  # off a terminal: the first line after interval_s, the last one always
+    if sys.stderr.isatty():
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TextColumn("ETA"),
+                      TimeRemainingColumn(), transient=True) as bar:
+            def update(done, total, name=None):
+                key = name or label
+                if key not in state["tasks"]:
+                    state["tasks"][key] = bar.add_task(key, total=total)
+                bar.update(state["tasks"][key], completed=done, total=total)
+
+            yield update
+        return
+
+    def update(done, total, name=None):
+        now = time.monotonic()
+        if done and (done >= total or now - state["last"] >= interval_s):
+            state["last"] = now
+            elapsed = now - start
+            eta = _duration(elapsed / done * (total - done))
+            typer.echo(f"{name or label}: {done}/{total} ({100 * done / max(total, 1):.0f}%), elapsed {_duration(elapsed)}, ETA {eta}", err=True)
+
+    yield update

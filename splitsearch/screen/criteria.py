@@ -9,7 +9,7 @@ from typing import Literal, Optional
 
 from pydantic import Field, model_validator
 
-from splitsearch.config import GEAR_RATIO_RULE, Grid, Strict, gear_ratio_ok, load_model
+from splitsearch.config import GEAR_RATIO_RULE, Grid, Strict, gear_ratio_ok, load_model, ratios_for
 from splitsearch.errors import ConfigError
 from splitsearch.units import MPS_PER_MPH
 
@@ -81,8 +81,12 @@ class SizingCriteria(Strict):
         return self
 
 
+DEFAULT_VEHICLE = "configs/hmmwv.toml"
+SHIPPED_VEHICLE = Path(__file__).resolve().parent.parent / "data" / "vehicles" / "hmmwv.toml"  # a copy of configs/hmmwv.toml
+
+
 class ScreeningCriteria(Strict):
-    vehicle: str = Field("configs/hmmwv.toml", description="vehicle file (relative to the working folder)")
+    vehicle: str = Field(DEFAULT_VEHICLE, description="vehicle file (relative to the working folder)")
     gear_ratios: list[float] = Field(
         default_factory=lambda: [2.0, 2.0], min_length=2, max_length=3,
         description="K = R/S per PG; a design with more PGs than entries uses the last entry for the rest (see ratios_for)",
@@ -99,11 +103,20 @@ class ScreeningCriteria(Strict):
             raise ValueError(f"gear_ratios {self.gear_ratios}: every K must be {GEAR_RATIO_RULE}")
         return self
 
+    def vehicle_path(self) -> Path:
+        """The vehicle file: ``vehicle`` as given (a file from the working folder, or resolved beside a
+        criteria file by :func:`load_criteria`); the default ``configs/hmmwv.toml`` is also shipped
+        with the package (``splitsearch/data/vehicles/hmmwv.toml``, the same file), so the default
+        criteria work outside the repository."""
+        path = Path(self.vehicle)
+        if not path.is_file() and self.vehicle == DEFAULT_VEHICLE:
+            return SHIPPED_VEHICLE
+        return path
+
     def ratios_for(self, n_pgs: int) -> list[float]:
         """The screening ratios of an ``n_pgs``-PG design: ``gear_ratios``, the last entry repeated
         for PGs beyond the list (the default K = 2 is one ratio for every PG, as in the thesis)."""
-        ratios = list(self.gear_ratios)
-        return (ratios + ratios[-1:] * max(0, n_pgs - len(ratios)))[:n_pgs]
+        return ratios_for(self.gear_ratios, n_pgs)
 
     def digest(self) -> str:
         """A hash of the criteria (recorded in summary.json)."""

@@ -24,7 +24,7 @@ from splitsearch.dp import CHARGE_METHODS, DDPResult, Grids, solve
 from splitsearch.dp.infeasibility import describe as describe_infeasibility
 from splitsearch.errors import ConfigError, SingularDesignError
 from splitsearch.memory import check_memory, ddp_bytes, launch_bytes
-from splitsearch.parallel import make_runner, workers
+from splitsearch.parallel import WithProgress, make_runner, workers
 from splitsearch.powertrain.sizing import with_mg_ratings
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import DPGridSection, build_powertrain, load_vehicle_config
@@ -61,7 +61,18 @@ def enumerate_run(run_dir: Path, pgs: int = 2) -> tuple[pd.DataFrame, dict]:
     with report.Generation(run_dir) as gen:
         gen.write_table(table, "enumerate")
         gen.update_summary("enumerate", summary)
+        _drop_downstream(gen)
     return table, summary
+
+
+DOWNSTREAM_TABLES = (*STAGE_NAMES, "clutched", "modes")  # built on an enumeration: a new one replaces them
+DOWNSTREAM_KEYS = (*STAGE_NAMES, "clutches", "funnel", "screening_criteria")
+
+
+def _drop_downstream(gen: report.Generation) -> None:
+    """A new enumeration replaces the run folder's screening: the stage tables, their summary
+    entries and the funnel of the earlier one go with its commit (those this generation writes stay)."""
+    gen.remove([f"{name}.{ext}" for name in DOWNSTREAM_TABLES for ext in ("parquet", "csv")] + ["funnel.png"], DOWNSTREAM_KEYS)
 
 
 def _enumerate_three_pg(run_dir: Path) -> tuple[pd.DataFrame, dict]:
@@ -74,6 +85,7 @@ def _enumerate_three_pg(run_dir: Path) -> tuple[pd.DataFrame, dict]:
     with report.Generation(run_dir) as gen:
         gen.write_table(table, "enumerate")
         gen.write_table(rank, "rank")
+        _drop_downstream(gen)
         summary["seconds"]["total_with_writing"] = round(time.perf_counter() - start, 3)
         gen.update_summary("enumerate", summary)
         gen.update_summary("rank", info)
@@ -111,13 +123,15 @@ def screen_run(
     jobs: int = 1,
     config: Path | None = None,
     from_stage: str | None = None,
+    progress=None,
 ) -> ScreenResult:
     """Run one screening stage (or ``all`` in order) on a run folder.
 
     Each stage reads the survivors of the previous stage (``from_stage`` to start from an earlier
     table; ``enumerate`` means every design) and writes ``STAGE.{parquet,csv}`` with every
     design it examined; ``summary.json`` gets the stage's counts, the criteria and their hash,
-    and the funnel.
+    and the funnel. ``progress(stage, done, total, source)``: called with done = 0 before a stage
+    starts (its designs and the table they come from), then as designs are done.
     """
     runner = make_runner(jobs)  # validates jobs before any file is touched
     stages = [get_stage(name) for name in (STAGE_NAMES if stage == "all" else [stage])]
@@ -140,7 +154,10 @@ def screen_run(
         keep = BASE_COLUMNS + (CARRIED_COLUMNS if spec.name != "mode-shift" else ())
         designs = designs[[c for c in keep if c in designs.columns]].reset_index(drop=True)
         start = time.perf_counter()
-        table = spec.run(designs, criteria, runner)
+        if progress is not None:
+            progress(spec.name, 0, len(designs), source)
+        reporting = WithProgress(runner, lambda d, n, name=spec.name, src=source: progress(name, d, n, src)) if progress is not None else runner
+        table = spec.run(designs, criteria, reporting)
         info = _stage_info(table, time.perf_counter() - start, jobs, source)
         if spec.name == "rank":
             info["passed_but_singular_at_some_ratios"] = int((table.loc[table["passed"], "singular_when"] != "").sum())
@@ -160,9 +177,14 @@ def screen_run(
         rows = funnel_rows(gen.summary())
         gen.update_summary("funnel", rows)
         named = (f"vehicle {Path(criteria.vehicle).name}, {criteria.drivability.power_kw:g} kW launch to {criteria.drivability.final_speed_mph:g} mph "
-                 f"in {criteria.drivability.duration_s:g} s, K = {criteria.gear_ratios}, criteria {criteria.digest()}") if criteria is not None else "rank check only"
+                 f"in {criteria.drivability.duration_s:g} s, K = {criteria.ratios_for(_n_pgs(table))}, criteria {criteria.digest()}") if criteria is not None else "rank check only"
         plot_funnel(rows, gen.folder / "funnel.png", named)
     return ScreenResult(stages[-1].name, table, info, run_dir)
+
+
+def _n_pgs(table: pd.DataFrame) -> int:
+    """The most PGs of a stage table's designs (a code's first group has one character per PG); 2 for an empty table."""
+    return max((len(str(code).split()[0]) for code in table["design"] if str(code).split()), default=2)
 
 
 def _stage_info(table: pd.DataFrame, seconds: float, jobs: int, source: str) -> dict:
