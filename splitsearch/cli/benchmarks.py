@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import sys
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Optional
@@ -15,6 +16,8 @@ from splitsearch.study.jobs import DDPJob, SimulationJob
 from splitsearch.study.pipeline import ddp_run, ddp_screen_run, simulate_run
 from splitsearch.study.compare import compare_run
 from splitsearch.study.main_job import main_run
+from splitsearch.study.three_pg import three_pg_run
+from splitsearch.study.three_pg_config import config_pgs
 from splitsearch.study.sweep import run_sweep
 from splitsearch.study.sweep_report import best_points
 
@@ -229,7 +232,17 @@ def run_cli(
     config are taken from its folder; every value is checked before the first stage writes. For one
     design use `splitsearch simulate` (forward, rule-based/ECMS/SDP) or `splitsearch ddp` (the DP
     optimum); they write to results/simulate and results/ddp unless --run says otherwise.
+
+    With `[search] pgs = 3` (configs/three_pg.toml) it runs the three-PG search: enumerate, rank
+    and power split, the mechanical-point and drivability (sizing) stages, the fuel estimator on every
+    sized survivor, the DDP of the best by the estimator (content-addressed points in RUN/points/, on
+    a local pool or on dask with `[run] scheduler`), the two-PG designs at the best finalist's
+    rating, and RUN/report.md. Run it again after an interruption: finished stages and DDP points
+    are reused.
     """
+    if config_pgs(config) == 3:
+        three_pg_run(config, typer.echo, live=sys.stderr.isatty())
+        return
     main_run(config, typer.echo)
 
 

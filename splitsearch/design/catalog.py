@@ -79,6 +79,19 @@ def mg_twin(code: str) -> str:
     return Design(tuple(rows), design.mg2_on_output, design.kinds).code
 
 
+def relation(code: str) -> str:
+    """How a design relates to Table 3.1, in words ('' for none): the same design (up to relabelling
+    its PGs), one mode of a multi-mode design, or the MG-relabelled twin (:func:`mg_twin`) of either."""
+    def described(hits) -> list[str]:
+        return [p.name if len(p.modes) == 1 else f"mode {m} of {p.name}" for p, m in hits]
+
+    same = described(identify(code))
+    if same:
+        return "; ".join(("same design as " if not s.startswith("mode ") else "") + s for s in same)
+    twin = described(identify(mg_twin(code)))
+    return "; ".join(f"MG-relabelled twin of {s}" for s in twin)
+
+
 # The thesis's two chosen two-PG designs (section 5.2: PT1, PT2) and their MG-relabelled twins:
 # (mode 1, mode 2) codes, used by the DDP's twin tests and benchmarks.
 TWO_MODE = {"GM two-mode": published("GM 2-PG two-mode").modes, "Timken two-mode": published("Timken two-mode").modes}
