@@ -9,8 +9,8 @@
 3. **estimate** (:mod:`splitsearch.study.estimate`) every design the sizing gave a finite rating, at
    that rating rounded up to ``[ddp] rating_step_kw`` (the vehicle the DDP benchmarks), on every
    cycle; ranked by the EPA-weighted combined figure (55 % city, 45 % highway, harmonic).
-4. **DDP** (section 5.1) of the best ``[estimate] best`` (a design and its MG-relabelled twin count
-   once: with identical machines they are one vehicle), and of the ``[compare]`` two-PG designs at
+4. **DDP** (section 5.1) of the best ``[estimate] best`` (designs that are one vehicle in the model
+   count once: :func:`splitsearch.study.three_pg_ddp.same_vehicle_key`), and of the ``[compare]`` two-PG designs at
    the rating of the best three-PG finalist, as content-addressed sweep points
    (:mod:`splitsearch.study.three_pg_ddp`) on a local pool (``[run] jobs``) or on dask (``[run] scheduler``).
 5. **report**: ``finalists.{parquet,csv}``, ``compare.{parquet,csv}``, ``report.md``, the scatter
@@ -51,7 +51,7 @@ from splitsearch.study.finalists import rating_used_kw
 from splitsearch.study.pipeline import enumerate_run
 from splitsearch.study.sweep_engines import make_engine
 from splitsearch.study.three_pg_config import ThreePGConfig, load_three_pg_config
-from splitsearch.study.three_pg_ddp import DDPRequest, plan_points, run_points, search_vehicle
+from splitsearch.study.three_pg_ddp import DDPRequest, plan_points, run_points, same_vehicle_key, search_vehicle
 from splitsearch.study.three_pg_report import choose_best, compare_table, finalists_table, funnel_rows, write_report
 
 Echo = Callable[[str], None]
@@ -137,8 +137,9 @@ class Search:
         """``work`` unless the stage's table exists with this inputs key; one closing line either way."""
         table = _reused(self.run, name, key)
         if table is not None:
-            self.times[name] = {"seconds": 0.0, "reused": True}
-            self.echo(f"{name:<17} reused {len(table)} rows (same inputs)")
+            first = report.read_summary(self.run).get(KEYS, {}).get(name, {}).get("seconds")
+            self.times[name] = {"seconds": 0.0, "reused": True, "computed_s": first}
+            self.echo(f"{name:<17} reused {len(table)} rows (same inputs; computed in {first} s)")
             return table
         with Ticker(name, self.echo, self.live) as ticker:
             table, info = work(ticker)
@@ -199,7 +200,7 @@ def _estimate(s: Search, drive: pd.DataFrame, vehicle, battery_rule: str) -> pd.
     job = EstimateJob(vehicle, tuple(e.cycles), s.run, end_s=e.end_s, engine_speed_step_rpm=e.engine_speed_step_rpm,
                       throttle_step=e.throttle_step, mg1_torque_step_nm=e.mg1_torque_step_nm, battery_rule=battery_rule, plots=False)
     items = [replace(job, design=d, mg1_kw=u, mg2_kw=u) for d, u in zip(sized["design"], used)]
-    key = inputs_key("estimate", e.model_dump(), step, battery_rule, vehicle.model_dump(mode="json"), list(zip(sized["design"], used)))
+    key = inputs_key("estimate", e.model_dump(exclude={"best", "one_per_vehicle"}), step, battery_rule, vehicle.model_dump(mode="json"), list(zip(sized["design"], used)))
 
     def work(t):
         runner = ProgressRunner(make_runner(s.cfg.run.jobs), t)
@@ -240,7 +241,8 @@ def three_pg_run(config_path: Path, echo: Echo = print, live: bool = False) -> d
     rank = pd.read_parquet(run / "rank.parquet")
     drive = _screen(s, criteria, rank)
     est = _estimate(s, drive, base, battery_rule)
-    best = choose_best(est, list(cfg.estimate.cycles), cfg.estimate.best, cfg.estimate.skip_mg_twins)
+    key = (lambda code, kw: same_vehicle_key(base, code, kw)) if cfg.estimate.one_per_vehicle else None
+    best = choose_best(est, list(cfg.estimate.cycles), cfg.estimate.best, key)
     requests = [DDPRequest(f"3PG-{i + 1}", r["design"], None, float(r["mg_kw_used"])) for i, r in best.iterrows()]
     frame, compare = _ddp_stage(s, requests, base, battery_rule, engine, best, drive, criteria)
     report.update_summary(run, "stage_times", {**s.times, "total_seconds": round(time.perf_counter() - start, 1)})

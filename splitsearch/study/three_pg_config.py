@@ -48,7 +48,12 @@ class ThreePGSearch(Strict):
     @field_validator("designs")
     @classmethod
     def _codes(cls, value):
-        return None if value is None else [canonical_code(code) for code in value]
+        if value is None:
+            return None
+        for code in value:
+            if Design.parse(code).n_pgs != 3:
+                raise ValueError(f"{code!r} is not a three-PG design")
+        return [canonical_code(code) for code in value]
 
     @field_validator("stages")
     @classmethod
@@ -71,7 +76,7 @@ class EstimateSection(Strict):
     cycles: list[str] = Field(default_factory=lambda: ["FTP75", "HWFET"], min_length=1, description="every survivor on each")
     end_s: Optional[float] = Field(None, gt=1, description="stop the cycles early (short CI runs)")
     best: int = Field(20, ge=1, description="the best this many by the estimator go on to the DDP")
-    skip_mg_twins: bool = Field(True, description="count a design and its MG-relabelled twin (the same vehicle with identical machines) once")
+    one_per_vehicle: bool = Field(True, description="designs that are one vehicle (mode matrices equal after relabelling or reversing the identical MGs) count once")
     engine_speed_step_rpm: float = Field(DEFAULT_ENGINE_SPEED_STEP_RPM, gt=0)
     throttle_step: float = Field(DEFAULT_THROTTLE_STEP, gt=0, le=1)
     mg1_torque_step_nm: float = Field(DEFAULT_MG1_TORQUE_STEP_NM, gt=0)

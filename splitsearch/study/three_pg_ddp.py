@@ -11,11 +11,13 @@ order, so it depends neither on the engine nor on the number of workers.
 from __future__ import annotations
 
 import functools
+import itertools
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
+import numpy as np
 import pandas as pd
 
 from splitsearch.design.codes import Design
@@ -118,3 +120,28 @@ def run_points(tasks: list[PointTask], run_dir: Path, engine, progress: Progress
     info = {"points": len(tasks), "computed": len(tasks) - skipped, "reused": skipped, "engine": engine.describe(),
             "errors": int((table["status"] == "error").sum()), "seconds": round(time.perf_counter() - start, 1)}
     return table, info
+
+
+MG_SHAFTS = (2, 3)  # the MGs' places in the shaft order [engine, output, MG1, MG2] of ModeMatrices
+
+
+def same_vehicle_key(vehicle, code: str, mg_kw: float) -> bytes:
+    """A key that two designs share when they are one vehicle in the model: at the rating ``mg_kw``
+    (both machines, torque-scaled, identical maps), their mode matrices (Eq. 3.4's M, Eq. 4.8's N,
+    the drive row and the quasi-static split) coincide after relabelling the MGs and/or reversing an
+    MG's direction. Reversing is exact for these machines: the map's efficiency and torque limits are
+    point-symmetric, η(−ω, −T) = η(ω, T) (:class:`splitsearch.powertrain.components.MotorGenerator`).
+    The key is the least of the 8 relabelled forms, rounded to 9 decimals."""
+    sized = apply_overrides(vehicle.model_copy(update={"design": vehicle.design.model_copy(update={"code": code, "mode2": None})}),
+                            mg1_kw=mg_kw, mg2_kw=mg_kw, battery="fixed")
+    mode = build_powertrain(sized).modes[0]
+    forms = []
+    for order, signs in itertools.product(((0, 1), (1, 0)), itertools.product((1.0, -1.0), repeat=2)):
+        q_mg = np.zeros((2, 2))
+        for i, (j, sign) in enumerate(zip(order, signs)):
+            q_mg[i, j] = sign
+        q = np.eye(4)
+        q[2:, 2:] = q_mg
+        parts = (q @ mode.M @ q.T, q_mg @ mode.N, mode.drive @ q.T, q_mg @ mode.static)
+        forms.append(b"".join((np.round(np.asarray(x, dtype=float), 9) + 0.0).tobytes() for x in parts))
+    return min(forms)

@@ -12,7 +12,6 @@ import pandas as pd
 
 from splitsearch.design.catalog import relation
 from splitsearch.design.codes import Design
-from splitsearch.design.pg_space import mg_swapped
 from splitsearch.study import report
 from splitsearch.study.plots import plot_design, plot_estimate_vs_ddp, plot_funnel, rank_agreement
 
@@ -51,24 +50,25 @@ def estimate_wide(est: pd.DataFrame, cycles: list[str]) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["design_id", "design", "mg_kw_used", *[f"{c.lower()}_est_mpg" for c in cycles], "combined_est_mpg"])
 
 
-def choose_best(est: pd.DataFrame, cycles: list[str], n: int, skip_mg_twins: bool) -> pd.DataFrame:
+def choose_best(est: pd.DataFrame, cycles: list[str], n: int, vehicle_key=None) -> pd.DataFrame:
     """The best ``n`` designs by the estimator's combined mpg (ties by code, so the choice is
-    deterministic), feasible on every cycle; with ``skip_mg_twins`` a design whose MG-relabelled twin
-    (same rating: the same vehicle with identical machines) is already chosen is passed over."""
+    deterministic), feasible on every cycle. With ``vehicle_key(design, mg_kw)`` (one vehicle, one
+    key: :func:`splitsearch.study.three_pg_ddp.same_vehicle_key`) a design that is the same vehicle
+    as one already chosen is passed over and named in that one's ``same_vehicle`` column."""
     wide = estimate_wide(est, cycles)
     wide = wide[np.isfinite(wide["combined_est_mpg"])]
     wide = wide.sort_values(["combined_est_mpg", "design"], ascending=[False, True], kind="mergesort")
-    present = set(wide["design"])
-    chosen, taken = [], set()
+    chosen, taken = [], {}
     for _, r in wide.iterrows():
+        key = vehicle_key(r["design"], float(r["mg_kw_used"])) if vehicle_key is not None else r["design"]
+        if key in taken:
+            taken[key]["same_vehicle"] = ";".join(filter(None, [taken[key]["same_vehicle"], r["design"]]))
+            continue
         if len(chosen) == n:
             break
-        twin = mg_swapped(r["design"])
-        if skip_mg_twins and twin in taken:
-            continue
-        taken.add(r["design"])
-        chosen.append({**r.to_dict(), "mg_twin": twin if twin in present else ""})
-    out = pd.DataFrame(chosen, columns=[*wide.columns, "mg_twin"])
+        chosen.append({**r.to_dict(), "same_vehicle": ""})
+        taken[key] = chosen[-1]
+    out = pd.DataFrame(chosen, columns=[*wide.columns, "same_vehicle"])
     out.insert(0, "estimate_rank", np.arange(1, len(out) + 1))
     return out.reset_index(drop=True)
 
@@ -97,7 +97,7 @@ def finalists_table(best: pd.DataFrame, points: pd.DataFrame, cycles: list[str],
     for _, b in best.iterrows():
         d = drv.loc[b["design"]]
         row = {"estimate_rank": int(b["estimate_rank"]), "design_id": b["design_id"], "design": b["design"],
-               "published": relation(b["design"]), "mg_twin": b["mg_twin"], "launch_mp": d.get("launch_mp", ""),
+               "published": relation(b["design"]), "same_vehicle": b["same_vehicle"], "launch_mp": d.get("launch_mp", ""),
                "required_mg_kw": float(d["required_mg_kw"]), "mg_kw_used": float(b["mg_kw_used"]),
                "required_binding": d["required_binding"], "passes_launch_at_screening_rating": bool(d["passed"])}
         row.update({f"{c.lower()}_est_mpg": float(b[f"{c.lower()}_est_mpg"]) for c in cycles})
@@ -170,7 +170,8 @@ def write_report(run: Path, cfg, criteria, frame: pd.DataFrame, compare: pd.Data
     lines += ["## Funnel", "", "![funnel](funnel.png)", "", "| step | in | passed |", "|---|---:|---:|"]
     lines += [f"| {r['stage']} | {r['in']} | {r['passed']} |" for r in funnel]
     lines += ["", "## Stage times", "", "| stage | seconds | |", "|---|---:|---|"]
-    lines += [f"| {k} | {v['seconds']:.1f} | {'reused' if v.get('reused') else ''} |" for k, v in times.items()]
+    lines += [f"| {k} | {v['seconds']:.1f} | " + (f"reused (computed in {v['computed_s']} s)" if v.get("computed_s") else "reused" if v.get("reused") else "")
+              + " |" for k, v in times.items()]
     lines += ["", "## Finalists", ""]
     if not len(frame):
         lines += ["No design reached the DDP."]
@@ -179,14 +180,17 @@ def write_report(run: Path, cfg, criteria, frame: pd.DataFrame, compare: pd.Data
         heads += [f"{c} DDP" for c in cycles] + ["comb. DDP", "DDP rank"]
         lines += ["| " + " | ".join(heads) + " |", "|" + "---|" * len(heads)]
         for _, r in frame.iterrows():
-            cells = [r["estimate_rank"], f"`{r['design']}`", r["published"] or (f"(twin `{r['mg_twin']}` not run)" if r["mg_twin"] else ""),
+            cells = [r["estimate_rank"], f"`{r['design']}`", r["published"] or "",
                      r["launch_mp"], _num(r["required_mg_kw"], 0), _num(r["mg_kw_used"], 0)]
             cells += [_num(r[f"{c.lower()}_est_mpg"], 2) for c in cycles] + [_num(r["combined_est_mpg"], 2)]
             cells += [_num(r[f"{c.lower()}_mpg"], 2) if r[f"{c.lower()}_feasible"] else "cannot follow" for c in cycles]
             cells += [_num(r["combined_mpg"], 2), "" if pd.isna(r["ddp_rank"]) else int(r["ddp_rank"])]
             lines.append("| " + " | ".join(str(c) for c in cells) + " |")
         lines += ["", "mpg: SOC-corrected, at the used rating (MG1 = MG2, torque-scaled; battery by the sizing rule). "
-                  "A design's MG-relabelled twin is the same vehicle with identical machines and is not run again.", ""]
+                  "Designs that are the same vehicle as a finalist (mode matrices equal after relabelling the identical MGs or "
+                  "reversing one; `same_vehicle` in finalists.csv) are not run again:", ""]
+        lines += [f"- #{r['estimate_rank']}: " + ", ".join(f"`{c}`" for c in r["same_vehicle"].split(";")) for _, r in frame.iterrows() if r["same_vehicle"]]
+        lines += [""]
         scatter = scatter_table(frame, cycles)
         plot_estimate_vs_ddp(scatter, run / "estimate_vs_ddp.png", title="three-PG finalists: estimator against the DDP")
         stats = rank_agreement(scatter["ddp_mpg"], scatter["estimate_mpg"])
