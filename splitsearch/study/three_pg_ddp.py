@@ -112,6 +112,7 @@ def run_points(tasks: list[PointTask], run_dir: Path, engine, progress: Progress
         if progress:
             progress(done, len(tasks))
 
+    pending.sort(key=lambda t: -float(t.trace.duration_s))  # longest cycles first: a shorter tail on N workers (the table keeps plan order)
     if pending:
         engine.run(batches_of(pending, 1, engine.workers), functools.partial(run_batch), on_batch,
                    lambda batch, why: on_batch(batch, [_lost(task, why) for task in batch]))

@@ -176,3 +176,17 @@ def test_same_vehicle_key_joins_mg_relabellings_and_reversals_only():
         job = EstimateJob(config, ("FTP75",), Path("unused"), code, end_s=120, mg1_kw=120.0, mg2_kw=120.0, plots=False)
         mpg.append(estimate_one(job)[1][0].summary["soc_corrected_mpg"])
     assert mpg[0] == pytest.approx(mpg[1], rel=1e-9)
+
+
+def test_progress_ticks_on_a_terminal_only(monkeypatch):
+    import time
+
+    from splitsearch.study import three_pg
+
+    monkeypatch.setattr(three_pg, "TICK_S", 0.02)
+    for live in (True, False):
+        lines = []
+        with three_pg.Ticker("drivability", lines.append, live) as ticker:
+            ticker(3, 10)
+            time.sleep(0.15)
+        assert (len(lines) >= 2 and all("3/10" in line and line.startswith("drivability") for line in lines)) if live else lines == []
