@@ -132,7 +132,7 @@ def test_unwritable_run_folder(tmp_path, capsys):
         ("[run]\njobz = 2\n", "[run.jobz] unknown key; did you mean 'jobs'?"),
         ("[run]\njobs = 0\n", "[run.jobs] 0"),
         ("[search]\nstages = []\n", "[search.stages]"),
-        ("[search]\npgs = 3\n", "[search.pgs] 3"),
+        ("[search]\npgs = 4\n", "[search.pgs] 4"),
         ("[run\n", "not valid TOML"),
     ],
 )
