@@ -46,7 +46,7 @@ from splitsearch.screen.mechanical_point import mechanical_point_stage
 from splitsearch.sim.ecms import fuel_factor_g_per_j
 from splitsearch.study import report
 from splitsearch.study.estimate import estimate
-from splitsearch.study.estimate_run import RUN_COLUMNS, EstimateJob, prepared, run_row
+from splitsearch.study.estimate_run import RUN_COLUMNS, EstimateJob, identity, prepared, run_row
 from splitsearch.study.finalists import rating_used_kw
 from splitsearch.study.pipeline import enumerate_run
 from splitsearch.study.sweep_engines import make_engine
@@ -155,10 +155,10 @@ def _estimate_design(job: EstimateJob) -> list[dict]:
     try:
         powertrain, grid, soc, traces = prepared(job)
     except SplitsearchError as exc:
-        return [{**{k: None for k in RUN_COLUMNS}, "design": job.design, "cycle": c, "feasible": False, "reason": f"cannot build: {exc}"}
-                for c in job.cycles]
+        return [{**{k: None for k in RUN_COLUMNS}, **identity(job.design, job.mode2), "cycle": c, "feasible": False,
+                 "reason": f"cannot build: {exc}"} for c in job.cycles]
     factor = fuel_factor_g_per_j(powertrain)
-    return [run_row(estimate(powertrain, t, grid, soc, fuel_factor=factor), powertrain.design.design_id) for t in traces]
+    return [run_row(estimate(powertrain, t, grid, soc, fuel_factor=factor), job.design, job.mode2) for t in traces]
 
 
 def _screen(s: Search, criteria, rank: pd.DataFrame) -> pd.DataFrame:
