@@ -16,6 +16,8 @@ vanish for positive radii, in terms of K_i = R_i/S_i, so later stages know which
 
 from __future__ import annotations
 
+import functools
+
 import sympy as sp
 
 from splitsearch.design.codes import Design
@@ -23,7 +25,14 @@ from splitsearch.design.model import split_D
 
 
 def check_design(design: Design) -> dict:
-    """Rank check of one design (Eqs. 4.6-4.9); returns the stage's columns for it."""
+    """Rank check of one design (Eqs. 4.6-4.9); returns the stage's columns for it (a fresh dict).
+    Memoised per design: the symbolic determinants take ~0.4 s, and a powertrain is built for the
+    same design many times (the drivability stage's sizing builds one per rating tried)."""
+    return dict(_check_design(design))
+
+
+@functools.lru_cache(maxsize=4096)
+def _check_design(design: Design) -> dict:
     D_full = design.D_full()
     reasons = []
     for label, i in zip(design.row_labels, range(D_full.rows)):

@@ -184,7 +184,10 @@ class StepModel:
         nodes ``a`` and ``b``, the other torques moved into ``r0`` and ``r1`` (Cramer's rule)."""
         M = self.M if M is None else M
         det = M[0, a] * M[1, b] - M[0, b] * M[1, a]
-        return (r0 * M[1, b] - M[0, b] * r1) / det, (M[0, a] * r1 - M[1, a] * r0) / det
+        # where the two torques cannot set both accelerations (det = 0, e.g. MG1 and the brake of some
+        # designs) they come out inf or NaN, which every limit check rejects: no warning for that
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return (r0 * M[1, b] - M[0, b] * r1) / det, (M[0, a] * r1 - M[1, a] * r0) / det
 
     def solvable(self, a: int, b: int) -> bool:
         """Whether torques on nodes ``a`` and ``b`` can set both accelerations independently."""
