@@ -21,14 +21,17 @@ def plot_funnel(rows: list[dict], path: Path, subtitle: str = "") -> Path:
     names = [r["stage"] for r in rows][::-1]
     passed = [r["passed"] for r in rows][::-1]
     inn = [r["in"] for r in rows][::-1]
-    ax.barh(names, inn, color="0.85", label="in")
-    ax.barh(names, passed, color="C0", label="passed")
+    # a log axis: the counts run from tens of thousands to a handful (a bar of 0 is drawn at 0.5, labelled 0)
+    ax.barh(names, [max(a, 0.5) for a in inn], color="0.85", label="in")
+    ax.barh(names, [max(b, 0.5) for b in passed], color="C0", label="passed")
+    ax.set_xscale("log")
+    top = max(inn + [1])
     for i, (a, b) in enumerate(zip(inn, passed)):
-        ax.text(max(a, 1) * 1.01, i, f"{b} / {a}", va="center", fontsize=9)
-    ax.set_xlabel("designs")
-    ax.set_xlim(0, max(inn + [1]) * 1.2)
+        ax.text(max(a, 1) * 1.15, i, f"{b} / {a}", va="center", fontsize=9)
+    ax.set_xlabel("designs (log scale)")
+    ax.set_xlim(0.5, top * 20)
     ax.set_title("screening funnel" + (f"\n{subtitle}" if subtitle else ""), fontsize=10)
-    ax.legend(loc="lower right")
+    ax.legend(loc="lower right", fontsize=8)  # the last stages (smallest bars) are at the bottom
     out = _save(fig, path)
     plt.close(fig)
     return out
@@ -120,13 +123,16 @@ def _lever(ax, design, ratios, title):
 
 
 def rank_agreement(reference, estimate) -> dict:
-    """Spearman's rank correlation (average ranks for ties) and the mean absolute and mean signed
-    error of ``estimate`` in % of ``reference``, over the points where both are finite."""
+    """Spearman's rank correlation (average ranks for ties; NaN under 3 points, where it says
+    nothing) and the mean absolute and mean signed error of ``estimate`` in % of ``reference``
+    (from one point on), over the points where both are finite."""
     ref, est = np.asarray(reference, dtype=float), np.asarray(estimate, dtype=float)
     keep = np.isfinite(ref) & np.isfinite(est)
     ref, est = ref[keep], est[keep]
-    if ref.size < 2:
-        return {"n": int(ref.size), "spearman": float("nan"), "mae_pct": float("nan"), "bias_pct": float("nan")}
+    err = 100 * (est - ref) / ref
+    if ref.size < 3:
+        mae, bias = (float(np.abs(err).mean()), float(err.mean())) if ref.size else (float("nan"), float("nan"))
+        return {"n": int(ref.size), "spearman": float("nan"), "mae_pct": mae, "bias_pct": bias}
 
     def ranks(x):
         order = np.argsort(x, kind="stable")
@@ -138,7 +144,6 @@ def rank_agreement(reference, estimate) -> dict:
         return r
 
     rho = float(np.corrcoef(ranks(ref), ranks(est))[0, 1])
-    err = 100 * (est - ref) / ref
     return {"n": int(ref.size), "spearman": rho, "mae_pct": float(np.abs(err).mean()), "bias_pct": float(err.mean())}
 
 

@@ -136,8 +136,10 @@ def make_engine(jobs: int | None = None, scheduler: str | None = None, memory_li
             if not (n.isdigit() and int(n) >= 1):
                 raise ConfigError(f"--scheduler {scheduler!r}: local:N needs a worker count N >= 1")
             return DaskEngine(local_workers=int(n), memory_limit=memory_limit)
-        if "://" not in scheduler:
-            raise ConfigError(f"--scheduler {scheduler!r}: allowed: tcp://HOST:PORT (a running dask scheduler) or local:N")
+        protocol, _, rest = scheduler.partition("://")
+        host, _, port = rest.rpartition(":")
+        if not (protocol and host and port.isdigit() and 1 <= int(port) <= 65535):
+            raise ConfigError(f"--scheduler {scheduler!r}: allowed: tcp://HOST:PORT (a running dask scheduler; PORT 1-65535) or local:N")
         return DaskEngine(address=scheduler, memory_limit=memory_limit)
     jobs = (os.cpu_count() or 1) if jobs is None else jobs
     if not isinstance(jobs, int) or jobs < 1:

@@ -146,7 +146,8 @@ class Search:
         info["seconds"] = round(ticker.seconds, 1)
         _commit(self.run, name, table, key, info)
         self.times[name] = {"seconds": info["seconds"], "reused": False}
-        self.echo(f"{name:<17} in {info.get('in', len(table)):>6}  passed {info.get('passed', len(table)):>6}  ({info['seconds']:.1f} s)")
+        sized = f"  sized {info['sized']:>6} (a finite MG rating passes the launch)" if "sized" in info else ""
+        self.echo(f"{name:<17} in {info.get('in', len(table)):>6}  passed {info.get('passed', len(table)):>6}{sized}  ({info['seconds']:.1f} s)")
         return table
 
 

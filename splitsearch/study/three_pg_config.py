@@ -18,7 +18,8 @@ from pydantic import Field, field_validator, model_validator
 
 from splitsearch.config import Strict, load_model, read_text
 from splitsearch.design.codes import Design
-from splitsearch.design.pg_space import canonical_code
+from splitsearch.design.feasibility import check_space
+from splitsearch.design.pg_space import canonical_code, enumerate_space
 from splitsearch.errors import ConfigError
 from splitsearch.parallel import check_jobs
 from splitsearch.powertrain import cycles
@@ -156,6 +157,26 @@ def load_three_pg_config(path: Path) -> ThreePGConfig:
                     trace.truncated(end_s)
         if [c.lower() for c in cfg.estimate.cycles] != [c.lower() for c in ddp.cycles]:
             raise ConfigError(f"[estimate.cycles] {cfg.estimate.cycles}: must be the DDP's cycles {ddp.cycles} (the scatter compares them)")
+        if cfg.estimate.end_s != ddp.end_s:
+            raise ConfigError(f"[estimate.end_s] {cfg.estimate.end_s}: must be the DDP's end_s {ddp.end_s} (the scatter compares them)")
+        if search.designs is not None:
+            search = search.model_copy(update={"designs": power_split_subset(search.designs)})
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc}") from None
     return cfg.model_copy(update={"run": run, "search": search, "ddp": ddp})
+
+
+def power_split_subset(codes: list[str]) -> list[str]:
+    """``[search] designs`` in canonical form (the enumerate table's), each checked to be a power-split
+    three-PG design (the exact rank and power-split check of the whole space, about 0.6 s), so that a
+    bad subset fails before anything is written."""
+    space = enumerate_space(3)
+    verdict = check_space(space)
+    power_split = {c for c, ok in zip(space.codes, verdict.passed) if ok}
+    out = []
+    for code in codes:
+        canonical = canonical_code(code)
+        if canonical not in power_split:
+            raise ConfigError(f"[search.designs] {code!r}: not a power-split three-PG design (two-DOF for generic K, with a mechanical point)")
+        out.append(canonical)
+    return out

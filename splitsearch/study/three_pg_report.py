@@ -188,7 +188,7 @@ def write_report(run: Path, cfg, criteria, frame: pd.DataFrame, compare: pd.Data
             lines.append("| " + " | ".join(str(c) for c in cells) + " |")
         lines += ["", "mpg: SOC-corrected, at the used rating (MG1 = MG2, torque-scaled; battery by the sizing rule). "
                   "Designs that are the same vehicle as a finalist (mode matrices equal after relabelling the identical MGs or "
-                  "reversing one; `same_vehicle` in finalists.csv) are not run again:", ""]
+                  "reversing one; `same_vehicle` in finalists.csv) are not run again" + (":" if frame["same_vehicle"].astype(bool).any() else " (none here)."), ""]
         lines += [f"- #{r['estimate_rank']}: " + ", ".join(f"`{c}`" for c in r["same_vehicle"].split(";")) for _, r in frame.iterrows() if r["same_vehicle"]]
         lines += [""]
         scatter = scatter_table(frame, cycles)
@@ -196,8 +196,9 @@ def write_report(run: Path, cfg, criteria, frame: pd.DataFrame, compare: pd.Data
         stats = rank_agreement(scatter["ddp_mpg"], scatter["estimate_mpg"])
         per = {c: rank_agreement(scatter.loc[scatter["group"] == c, "ddp_mpg"], scatter.loc[scatter["group"] == c, "estimate_mpg"]) for c in cycles}
         lines += ["## Estimator against the DDP", "", "![estimate vs DDP](estimate_vs_ddp.png)", ""]
-        lines += [f"All {stats['n']} points: Spearman {stats['spearman']:.3f}, MAE {stats['mae_pct']:.1f} %, bias {stats['bias_pct']:+.1f} %. "
-                  + "; ".join(f"{c}: Spearman {p['spearman']:.3f}, MAE {p['mae_pct']:.1f} %" for c, p in per.items()) + ".", ""]
+        rho = lambda st: f"Spearman {st['spearman']:.3f}" if st["n"] >= 3 else f"Spearman: too few points (n = {st['n']})"  # noqa: E731
+        lines += [f"All {stats['n']} points: {rho(stats)}, MAE {stats['mae_pct']:.1f} %, bias {stats['bias_pct']:+.1f} %. "
+                  + "; ".join(f"{c}: {rho(p)}, MAE {p['mae_pct']:.1f} %" for c, p in per.items()) + ".", ""]
         for _, r in frame.head(3).iterrows():
             folder = report.prepare_run_dir(run / "finalists" / str(r["design_id"]))
             lever = plot_design(Design.parse(r["design"]), criteria.ratios_for(3), folder / "lever.png")

@@ -35,7 +35,7 @@ criteria = "{REPO / 'configs/screening.toml'}"
 {extra.get("stages", "")}
 [estimate]
 best = {extra.get("best", 2)}
-end_s = 40
+end_s = {extra.get("estimate_end", 40)}
 {extra.get("estimate", "")}
 [ddp]
 vehicle = "{REPO / 'configs/hmmwv.toml'}"
@@ -143,6 +143,9 @@ def test_published_relation_of_known_codes():
     ({"stages": 'stages = ["rank", "mechanical-point"]'}, "the search needs 'drivability'"),
     ({"search": 'designs = ["C0 0C S0 RS"]'}, "'C0 0C S0 RS' is not a three-PG design"),
     ({"run_extra": 'scheduler = "nowhere"'}, "--scheduler 'nowhere'"),
+    ({"run_extra": 'scheduler = "tcp://:99999"'}, "--scheduler 'tcp://:99999'"),  # no host, port out of range: before any stage
+    ({"search": 'designs = ["C00 RCC S00 00S 0S0"]'}, "not a power-split three-PG design"),  # a series design: before enumerate writes
+    ({"estimate_end": "30"}, "[estimate.end_s] 30"),  # the scatter compares the same window
     ({"estimate": 'cycles = ["FTP75"]'}, "[estimate.cycles]"),
     ({"best": "0"}, "best"),
     ({"estimate": "colour = 1"}, "colour"),
