@@ -44,7 +44,7 @@ class SearchSection(Strict):
     @classmethod
     def _unique(cls, value: list[str]) -> list[str]:
         if len(set(value)) != len(value):
-            raise ValueError(f"{value}: each stage at most once")
+            raise ValueError("each stage at most once")
         return value
 
 

@@ -65,9 +65,9 @@ class ThreePGSearch(Strict):
             if name not in THREE_PG_STAGES:
                 raise ValueError(f"{name!r}: allowed: {', '.join(THREE_PG_STAGES)}")
         if len(set(value)) != len(value) or value != [s for s in THREE_PG_STAGES if s in value]:
-            raise ValueError(f"{value}: each stage at most once, in the order {', '.join(THREE_PG_STAGES)}")
+            raise ValueError(f"each stage at most once, in the order {', '.join(THREE_PG_STAGES)}")
         if "drivability" not in value:
-            raise ValueError(f"{value}: the search needs 'drivability' (its sizing gives each design's machine rating)")
+            raise ValueError("the search needs 'drivability' (its sizing gives each design's machine rating)")
         return value
 
 
