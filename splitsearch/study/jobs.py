@@ -83,16 +83,7 @@ def load_main_config(path: Path) -> MainConfig:
     path = Path(path)
     cfg = load_model(path, MainConfig)
     where = f"{path}:"
-
-    def resolved(section, key: str) -> str:
-        value = Path(getattr(section, key))
-        if value.is_absolute() or key not in section.model_fields_set:
-            return str(value)
-        return os.path.normpath(path.parent / value)
-
-    run = cfg.run.model_copy(update={"dir": resolved(cfg.run, "dir")})
-    search = cfg.search.model_copy(update={"criteria": resolved(cfg.search, "criteria")})
-    ddp = cfg.ddp.model_copy(update={"vehicle": resolved(cfg.ddp, "vehicle")})
+    run, search, ddp = resolved_paths(cfg, path)
     try:
         check_jobs(run.jobs)
         if any(get_stage(name).needs_criteria for name in search.stages):
@@ -112,6 +103,22 @@ def load_main_config(path: Path) -> MainConfig:
     except ConfigError as exc:
         raise ConfigError(f"{where} {exc}") from None
     return cfg.model_copy(update={"run": run, "search": search, "ddp": ddp})
+
+
+def resolved_paths(cfg, path: Path) -> tuple:
+    """(run, search, ddp) sections of a main or three-PG config with ``[run] dir``, ``[search] criteria``
+    and ``[ddp] vehicle`` taken from the config file's folder where the file gives them as relative
+    paths (a default keeps its meaning relative to the working folder)."""
+
+    def resolved(section, key: str) -> str:
+        value = Path(getattr(section, key))
+        if value.is_absolute() or key not in section.model_fields_set:
+            return str(value)
+        return os.path.normpath(path.parent / value)
+
+    return (cfg.run.model_copy(update={"dir": resolved(cfg.run, "dir")}),
+            cfg.search.model_copy(update={"criteria": resolved(cfg.search, "criteria")}),
+            cfg.ddp.model_copy(update={"vehicle": resolved(cfg.ddp, "vehicle")}))
 
 
 def regrid(grid: Grid, name: str, step: float) -> Grid:

@@ -9,7 +9,6 @@ checked before the first stage writes (:func:`load_three_pg_config`).
 
 from __future__ import annotations
 
-import os
 import tomllib
 from pathlib import Path
 from typing import Literal, Optional
@@ -26,7 +25,7 @@ from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import load_vehicle_config
 from splitsearch.screen.criteria import load_criteria
 from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
-from splitsearch.study.jobs import BenchmarkSection, RunSection, regrid
+from splitsearch.study.jobs import BenchmarkSection, RunSection, regrid, resolved_paths
 from splitsearch.study.sweep_engines import make_engine
 
 THREE_PG_STAGES = ("rank", "mechanical-point", "drivability")  # the stages that run on three PGs, in this order
@@ -129,16 +128,7 @@ def load_three_pg_config(path: Path) -> ThreePGConfig:
     criteria, the vehicle and its grids, the cycles, the scheduler) before any work."""
     path = Path(path)
     cfg = load_model(path, ThreePGConfig)
-
-    def resolved(section, key: str) -> str:
-        value = Path(getattr(section, key))
-        if value.is_absolute() or key not in section.model_fields_set:
-            return str(value)
-        return os.path.normpath(path.parent / value)
-
-    run = cfg.run.model_copy(update={"dir": resolved(cfg.run, "dir")})
-    search = cfg.search.model_copy(update={"criteria": resolved(cfg.search, "criteria")})
-    ddp = cfg.ddp.model_copy(update={"vehicle": resolved(cfg.ddp, "vehicle")})
+    run, search, ddp = resolved_paths(cfg, path)
     try:
         check_jobs(run.jobs)
         if run.scheduler is not None:
