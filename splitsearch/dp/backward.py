@@ -13,7 +13,7 @@ import numpy as np
 
 from splitsearch.dp.kernel import FEASIBLE_TOL, battery_columns, best_transitions, soc_steps
 from splitsearch.dp.problem import DPProblem, Grids
-from splitsearch.dp.prune import needed_pairs
+from splitsearch.dp.prune import grouped_step, prune_groups
 from splitsearch.dp.transitions import StepTransitions, TransitionKind, all_transitions
 from splitsearch.errors import ConfigError
 
@@ -106,13 +106,22 @@ def kernel_inputs(problem: DPProblem, tr: StepTransitions, src=None) -> tuple:
     return i0, i1, f, src, np.ascontiguousarray(tr.fuel_g, dtype=float), np.ascontiguousarray(tr.battery_power_w, dtype=float)
 
 
+def pruning_groups(problem: DPProblem, inputs: tuple, n_states: int) -> tuple:
+    """:func:`splitsearch.dp.prune.prune_groups` for kernel inputs (SOC- and J-independent: once per
+    evaluated step)."""
+    i0, i1, f, src, fuel, power = inputs
+    g = problem.grids
+    return prune_groups(src, fuel, power, i0, i1, f, g.soc, problem.battery_cols, problem.dt_per_capacity, n_states, n_states)
+
+
 def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_next: np.ndarray, n_states: int, soc=None, src=None,
                  prune: bool = True, stats: dict | None = None):
-    """Eq. (5.8) for one step (compiled kernel :func:`splitsearch.dp.kernel.best_transitions`): per
-    (source state, current SOC) the cost, the first feasible transition that attains it (−1: none),
-    its next SOC and the violation V. ``prune``: skip the pairs that provably change no result
-    (:mod:`splitsearch.dp.prune`; bit-identical either way); ``stats``: adds the pairs evaluated to its
-    ``"pairs"`` entry."""
+    """Eq. (5.8) for one step: per (source state, current SOC) the cost, the first feasible
+    transition that attains it (−1: none), its next SOC and the violation V. On the grid SOCs with
+    ``prune`` (the backward pass) by :func:`splitsearch.dp.prune.grouped_step`, which skips the pairs
+    that provably change no result; otherwise (``prune=False``, or SOCs off the grid: the forward
+    pass) by the unpruned kernel :func:`splitsearch.dp.kernel.best_transitions`; bit-identical either
+    way. ``stats``: adds the pairs evaluated to its ``"pairs"`` entry."""
     g = problem.grids
     on_grid = soc is None  # the backward pass: the current SOCs are the grid's
     if on_grid:
@@ -120,18 +129,26 @@ def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_
     else:
         soc = np.atleast_1d(np.asarray(soc, dtype=float))
         cols = battery_columns(problem.powertrain.battery, soc)
+    groups = None
     if tr.prepared is not None and src is None:
-        i0, i1, f, src, fuel, power = tr.prepared
+        inputs, groups = tr.prepared
     else:
-        i0, i1, f, src, fuel, power = kernel_inputs(problem, tr, src)
+        inputs = kernel_inputs(problem, tr, src)
+    i0, i1, f, src, fuel, power = inputs
     J_next, V_next = np.ascontiguousarray(J_next), np.ascontiguousarray(V_next)
-    needed = full = None
     if prune and on_grid and len(soc) >= 3:
-        needed, full = needed_pairs(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, J_next, V_next, n_states)
+        if groups is None:
+            groups = pruning_groups(problem, inputs, n_states)
+        counted = np.zeros(1, dtype=np.int64)
+        out = grouped_step(groups, src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, J_next, V_next, n_states,
+                           BIG, DEAD_VIOLATION, VIOLATION_COST_G, counted)
+        if stats is not None:
+            stats["pairs"] = stats.get("pairs", 0) + int(counted[0])
+        return out
     if stats is not None:
-        stats["pairs"] = stats.get("pairs", 0) + (src.size * len(soc) if needed is None else needed.size + int(full.sum()) * len(soc))
+        stats["pairs"] = stats.get("pairs", 0) + src.size * len(soc)
     return best_transitions(src, fuel, power, i0, i1, f, soc, cols, problem.dt_per_capacity, g.soc, J_next, V_next, n_states,
-                            BIG, DEAD_VIOLATION, VIOLATION_COST_G, True, needed, full)
+                            BIG, DEAD_VIOLATION, VIOLATION_COST_G, True)
 
 
 class StepCache:
@@ -148,6 +165,7 @@ class StepCache:
     def __init__(self, problem: DPProblem, limit: int = 16):
         v, rule = problem.speeds_mps, problem.rule_modes
         self.problem, self.limit, self.entries = problem, limit, {}
+        self.n_states = problem.grids.n_states * problem.n_modes
         self.keys = [(v[k], v[k + 1]) + ((int(rule[k]), int(rule[k + 1])) if rule is not None else ()) for k in range(problem.n_steps)]
         self.next_use = [None] * problem.n_steps  # the next step (going backwards) with the same key
         last = {}
@@ -161,7 +179,8 @@ class StepCache:
         held = self.entries.pop(key, None)
         if held is None:
             tr = all_transitions(self.problem, k, detail=False)
-            tr.prepared = kernel_inputs(self.problem, tr)  # once per evaluation, not per step
+            inputs = kernel_inputs(self.problem, tr)  # once per evaluation, not per step
+            tr.prepared = (inputs, pruning_groups(self.problem, inputs, self.n_states))
             self.evaluations += 1
         else:
             tr = held[0]

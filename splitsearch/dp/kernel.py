@@ -113,22 +113,23 @@ def _pair_value(nxt, a0, a1, w, soc_grid, inv_dsoc, J_next, V_next):
 
 
 @_njit(inline="always")
-def _improves(v, c, lv, bc):
-    """Whether a pair of violation ``v`` and cost ``c`` changes what :func:`_keep` keeps (so that the
-    callers store only then)."""
-    return v < lv or (v <= FEASIBLE_TOL and c < bc)
+def _improves(v, c, r, lv, lvr, bc, br):
+    """Whether a pair of violation ``v``, cost ``c`` and row ``r`` changes what :func:`_keep` keeps
+    (so that the callers store only then)."""
+    return v < lv or (v == lv and r < lvr) or (v <= FEASIBLE_TOL and (c < bc or (c == bc and r < br)))
 
 
 @_njit(inline="always")
-def _keep(v, c, r, nxt, lv, lvc, bc, br, bn):
-    """The (least violation, its cost, best cost, its row, its next SOC) of a (state, SOC) after one
-    more pair of violation ``v`` and cost ``c``: the least violation so far, and the cheapest
-    feasible pair so far (ties to the first)."""
-    if v < lv:
-        lv, lvc = v, c
-    if v <= FEASIBLE_TOL and c < bc:
+def _keep(v, c, r, nxt, lv, lvc, lvr, bc, br, bn):
+    """The (least violation, its cost, its row, best cost, its row, its next SOC) of a (state, SOC)
+    after one more pair of violation ``v``, cost ``c`` and row ``r``: the least violation and the
+    cheapest feasible pair, ties to the lower row. Rows taken in ascending order give the first
+    row of a tie; taken in any order (the pruned kernel, :mod:`splitsearch.dp.prune`) the same."""
+    if v < lv or (v == lv and r < lvr):
+        lv, lvc, lvr = v, c, r
+    if v <= FEASIBLE_TOL and (c < bc or (c == bc and r < br)):
         bc, br, bn = c, r, nxt
-    return lv, lvc, bc, br, bn
+    return lv, lvc, lvr, bc, br, bn
 
 
 @_njit(inline="always")
@@ -145,7 +146,7 @@ def narrow_power_band(cols, soc_grid, dt_per_capacity):
 
 
 @_njit(inline="always")
-def _interior_row(r, p, fuel, J0, J1, V0, V1, w, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, bc, br, bn, lv, lvc, j_lo, j_hi):
+def _interior_row(r, p, fuel, J0, J1, V0, V1, w, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, bc, br, bn, lv, lvc, lvr, j_lo, j_hi):
     """:func:`_pair_value` for one transition of narrow battery power (:func:`narrow_power_band`) at
     every interior grid SOC, written branch-free so that it compiles to vector instructions: the
     next SOC's cell is j − 1 or j, so J and V are read at j − 1, j, j + 1 and selected. The
@@ -171,10 +172,11 @@ def _interior_row(r, p, fuel, J0, J1, V0, V1, w, soc, cols, dt_per_capacity, soc
         sv = sb if sb > sa else sa
         v = vi if vi > sv else sv
         c = fuel + ((1.0 - h) * (jb if up else ja) + h * (jc if up else jb))
-        better_v = ok & (v < lv[j])
+        better_v = ok & ((v < lv[j]) | ((v == lv[j]) & (r < lvr[j])))
         lvc[j] = c if better_v else lvc[j]
         lv[j] = v if better_v else lv[j]
-        take = ok & (v <= FEASIBLE_TOL) & (c < bc[j])
+        lvr[j] = r if better_v else lvr[j]
+        take = ok & (v <= FEASIBLE_TOL) & ((c < bc[j]) | ((c == bc[j]) & (r < br[j])))
         bc[j] = c if take else bc[j]
         br[j] = r if take else br[j]
         bn[j] = nxt if take else bn[j]
@@ -182,7 +184,7 @@ def _interior_row(r, p, fuel, J0, J1, V0, V1, w, soc, cols, dt_per_capacity, soc
 
 @_njit(inline="always")
 def _whole_row(r, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
-               p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost):
+               p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost, least_v_row):
     """Transition ``r`` at every current SOC for :func:`best_transitions`: the
     vectorised :func:`_interior_row` where its battery power is narrow, :func:`_pair_value` elsewhere."""
     n_soc = soc.shape[0]
@@ -190,7 +192,7 @@ def _whole_row(r, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, s
     fast = p_lo < p < p_hi
     if fast:
         _interior_row(r, p, fuel, J_next[a0], J_next[a1], V_next[a0], V_next[a1], w, soc, cols, dt_per_capacity, soc_grid,
-                      inv_dsoc, best_cost[s], best_row[s], best_next[s], least_v[s], least_v_cost[s], 0, n_soc)
+                      inv_dsoc, best_cost[s], best_row[s], best_next[s], least_v[s], least_v_cost[s], least_v_row[s], 0, n_soc)
     for j in range(n_soc):
         if fast and 0 < j < n_soc - 1:
             continue
@@ -198,14 +200,32 @@ def _whole_row(r, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, s
         if ok:
             v, c = _pair_value(nxt, a0, a1, w, soc_grid, inv_dsoc, J_next, V_next)
             c += fuel
-            if _improves(v, c, least_v[s, j], best_cost[s, j]):
-                least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j] = _keep(
-                    v, c, r, nxt, least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j])
+            if _improves(v, c, r, least_v[s, j], least_v_row[s, j], best_cost[s, j], best_row[s, j]):
+                least_v[s, j], least_v_cost[s, j], least_v_row[s, j], best_cost[s, j], best_row[s, j], best_next[s, j] = _keep(
+                    v, c, r, nxt, least_v[s, j], least_v_cost[s, j], least_v_row[s, j], best_cost[s, j], best_row[s, j], best_next[s, j])
+
+
+@_njit()
+def finish_step(best_cost, best_row, least_v, least_v_cost, dead_violation, violation_cost):
+    """The outputs of :func:`best_transitions` from what it kept: where no transition is feasible
+    the least-violating one's cost plus ``violation_cost`` per unit violation, ``dead_violation``
+    where none exists, and a least violation in (0, FEASIBLE_TOL] recorded as 0 (in place)."""
+    n_states, n_soc = best_cost.shape
+    for s in range(n_states):
+        for j in range(n_soc):
+            if best_row[s, j] < 0:
+                best_cost[s, j] = least_v_cost[s, j]
+                if least_v[s, j] < np.inf:
+                    best_cost[s, j] += violation_cost * least_v[s, j]
+            if least_v[s, j] == np.inf:
+                least_v[s, j] = dead_violation
+            elif 0.0 < least_v[s, j] <= FEASIBLE_TOL:
+                least_v[s, j] = 0.0  # feasible by the tolerance: recorded as on the boundary, not as rounding noise
 
 
 @_njit(error_model="numpy")
 def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, J_next, V_next, n_states,
-                     dead_cost, dead_violation, violation_cost, vector=True, needed=None, full=None):
+                     dead_cost, dead_violation, violation_cost, vector=True):
     """One step of the DP (Eq. 5.8) with a level-set feasibility test, for every (source state, SOC).
 
     A transition is feasible where its next SOC is within the grid's range and the interpolated
@@ -227,10 +247,9 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
     backward pass, a transition whose battery power moves the SOC by less than a grid cell
     (almost all) takes the vectorised :func:`_interior_row` at the interior SOCs (4x faster on the
     HMMWV, bit-identical); every other pair goes through :func:`_pair_value` (``vector=False``: all
-    of them, the twin the tests compare against). ``needed`` (the flat indices, row × n_SOC + SOC, of the (transition, SOC) pairs to
-    evaluate, in row order) and ``full`` (rows to evaluate at every SOC), from
-    :func:`splitsearch.dp.prune.needed_pairs`, leave out the pairs that provably cannot change any
-    output (bit-identical results); ``None``: every pair.
+    of them, the twin the tests compare against). This is the unpruned kernel; the backward pass
+    runs :func:`splitsearch.dp.prune.grouped_step`, which leaves out the pairs that provably change
+    no output and must match this bit for bit.
     """
     n_rows, n_soc = src.shape[0], soc.shape[0]
     best_cost = np.full((n_states, n_soc), np.inf)
@@ -238,46 +257,17 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
     best_next = np.zeros((n_states, n_soc))
     least_v = np.full((n_states, n_soc), np.inf)
     least_v_cost = np.full((n_states, n_soc), dead_cost)
+    least_v_row = np.full((n_states, n_soc), n_rows, dtype=np.int64)
     inv_dsoc = 1.0 / (soc_grid[1] - soc_grid[0])
     on_grid = vector and n_soc == soc_grid.shape[0] and n_soc >= 3
     for j in range(n_soc):
         if on_grid and soc[j] != soc_grid[j]:
             on_grid = False
     p_lo, p_hi = narrow_power_band(cols, soc_grid, dt_per_capacity) if on_grid else (np.inf, -np.inf)
-    if needed is None:
-        for r in range(n_rows):
-            _whole_row(r, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
-                       p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost)
-    else:
-        # rows in order: a ``full`` row at every SOC on the whole-row path (vectorised where its battery
-        # power is narrow), then the row's listed (row, SOC) pairs on the scalar path, the same arithmetic
-        ptr, n_needed = 0, needed.shape[0]
-        for r in range(n_rows):
-            if full is not None and full[r]:
-                _whole_row(r, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
-                           p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost)
-            end = (r + 1) * n_soc
-            while ptr < n_needed and needed[ptr] < end:
-                j = needed[ptr] - r * n_soc
-                ptr += 1
-                nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
-                if ok:
-                    s = src[r]
-                    v, c = _pair_value(nxt, i0[r], i1[r], f[r], soc_grid, inv_dsoc, J_next, V_next)
-                    c += fuel_g[r]
-                    if _improves(v, c, least_v[s, j], best_cost[s, j]):
-                        least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j] = _keep(
-                            v, c, r, nxt, least_v[s, j], least_v_cost[s, j], best_cost[s, j], best_row[s, j], best_next[s, j])
-    for s in range(n_states):
-        for j in range(n_soc):
-            if best_row[s, j] < 0:
-                best_cost[s, j] = least_v_cost[s, j]
-                if least_v[s, j] < np.inf:
-                    best_cost[s, j] += violation_cost * least_v[s, j]
-            if least_v[s, j] == np.inf:
-                least_v[s, j] = dead_violation
-            elif 0.0 < least_v[s, j] <= FEASIBLE_TOL:
-                least_v[s, j] = 0.0  # feasible by the tolerance: recorded as on the boundary, not as rounding noise
+    for r in range(n_rows):
+        _whole_row(r, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc_grid, inv_dsoc, J_next, V_next,
+                   p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost, least_v_row)
+    finish_step(best_cost, best_row, least_v, least_v_cost, dead_violation, violation_cost)
     return best_cost, best_row, best_next, least_v
 
 

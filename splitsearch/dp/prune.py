@@ -16,10 +16,13 @@ pairs are skipped at a typical step (``benchmarks/ddp_ftp75.py``).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from splitsearch.dp.kernel import (
-    FEASIBLE_TOL, P_HI, P_LO, POWER_TOL_W, R_CHG, R_DIS, VOC, _njit, battery_current_a, cell_interp, narrow_power_band, next_soc, soc_cell, soc_violation,
+    FEASIBLE_TOL, P_HI, P_LO, POWER_TOL_W, R_CHG, R_DIS, VOC, _njit, _pair_value, _whole_row, battery_current_a, finish_step, narrow_power_band,
+    next_soc,
 )
 
 BLOCK = 16  # SOC points per block of the first, coarse cost test
@@ -73,191 +76,249 @@ def bound_tables(J_next, V_next):
     return d_dis, d_chg, j_low, v_low
 
 
-@_njit()
-def upper_bounds(src, fuel_g, power_w, dest, eligible, u_lo, u_hi, soc, cols, dt_per_capacity, J_next, V_next,
-                 d_dis, d_chg, j_low, v_low, n_states):
-    """Exact upper bounds on each (state, SOC)'s optimum and least violation, from two candidate
-    transitions per (state, SOC), evaluated exactly as the kernel does: the one with the least lower
-    bound among those that can be feasible there (battery power within its limits, V_{k+1} ≤ 0 in
-    reach, a next SOC that can stay on the grid), and the one with the least violation bound.
-    Returns (ub, ub_v): the least feasible candidate cost (``inf``: none feasible) and the least
-    candidate violation (``inf``: no candidate within the power limits)."""
-    n_rows, n = src.shape[0], soc.shape[0]
-    # candidates are searched at every other SOC (and the top one); each SOC then evaluates those of
-    # its sampled neighbours: half the search, and neighbouring SOCs share their best transitions
-    js = np.unique(np.append(np.arange(0, n, SAMPLE_STRIDE), n - 1))
-    m = js.shape[0]
-    dd_s, dc_s, jl_s, vl_s = d_dis[:, js].copy(), d_chg[:, js].copy(), j_low[:, js].copy(), v_low[:, js].copy()
-    jm_s = np.where(vl_s <= FEASIBLE_TOL, jl_s, np.inf)  # a cost candidate needs V_{k+1} ≤ 0 in reach
-    p_lo_s, p_hi_s = cols[P_LO][js] - POWER_TOL_W, cols[P_HI][js] + POWER_TOL_W
-    cand_lb, cand = np.full((n_states, m), np.inf), np.full((n_states, m), -1, dtype=np.int64)
-    cand_vl, cand_v = np.full((n_states, m), np.inf), np.full((n_states, m), -1, dtype=np.int64)
-    for r in range(n_rows):
-        if not eligible[r]:
-            continue
-        s, d, p = src[r], dest[r], power_w[r]
-        base = fuel_g[r] * (1.0 - MARGIN)
-        Dd = dd_s[d] if p >= 0.0 else dc_s[d]
-        Jd, Vd = jm_s[d], vl_s[d]
-        cl, cr, vl, vr = cand_lb[s], cand[s], cand_vl[s], cand_v[s]
-        ul, uh = u_lo[r], u_hi[r]
-        # discharging from the lowest SOC (charging from the highest) leaves the grid: no cost candidate there
-        q_lo, q_hi = (1 if p > 0.0 else 0), (m - 1 if p < 0.0 else m)
-        for q in range(m):
-            a, b = ul * Dd[q], uh * Dd[q]
-            lb = base + Jd[q] - (a if a > b else b)
-            power_ok = (p >= p_lo_s[q]) & (p <= p_hi_s[q])
-            take = power_ok & (lb < cl[q]) & (q >= q_lo) & (q < q_hi)
-            cl[q] = lb if take else cl[q]
-            cr[q] = r if take else cr[q]
-            take_v = power_ok & (Vd[q] < vl[q])
-            vl[q] = Vd[q] if take_v else vl[q]
-            vr[q] = r if take_v else vr[q]
-    ub, ub_v = np.full((n_states, n), np.inf), np.full((n_states, n), np.inf)
-    inv_dsoc = 1.0 / (soc[1] - soc[0])
-    for s in range(n_states):
-        q = 0
-        for j in range(n):
-            while js[q] < j:
-                q += 1
-            # the sampled SOCs around j: j itself, else its two neighbours
-            for qq in (q, q - 1) if js[q] > j else (q, q):
-                for r in (cand[s, qq], cand_v[s, qq]):
-                    if r < 0:
-                        continue
-                    nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
-                    if not ok:
-                        continue
-                    j0, h = soc_cell(nxt, soc[0], inv_dsoc, n)
-                    v = max(soc_violation(nxt, soc[0], soc[-1]), cell_interp(V_next, dest[r], dest[r], 0.0, j0, h))
-                    ub_v[s, j] = min(ub_v[s, j], v)
-                    if v <= FEASIBLE_TOL:
-                        ub[s, j] = min(ub[s, j], fuel_g[r] + cell_interp(J_next, dest[r], dest[r], 0.0, j0, h))
-    return ub, ub_v
+# ---------------------------------------------------------------------------------------------
+# grouped pruning: rows of one (source state, destination row, battery side) share J, V and the
+# linear form's slope table, so a group's least lower bound at a SOC decides for all its rows
 
 
 @_njit()
-def _grown(buf):
-    """``buf`` with twice the room (its contents kept)."""
-    bigger = np.empty(2 * buf.shape[0], dtype=buf.dtype)
-    bigger[: buf.shape[0]] = buf
-    return bigger
+def prune_groups(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, n_states, n_dest):
+    """The rows the linear bound covers (a grid destination row, f ∈ {0, 1}, a battery power whose
+    SOC change is under a cell: :func:`splitsearch.dp.kernel.narrow_power_band`) grouped by (source
+    state, destination row, side: charging or not), groups in that order and each group's rows in
+    row order, with what the bound needs stored group by group (read from contiguous memory). SOC-
+    and J-independent: computed once per cached step.
 
-
-@_njit()
-def pair_tables(pair, n_pairs, ub, ub_v, j_low, v_low, n_blocks):
-    """Per (state, destination) pair q of :func:`needed_pairs` and grid SOC: W = ub − J_low where the
-    pair can be feasible (else −inf) and whether a violation can matter (``v_need``), with their
-    maximum and any over each block of :data:`BLOCK` SOCs."""
-    n_states, n_dest = pair.shape
-    n = ub.shape[1]
-    W = np.empty((n_pairs, n))
-    W_max = np.full((n_pairs, n_blocks), -np.inf)
-    v_need = np.zeros((n_pairs, n), dtype=np.bool_)
-    v_any = np.zeros((n_pairs, n_blocks), dtype=np.bool_)
-    for s in range(n_states):
-        for d in range(n_dest):
-            q = pair[s, d]
-            if q < 0:
-                continue
-            Wq, vq, ubs, ubvs, jl, vl = W[q], v_need[q], ub[s], ub_v[s], j_low[d], v_low[d]
-            for j in range(n):  # branch-free: vector instructions
-                Wq[j] = ubs[j] - jl[j] if vl[j] <= FEASIBLE_TOL else -np.inf
-                # the kernel records a least violation in (0, FEASIBLE_TOL] as 0: where a candidate is
-                # feasible only a pair below min(ub_v, 0) can change V
-                thr = min(ubvs[j], 0.0) if ubvs[j] <= FEASIBLE_TOL else ubvs[j]
-                vq[j] = (vl[j] < thr) | ((vl[j] <= ubvs[j]) & (ubs[j] == np.inf))
-            for b in range(n_blocks):
-                for j in range(b * BLOCK, min((b + 1) * BLOCK, n)):
-                    W_max[q, b] = max(W_max[q, b], Wq[j])
-                    v_any[q, b] |= vq[j]
-    return W, W_max, v_need, v_any
-
-
-@_njit()
-def needed_pairs(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next, n_states):
-    """The (transition, grid SOC) pairs the kernel must evaluate: (pairs, full) with ``pairs`` the flat
-    indices row × n_SOC + SOC in row order, and ``full`` the rows to evaluate at every SOC (those the
-    bound does not cover, listed by row rather than pair by pair). A pair is left out only where it
-    provably changes no output: the transition lands on
-    a grid row of J_{k+1} (f ∈ {0, 1}) with a narrow battery power (its next SOC within a cell), and
-    at that SOC it is either sure to be infeasible (V bound > 0) or its cost lower bound is above the
-    feasible upper bound (never tied), and its violation bound is not below the violation upper
-    bound (nor tied where nothing is feasible there, where the least violation's cost is the
-    result). Leaving out such a pair changes no minimum, no first-of-ties row, and no least violation.
-
-    The cost test runs per block of :data:`BLOCK` SOCs first: W is at most its block maximum and u·D
-    at most the largest product of u's and D's bounds over the block, so a transition failing that
-    fails at every SOC of the block; only the blocks that pass it are tested SOC by SOC. Before the
-    blocks, the same test over all of them at once (their largest W, D's range over every SOC) passes
-    over a row that would fail every block's (HMMWV two-mode FTP75 steps: 13.3 -> 12.3 ms a step)."""
-    n_rows, n = src.shape[0], soc.shape[0]
-    n_blocks = (n + BLOCK - 1) // BLOCK
+    Returns (g_src, g_dest, g_side, g_start, rows, base, u_lo, u_hi, power, fuel, s_start, full):
+    ``rows`` and the figures by position in the grouped order (``base`` = fuel less its rounding
+    margin, u's bounds from :func:`shift_bounds`), s_start each state's first group, ``full`` the
+    rows left to be evaluated at every SOC."""
+    n_rows = src.shape[0]
     p_lo, p_hi = narrow_power_band(cols, soc, dt_per_capacity)
-    eligible = np.empty(n_rows, dtype=np.bool_)
-    dest = i0.copy()
-    for r in range(n_rows):
-        eligible[r] = (p_lo < power_w[r] < p_hi) & ((f[r] == 0.0) | (f[r] == 1.0))
-        if f[r] == 1.0:
-            dest[r] = i1[r]
     u_lo, u_hi = shift_bounds(power_w, cols, dt_per_capacity / (soc[1] - soc[0]))
-    d_dis, d_chg, j_low, v_low = bound_tables(J_next, V_next)
-    ub, ub_v = upper_bounds(src, fuel_g, power_w, dest, eligible, u_lo, u_hi, soc, cols, dt_per_capacity, J_next, V_next,
-                            d_dis, d_chg, j_low, v_low, n_states)
-    # per (state, destination) pair: W = ub − J_low where the pair can be feasible (else −inf), so that
-    # the cost test of a transition is base ≤ W + max(u_lo·D, u_hi·D); and the violation test per SOC
-    n_dest = J_next.shape[0]
-    pair = np.full((n_states, n_dest), -1, dtype=np.int64)
-    n_pairs = 0
+    n_keys = n_states * n_dest * 2
+    count = np.zeros(n_keys + 1, np.int64)
+    key = np.empty(n_rows, np.int64)
+    full = np.zeros(n_rows, dtype=np.bool_)
     for r in range(n_rows):
-        if eligible[r] and pair[src[r], dest[r]] < 0:
-            pair[src[r], dest[r]] = n_pairs
-            n_pairs += 1
-    W, W_max, v_need, v_any = pair_tables(pair, n_pairs, ub, ub_v, j_low, v_low, n_blocks)
+        p = power_w[r]
+        if (p_lo < p < p_hi) and (f[r] == 0.0 or f[r] == 1.0):
+            d = i1[r] if f[r] == 1.0 else i0[r]
+            key[r] = (src[r] * n_dest + d) * 2 + (1 if p < 0.0 else 0)
+            count[key[r] + 1] += 1
+        else:
+            key[r] = -1
+            full[r] = True
+    n_groups = 0
+    for k in range(n_keys):
+        n_groups += count[k + 1] > 0
+    g_src, g_dest, g_side = np.empty(n_groups, np.int64), np.empty(n_groups, np.int64), np.empty(n_groups, np.int64)
+    g_start = np.zeros(n_groups + 1, np.int64)
+    fill = np.empty(n_keys, np.int64)
+    g = 0
+    for k in range(n_keys):
+        c = count[k + 1]
+        if c > 0:
+            g_side[g], sd = k % 2, k // 2
+            g_src[g], g_dest[g] = sd // n_dest, sd % n_dest
+            fill[k] = g_start[g]
+            g_start[g + 1] = g_start[g] + c
+            g += 1
+    n_el = g_start[n_groups]
+    rows = np.empty(n_el, np.int64)
+    base, lo, hi, gp, gf = np.empty(n_el), np.empty(n_el), np.empty(n_el), np.empty(n_el), np.empty(n_el)
+    for r in range(n_rows):
+        if key[r] >= 0:
+            i = fill[key[r]]
+            fill[key[r]] += 1
+            rows[i], base[i], lo[i], hi[i], gp[i], gf[i] = r, fuel_g[r] * (1.0 - MARGIN), u_lo[r], u_hi[r], power_w[r], fuel_g[r]
+    s_start = np.zeros(n_states + 1, np.int64)
+    for gg in range(n_groups):
+        s_start[g_src[gg] + 1] += 1
+    for s in range(n_states):
+        s_start[s + 1] += s_start[s]
+    return g_src, g_dest, g_side, g_start, rows, base, lo, hi, gp, gf, s_start, full
+
+
+@_njit(error_model="numpy")
+def grouped_step(groups, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next, n_states,
+                 dead_cost, dead_violation, violation_cost, stats):
+    """:func:`splitsearch.dp.kernel.best_transitions` on the grid SOCs (the backward pass), with the
+    (transition, SOC) pairs that provably change no output left out: bit-identical results
+    (``tests/unit/test_ddp.py``).
+
+    The rows of :func:`prune_groups` are taken a group at a time. A pair's cost is at least
+    base + J_low[d, j] − max(u_lo·D, u_hi·D) (D: J_{k+1}'s difference towards the next SOC, see the
+    module text); the group's least such bound is concave in D, so over a block of SOCs it is at
+    least the chord between its values at the ends of the block's D range — two operations per
+    group and SOC. Per state and SOC an upper bound comes from evaluating, exactly, the group of
+    least bound on either side (and, where neither is feasible, the group of least V_{k+1} in
+    reach); then every group whose bound is within it, or whose violation could be less than the
+    known least, is evaluated at that SOC, all its rows at once (branch-free, the arithmetic of
+    :func:`splitsearch.dp.kernel._interior_row`). The rows outside the bound (``full``) are
+    evaluated at every SOC. Ties go to the lower row whatever the order the pairs come in (as
+    the first row in the unpruned kernel). ``stats[0]`` counts the pairs evaluated."""
+    g_src, g_dest, g_side, g_start, rows, base, u_lo, u_hi, gp, gf, s_start, full = groups
+    n_rows, n = src.shape[0], soc.shape[0]
+    inv_dsoc = 1.0 / (soc[1] - soc[0])
+    soc0, soc_hi = soc[0], soc[-1]
+    best_cost = np.full((n_states, n), np.inf)
+    best_row = np.full((n_states, n), -1, dtype=np.int64)
+    best_next = np.zeros((n_states, n))
+    least_v = np.full((n_states, n), np.inf)
+    least_v_cost = np.full((n_states, n), dead_cost)
+    least_v_row = np.full((n_states, n), n_rows, dtype=np.int64)
+    # rows outside the linear bound: every SOC, on the unpruned kernel's path
+    p_lo, p_hi = narrow_power_band(cols, soc, dt_per_capacity)
+    for r in range(n_rows):
+        if full[r]:
+            _whole_row(r, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, soc, inv_dsoc, J_next, V_next,
+                       p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost, least_v_row)
+            stats[0] += n
+    d_dis, d_chg, j_low, v_low = bound_tables(J_next, V_next)
+    max_groups, max_rows = 1, 1
+    for s in range(n_states):
+        max_groups = max(max_groups, s_start[s + 1] - s_start[s])
+    for g in range(g_src.shape[0]):
+        max_rows = max(max_rows, g_start[g + 1] - g_start[g])
+    n_blocks = (n + BLOCK - 1) // BLOCK
+    n_dest = J_next.shape[0]
     D_lo, D_hi = np.full((2, n_dest, n_blocks), np.inf), np.full((2, n_dest, n_blocks), -np.inf)
     for d in range(n_dest):
         for j in range(n):
             b = j // BLOCK
             D_lo[0, d, b], D_hi[0, d, b] = min(D_lo[0, d, b], d_dis[d, j]), max(D_hi[0, d, b], d_dis[d, j])
             D_lo[1, d, b], D_hi[1, d, b] = min(D_lo[1, d, b], d_chg[d, j]), max(D_hi[1, d, b], d_chg[d, j])
-    # the same test over every block at once (the blocks' largest W, D's range over every SOC): a row
-    # failing it fails every block's test and is passed over without them
-    W_all, v_all = np.full(n_pairs, -np.inf), np.zeros(n_pairs, dtype=np.bool_)
-    for q in range(n_pairs):
-        for b in range(n_blocks):
-            W_all[q] = max(W_all[q], W_max[q, b])
-            v_all[q] |= v_any[q, b]
-    D_lo_all, D_hi_all = np.full((2, n_dest), np.inf), np.full((2, n_dest), -np.inf)
-    for side in range(2):
-        for d in range(n_dest):
+    E, EX, EY = np.empty((max_groups, n)), np.empty((max_groups, n_blocks)), np.empty((max_groups, n_blocks))
+    lb, vb = np.empty((2, n)), np.empty(n)
+    cand = np.empty((3, n), np.int64)
+    ub, ub_v, thr = np.empty(n), np.empty(n), np.empty(n)
+    items_g, items_j = np.empty(max_groups * n, np.int64), np.empty(max_groups * n, np.int64)
+    sc_c, sc_v, sc_n = np.empty(max_rows), np.empty(max_rows), np.empty(max_rows)
+    sc_ok = np.empty(max_rows, dtype=np.bool_)
+    for s in range(n_states):
+        g0, g1 = s_start[s], s_start[s + 1]
+        if g0 == g1:
+            continue
+        # the chord bound of each group at every SOC
+        for g in range(g0, g1):
+            d, side, Xg, Yg = g_dest[g], g_side[g], EX[g - g0], EY[g - g0]
+            lo_b, hi_b = D_lo[side, d], D_hi[side, d]
             for b in range(n_blocks):
-                D_lo_all[side, d] = min(D_lo_all[side, d], D_lo[side, d, b])
-                D_hi_all[side, d] = max(D_hi_all[side, d], D_hi[side, d, b])
-    out = np.empty(max(4 * n_rows, 1024), dtype=np.int64)
-    n_out = 0
-    full = np.zeros(n_rows, dtype=np.bool_)
-    for r in range(n_rows):
-        if not eligible[r]:
-            full[r] = True
-            continue
-        q, p = pair[src[r], dest[r]], power_w[r]
-        side = 0 if p >= 0.0 else 1
-        base = fuel_g[r] * (1.0 - MARGIN)
-        ul, uh = u_lo[r], u_hi[r]
-        lo, hi = D_lo_all[side, dest[r]], D_hi_all[side, dest[r]]
-        if not (v_all[q] or base <= W_all[q] + max(max(ul * lo, ul * hi), max(uh * lo, uh * hi))):
-            continue
-        Dd = d_dis[dest[r]] if p >= 0.0 else d_chg[dest[r]]
-        Wq, vq = W[q], v_need[q]
-        for b in range(n_blocks):
-            lo, hi = D_lo[side, dest[r], b], D_hi[side, dest[r], b]
-            reach = max(max(ul * lo, ul * hi), max(uh * lo, uh * hi))
-            if not (v_any[q, b] or base <= W_max[q, b] + reach):
-                continue
-            if n_out + BLOCK > out.shape[0]:
-                out = _grown(out)
-            for j in range(b * BLOCK, min((b + 1) * BLOCK, n)):
-                a, c = ul * Dd[j], uh * Dd[j]
-                out[n_out] = r * n + j
-                n_out += np.int64(vq[j] or base <= Wq[j] + (a if a > c else c))  # branch-free: kept where needed
-    return out[:n_out].copy(), full
+                Xg[b], Yg[b] = np.inf, np.inf
+            for i in range(g_start[g], g_start[g + 1]):
+                bi, li, hi = base[i], u_lo[i], u_hi[i]
+                for b in range(n_blocks):
+                    x, y = lo_b[b], hi_b[b]
+                    ex, ey = bi - max(li * x, hi * x), bi - max(li * y, hi * y)
+                    Xg[b] = ex if ex < Xg[b] else Xg[b]
+                    Yg[b] = ey if ey < Yg[b] else Yg[b]
+            Dd, Eg = (d_dis[d] if side == 0 else d_chg[d]), E[g - g0]
+            for b in range(n_blocks):
+                x, y = lo_b[b], hi_b[b]
+                wide = y - x > 1e-12 * (abs(x) + abs(y))
+                slope = (Yg[b] - Xg[b]) / (y - x) if wide else 0.0
+                e0 = Xg[b] if wide else min(Xg[b], Yg[b])
+                for j in range(b * BLOCK, min((b + 1) * BLOCK, n)):
+                    Eg[j] = e0 + slope * (Dd[j] - x) + j_low[d, j]
+        # candidates per SOC: on each side the group of least bound among those that can be feasible there,
+        # and the group of least V_{k+1} in reach
+        for j in range(n):
+            lb[0, j], lb[1, j], vb[j] = np.inf, np.inf, np.inf
+            cand[0, j], cand[1, j], cand[2, j] = -1, -1, -1
+        for g in range(g0, g1):
+            d, side = g_dest[g], g_side[g]
+            Eg, vl, lbs, cs = E[g - g0], v_low[d], lb[side], cand[side]
+            for j in range(n):
+                x = Eg[j] if vl[j] <= FEASIBLE_TOL else np.inf
+                take = x < lbs[j]
+                lbs[j] = x if take else lbs[j]
+                cs[j] = g if take else cs[j]
+                take_v = vl[j] < vb[j]
+                vb[j] = vl[j] if take_v else vb[j]
+                cand[2, j] = g if take_v else cand[2, j]
+        for j in range(n):
+            ub[j], ub_v[j] = np.inf, np.inf
+        # two rounds of (group, SOC) items: the candidates (whose figures give the upper bounds), then every
+        # group within the bounds that is not a candidate there
+        for round_ in range(2):
+            n_items = 0
+            if round_ == 0:
+                for t in range(2):
+                    for j in range(n):
+                        if cand[t, j] >= 0:
+                            items_g[n_items], items_j[n_items] = cand[t, j], j
+                            n_items += 1
+            else:
+                for j in range(n):
+                    if ub_v[j] > FEASIBLE_TOL and cand[2, j] >= 0 and cand[2, j] != cand[0, j] and cand[2, j] != cand[1, j]:
+                        items_g[n_items], items_j[n_items] = cand[2, j], j  # no feasible candidate: the least-V group too
+                        n_items += 1
+                    thr[j] = min(ub_v[j], 0.0) if ub_v[j] <= FEASIBLE_TOL else ub_v[j]
+                for g in range(g0, g1):
+                    d = g_dest[g]
+                    Eg, vl = E[g - g0], v_low[d]
+                    for j in range(n):
+                        if g == cand[0, j] or g == cand[1, j] or (g == cand[2, j] and ub_v[j] > FEASIBLE_TOL):
+                            continue
+                        w = ub[j] - j_low[d, j] if vl[j] <= FEASIBLE_TOL else -np.inf
+                        e = Eg[j] - j_low[d, j]
+                        # the kernel records a least violation in (0, FEASIBLE_TOL] as 0: where a candidate is feasible
+                        # only a pair below min(ub_v, 0) can change V; where none is, a tie changes the cost kept
+                        nv = (vl[j] < thr[j]) | ((vl[j] <= ub_v[j]) & (ub[j] == np.inf))
+                        if nv or e <= w + 1e-10 * (abs(w) + abs(e) + 1.0):
+                            items_g[n_items], items_j[n_items] = g, j
+                            n_items += 1
+            for it in range(n_items):
+                g, j = items_g[it], items_j[it]
+                d, side = g_dest[g], g_side[g]
+                a, m = g_start[g], g_start[g + 1] - g_start[g]
+                if 0 < j < n - 1:  # all the group's rows at once, branch-free (the next SOC is within a cell of j)
+                    voc, rj = cols[VOC, j], (cols[R_DIS, j] if side == 0 else cols[R_CHG, j])
+                    plo, phi = cols[P_LO, j] - POWER_TOL_W, cols[P_HI, j] + POWER_TOL_W
+                    Ja, Jb, Jc = J_next[d, j - 1], J_next[d, j], J_next[d, j + 1]
+                    Va, Vb, Vc = V_next[d, j - 1], V_next[d, j], V_next[d, j + 1]
+                    sj = soc[j]
+                    for k in range(m):
+                        p = gp[a + k]
+                        disc = voc * voc - 4.0 * p * rj
+                        disc = disc if disc >= 0.0 else 0.0
+                        nxt = sj - (voc - math.sqrt(disc)) / (2.0 * rj) * dt_per_capacity
+                        bb = (nxt - soc0) * inv_dsoc
+                        up = bb >= j
+                        h = bb - (j if up else j - 1)
+                        vi = (1.0 - h) * (Vb if up else Va) + h * (Vc if up else Vb)
+                        sa, sb = nxt - soc_hi, soc0 - nxt
+                        sv = sb if sb > sa else sa
+                        sc_v[k] = vi if vi > sv else sv
+                        sc_c[k] = gf[a + k] + ((1.0 - h) * (Jb if up else Ja) + h * (Jc if up else Jb))
+                        sc_n[k] = nxt
+                        sc_ok[k] = (p >= plo) & (p <= phi)
+                else:
+                    for k in range(m):
+                        r = rows[a + k]
+                        nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
+                        sc_ok[k], sc_n[k] = ok, nxt
+                        if ok:
+                            sc_v[k], sc_c[k] = _pair_value(nxt, i0[r], i1[r], f[r], soc, inv_dsoc, J_next, V_next)
+                            sc_c[k] += fuel_g[r]
+                # the group's first least violation and first cheapest feasible pair (rows ascend within a group)
+                gv, gvc, gvr, gc, gr, gn = np.inf, 0.0, -1, np.inf, -1, 0.0
+                for k in range(m):
+                    if not sc_ok[k]:
+                        continue
+                    v, c = sc_v[k], sc_c[k]
+                    if v < gv:
+                        gv, gvc, gvr = v, c, rows[a + k]
+                    if v <= FEASIBLE_TOL and c < gc:
+                        gc, gr, gn = c, rows[a + k], sc_n[k]
+                stats[0] += m
+                if round_ == 0:
+                    ub_v[j] = min(ub_v[j], gv)
+                    ub[j] = min(ub[j], gc)
+                if gvr >= 0 and (gv < least_v[s, j] or (gv == least_v[s, j] and gvr < least_v_row[s, j])):
+                    least_v[s, j], least_v_cost[s, j], least_v_row[s, j] = gv, gvc, gvr
+                if gr >= 0 and (gc < best_cost[s, j] or (gc == best_cost[s, j] and gr < best_row[s, j])):
+                    best_cost[s, j], best_row[s, j], best_next[s, j] = gc, gr, gn
+    finish_step(best_cost, best_row, least_v, least_v_cost, dead_violation, violation_cost)
+    return best_cost, best_row, best_next, least_v

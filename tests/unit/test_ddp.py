@@ -542,16 +542,21 @@ def test_vectorised_interior_path_is_bit_identical_to_the_scalar_path(control, r
 
 def _pruned_step_is_bit_identical(problem, tr, J, V, n_states):
     """Assert that one step's pruned kernel results equal the unpruned kernel's, bit for bit; return
-    the pruning's (needed pairs, full rows) for the caller's own checks."""
-    from splitsearch.dp.backward import best_of_step, speed_weights
-    from splitsearch.dp.prune import needed_pairs
+    the pairs the pruned kernel evaluated and the rows it evaluated at every SOC (``full``)."""
+    from splitsearch.dp.backward import best_of_step
+    from splitsearch.dp.prune import grouped_step, prune_groups
+    from splitsearch.dp.backward import BIG, DEAD_VIOLATION, VIOLATION_COST_G, kernel_inputs
 
     fast, slow = best_of_step(problem, tr, J, V, n_states, prune=True), best_of_step(problem, tr, J, V, n_states, prune=False)
     for a, b in zip(fast, slow):
         assert np.array_equal(a, b)
-    i0, i1, f = speed_weights(problem, tr)
-    return needed_pairs(np.ascontiguousarray(tr.src, dtype=np.int64), tr.fuel_g, tr.battery_power_w, i0, i1, f, problem.grids.soc,
-                        problem.battery_cols, problem.dt_per_capacity, np.ascontiguousarray(J), np.ascontiguousarray(V), n_states)
+    i0, i1, f, src, fuel, power = kernel_inputs(problem, tr)
+    g = problem.grids
+    groups = prune_groups(src, fuel, power, i0, i1, f, g.soc, problem.battery_cols, problem.dt_per_capacity, n_states, n_states)
+    counted = np.zeros(1, dtype=np.int64)
+    grouped_step(groups, src, fuel, power, i0, i1, f, g.soc, problem.battery_cols, problem.dt_per_capacity, np.ascontiguousarray(J),
+                 np.ascontiguousarray(V), n_states, BIG, DEAD_VIOLATION, VIOLATION_COST_G, counted)
+    return int(counted[0]), groups[-1]
 
 
 def test_pruned_kernel_with_full_rows_is_bit_identical(repo_root):
@@ -572,8 +577,8 @@ def test_pruned_kernel_with_full_rows_is_bit_identical(repo_root):
     for k in (22, 30, 45, 50):
         tr = all_transitions(problem, k)
         J, V = back.cost_to_go[k + 1], back.violation[k + 1]
-        needed, full = _pruned_step_is_bit_identical(problem, tr, J, V, n_states)
-        seen_full, seen_pairs = seen_full + int(full.sum()), seen_pairs + needed.size
+        pairs, full = _pruned_step_is_bit_identical(problem, tr, J, V, n_states)
+        seen_full, seen_pairs = seen_full + int(full.sum()), seen_pairs + pairs - int(full.sum()) * grids.soc.size
     assert seen_full > 0 and seen_pairs > 0  # both paths were taken
 
 
@@ -603,9 +608,7 @@ def test_pruned_kernel_is_bit_identical_and_skips_most_pairs(random_tables, repo
         if random_tables:
             J = np.cumsum(rng.uniform(0, 8, J.shape), axis=1)[:, ::-1].copy()
             V = rng.uniform(-0.01, 0.004, V.shape)
-        needed, full = _pruned_step_is_bit_identical(problem, tr, J, V, n_states)
-        assert np.all(np.diff(needed) > 0)  # row order, each pair once
-        assert not np.isin(needed // grids.soc.size, np.flatnonzero(full)).any()  # a full row is not listed pair by pair
-        needed_share.append((needed.size + full.sum() * grids.soc.size) / (tr.src.size * grids.soc.size))
+        pairs, full = _pruned_step_is_bit_identical(problem, tr, J, V, n_states)
+        needed_share.append(pairs / (tr.src.size * grids.soc.size))
     if not random_tables:
-        assert max(needed_share) < 0.05, needed_share
+        assert max(needed_share) < 0.10, needed_share  # whole groups are evaluated where one row may matter
