@@ -14,7 +14,7 @@ import numpy as np
 from splitsearch.dp.kernel import FEASIBLE_TOL, battery_columns, best_transitions, soc_steps
 from splitsearch.dp.problem import DPProblem, Grids
 from splitsearch.dp.prune import grouped_step, prune_groups
-from splitsearch.dp.transitions import StepTransitions, TransitionKind, all_transitions
+from splitsearch.dp.transitions import StepTransitions, TransitionKind, all_transitions, backward_transitions
 from splitsearch.errors import ConfigError
 
 BIG = 1e9  # cost-to-go of a state with no transition at all (g); finite so that interpolation stays finite
@@ -178,8 +178,11 @@ class StepCache:
         key = self.keys[k]
         held = self.entries.pop(key, None)
         if held is None:
-            tr = all_transitions(self.problem, k, detail=False)
-            inputs = kernel_inputs(self.problem, tr)  # once per evaluation, not per step
+            if self.problem.grids.mg1_control == "next_speed":  # the same rows and inputs, assembled compiled
+                tr, inputs = backward_transitions(self.problem, k)
+            else:
+                tr = all_transitions(self.problem, k, detail=False)
+                inputs = kernel_inputs(self.problem, tr)  # once per evaluation, not per step
             tr.prepared = (inputs, pruning_groups(self.problem, inputs, self.n_states))
             self.evaluations += 1
         else:

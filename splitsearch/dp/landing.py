@@ -106,29 +106,6 @@ def _pair_terms(w_grid, dt, N, out_start, out_end, mid_out, decel, dt_brake, acc
     return dw, pair_ok, mid1, mid2, lim, regen
 
 
-@njit_cached()
-def _compact(keep, t1_d, t2_d, tb_d, p_d, fuel_gps):
-    """The kept candidates of the dense (source, throttle, next speed) arrays, in row-major order."""
-    E, H, n = keep.shape
-    count = 0
-    for e in range(E):
-        for h in range(H):
-            for k in range(n):
-                count += keep[e, h, k]
-    src, thr, nxt = np.empty(count, np.int64), np.empty(count, np.int64), np.empty(count, np.int64)
-    t1_out, t2_out, tb_out, fuel_out, power_out = np.empty(count), np.empty(count), np.empty(count), np.empty(count), np.empty(count)
-    i = 0
-    for e in range(E):
-        for h in range(H):
-            for k in range(n):
-                if keep[e, h, k]:
-                    src[i], thr[i], nxt[i] = e, h, k
-                    t1_out[i], t2_out[i], tb_out[i] = t1_d[e, h, k], t2_d[e, h, k], tb_d[e, h, k]
-                    fuel_out[i], power_out[i] = fuel_gps[e, h, k], p_d[e, h, k]
-                    i += 1
-    return src, thr, nxt, t1_out, t2_out, tb_out, fuel_out, power_out
-
-
 @njit_cached(error_model="numpy")
 def landing_rows(w_grid, dt, t_e_grid, fuel_gps, M, N, out_start, out_end, out_accel, out_torque, accel_limit,
                  mg1_axis, mg1_motor, mg1_gen, mg1_mirror, mg2_axis, mg2_motor, mg2_gen, mg2_mirror,
@@ -152,21 +129,30 @@ def landing_rows(w_grid, dt, t_e_grid, fuel_gps, M, N, out_start, out_end, out_a
     ix1, ix2 = inverse_step(mg1_speed_axis), inverse_step(mg2_speed_axis)
     dw, pair_ok, mid1, mid2, lim, regen = _pair_terms(w_grid, dt, N, out_start, out_end, mid_out, decel, dt_brake, accel_limit, mg1_axis, mg1_motor,
                                                      mg1_gen, mg1_mirror, mg2_axis, mg2_motor, mg2_gen, mg2_mirror, mg1_max_speed, mg2_max_speed)
-    # the candidates by (source, next speed, throttle), so that each pair's MG speed cells are found once
-    # and the torque cells walk from the neighbouring throttle's; stored densely, kept in row-major order
-    keep = np.zeros((E, H, n), dtype=np.bool_)
-    t1_d, t2_d, tb_d, p_d = np.empty((E, H, n)), np.empty((E, H, n)), np.empty((E, H, n)), np.empty((E, H, n))
+    # each pair's MG speed cells found once; the candidates in row-major (source, throttle, next speed)
+    # order, written compact as they are kept, each pair's torque cells walking from the previous throttle's
+    size = 0
+    for e in range(E):
+        for k in range(n):
+            size += H * pair_ok[e, k]
+    src, thr, nxt = np.empty(size, np.int64), np.empty(size, np.int64), np.empty(size, np.int64)
+    t1_out, t2_out, tb_out, fuel_out, power_out = np.empty(size), np.empty(size), np.empty(size), np.empty(size), np.empty(size)
+    sg1, ix1_, fx1, sg2, ix2_, fx2 = np.empty(n), np.empty(n, np.int64), np.empty(n), np.empty(n), np.empty(n, np.int64), np.empty(n)
+    hints1, hints2 = np.empty(n, np.int64), np.empty(n, np.int64)
+    i = 0
     for e in range(E):
         lo2r = regen[e]
         for k in range(n):
-            if not pair_ok[e, k]:
-                continue
-            lo1, hi1, lo2, hi2 = lim[e, k, 0], lim[e, k, 1], lim[e, k, 2], lim[e, k, 3]
-            cell1 = speed_cell(mg1_speed_axis, mid1[e, k], mg1_mirror, ix1)
-            cell2 = speed_cell(mg2_speed_axis, mid2[e, k], mg2_mirror, ix2)
-            hint1, hint2 = mg1_torque_axis.shape[0] // 2, mg2_torque_axis.shape[0] // 2
-            for h in range(H):
-                te = t_e_grid[e, h]
+            if pair_ok[e, k]:
+                sg1[k], ix1_[k], fx1[k] = speed_cell(mg1_speed_axis, mid1[e, k], mg1_mirror, ix1)
+                sg2[k], ix2_[k], fx2[k] = speed_cell(mg2_speed_axis, mid2[e, k], mg2_mirror, ix2)
+                hints1[k], hints2[k] = mg1_torque_axis.shape[0] // 2, mg2_torque_axis.shape[0] // 2
+        for h in range(H):
+            te = t_e_grid[e, h]
+            for k in range(n):
+                if not pair_ok[e, k]:
+                    continue
+                lo1, hi1, lo2, hi2 = lim[e, k, 0], lim[e, k, 1], lim[e, k, 2], lim[e, k, 3]
                 r0 = dw[e, k] - M00 * te - M01 * out_torque
                 r1 = out_accel - M10 * te - M11 * out_torque
                 t1 = (r0 * M13 - M03 * r1) / det
@@ -193,12 +179,13 @@ def landing_rows(w_grid, dt, t_e_grid, fuel_gps, M, N, out_start, out_end, out_a
                 if not ((t1 >= lo1 - TORQUE_TOL_NM) and (t1 <= hi1 + TORQUE_TOL_NM) and ((t2 >= lo2 - TORQUE_TOL_NM) or braking)
                         and ((t2 <= hi2 + TORQUE_TOL_NM) or braking) and (tb <= TORQUE_TOL_NM)):
                     continue
-                p1, hint1 = electrical_power_from_cell(mg1_torque_axis, mg1_eff, mid1[e, k], t1, cell1, hint1)
-                p2, hint2 = electrical_power_from_cell(mg2_torque_axis, mg2_eff, mid2[e, k], t2, cell2, hint2)
-                keep[e, h, k] = True
-                t1_d[e, h, k], t2_d[e, h, k], tb_d[e, h, k] = t1, t2, tb
-                p_d[e, h, k] = p1 + p2 + accessory_w
-    return _compact(keep, t1_d, t2_d, tb_d, p_d, fuel_gps)
+                p1, hints1[k] = electrical_power_from_cell(mg1_torque_axis, mg1_eff, mid1[e, k], t1, (sg1[k], ix1_[k], fx1[k]), hints1[k])
+                p2, hints2[k] = electrical_power_from_cell(mg2_torque_axis, mg2_eff, mid2[e, k], t2, (sg2[k], ix2_[k], fx2[k]), hints2[k])
+                src[i], thr[i], nxt[i] = e, h, k
+                t1_out[i], t2_out[i], tb_out[i] = t1, t2, tb
+                fuel_out[i], power_out[i] = fuel_gps[e, h, k], p1 + p2 + accessory_w
+                i += 1
+    return src[:i], thr[:i], nxt[:i], t1_out[:i], t2_out[:i], tb_out[:i], fuel_out[:i], power_out[:i]
 
 def _machine(mg) -> tuple:
     """A machine's torque curves (axis, motor, generator, mirrored) and efficiency map (speed axis, torque axis, map)."""
@@ -219,3 +206,49 @@ def grid_landing(problem, step, out) -> tuple:
                         M, N, float(out.start_radps), float(out.end_radps), float(out.accel_radps2), float(out.torque_nm),
                         float(g.engine_accel_limit_radps2), *c1, *c2, *m1, *m2, float(step.mg_max_speed_radps[0]), float(step.mg_max_speed_radps[1]),
                         float(step.accessory_power_w))
+
+
+@njit_cached()
+def assemble_mode(out, at, l_src, l_thr, l_nxt, l_fuel_gps, l_power, w_grid, dt, s_src, s_thr, s_mg1, s_kind, s_speed, s_fuel_g, s_power,
+                  s_shift, shift_at, mode, dest_mode, src_offset, n_states, n_on):
+    """One mode's rows of :func:`splitsearch.dp.transitions.all_transitions` (``detail=False``,
+    ``mg1_control = next_speed``) written into the backward pass's arrays ``out`` from row ``at``:
+    the compiled landing rows, then the other rows (``s_*``: from off, stopping), then, for a
+    dual-mode design without the thesis's rule, a copy in the other mode of each row that ends
+    synchronous for the shift (``shift_at`` per landing speed index, ``s_shift`` per other row) —
+    the order and values of the numpy assembly; with each row's kernel inputs of
+    :func:`splitsearch.dp.backward.speed_weights`. ``dest_mode`` < 0: the row's own mode and the
+    shift copies; else every row ends in that mode (the rule). Returns the next free row."""
+    src, thr, mg1, kind, speed, fuel, power, dmode, i0, i1, f = out
+    n_land, n_small = l_src.shape[0], s_src.shape[0]
+    for copy in range(2):
+        if copy == 1 and dest_mode >= 0:
+            break
+        d_mode = (mode if copy == 0 else 1 - mode) if dest_mode < 0 else dest_mode
+        base = d_mode * n_states
+        for r in range(n_land):
+            if copy == 1 and not shift_at[l_nxt[r]]:
+                continue
+            k = l_nxt[r]
+            src[at], thr[at], mg1[at], kind[at] = l_src[r] + src_offset, l_thr[r], k, 0
+            speed[at], fuel[at], power[at], dmode[at] = w_grid[k], l_fuel_gps[r] * dt, l_power[r], d_mode
+            top = k == n_on - 1
+            i0[at] = (k - 1 if top else k) + base
+            i1[at] = i0[at] + 1
+            f[at] = 1.0 if top else 0.0
+            at += 1
+        for r in range(n_small):
+            if copy == 1 and not s_shift[r]:
+                continue
+            src[at], thr[at], mg1[at], kind[at] = s_src[r] + src_offset, s_thr[r], s_mg1[r], s_kind[r]
+            speed[at], fuel[at], power[at], dmode[at] = s_speed[r], s_fuel_g[r], s_power[r], d_mode
+            if s_kind[r] == 0 or s_kind[r] == 2:  # ends on: a grid speed (next_speed control), its index the MG1 index
+                k = s_mg1[r]
+                top = k == n_on - 1
+                i0[at] = (k - 1 if top else k) + base
+                i1[at] = i0[at] + 1
+                f[at] = 1.0 if top else 0.0
+            else:
+                i0[at], i1[at], f[at] = n_on + base, n_on + base, 0.0
+            at += 1
+    return at

@@ -1,17 +1,20 @@
-"""Exact pruning for the DP kernel: which (transition, block of SOCs) pairs can change a result.
+"""Exact pruning for the DP kernel: which (transition, SOC) pairs can change a result.
 
 Under ``mg1_control = next_speed`` every transition lands on a grid engine speed (or the off state),
 so from grid SOC j its cost is exactly linear in how far its battery moves the SOC:
 ``fuel + J_d[j] − u·D_d[j]`` (Eqs. 2.12-2.13 and the linear interpolation of J_{k+1}; u: the SOC
 shift in grid cells, D_d[j] the cost difference to the neighbour the SOC moves towards). Over the
 SOC grid u only varies with the battery's open-circuit voltage and resistance, between bounds
-found at the corners of their range, so a lower bound on the cost needs no square root per pair.
-An upper bound on every (state, SOC)'s optimum comes from a few candidate transitions evaluated
-exactly. A pair whose lower bound is above the upper bound — and which can neither be less
-violating than a known violation (the level-set V of :class:`splitsearch.dp.backward.Backward`) —
-can change no output: skipping it leaves the kernel's results bit-identical
-(``tests/unit/test_ddp.py``), while on the HMMWV two-mode at the Table 5.2 grid more than 99 % of the
-pairs are skipped at a typical step (``benchmarks/ddp_ftp75.py``).
+found at the corners of their range (:func:`shift_bounds`), so a lower bound on the cost needs no
+square root per pair. The rows are grouped by (source state, destination row, battery side)
+(:func:`prune_groups`, once per evaluated step); a group's least lower bound is concave in D, which
+gives a two-operation bound per group and SOC, and an exact upper bound per (state, SOC) comes
+from evaluating the most promising groups (:func:`grouped_step`). A group whose lower bound is
+above the upper bound at a SOC — and which can neither be less violating than a known violation
+(the level-set V of :class:`splitsearch.dp.backward.Backward`) — can change no output there:
+skipping it leaves the kernel's results bit-identical (``tests/unit/test_ddp.py``), while on the
+HMMWV two-mode at the Table 5.2 grid about 95 % of the pairs are skipped at a typical step
+(``benchmarks/ddp_ftp75.py``).
 """
 
 from __future__ import annotations
@@ -25,9 +28,8 @@ from splitsearch.dp.kernel import (
     next_soc,
 )
 
-BLOCK = 16  # SOC points per block of the first, coarse cost test
+BLOCK = 16  # SOC points per block of the chord bound
 MARGIN = 1e-9  # relative rounding margin of the lower bound
-SAMPLE_STRIDE = 4  # candidate upper bounds are searched at every SAMPLE_STRIDE-th grid SOC
 
 
 @_njit()
@@ -140,6 +142,178 @@ def prune_groups(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, n_
     return g_src, g_dest, g_side, g_start, rows, base, lo, hi, gp, gf, s_start, full
 
 
+@_njit()
+def _block_ranges(d_dis, d_chg):
+    """D's least and greatest value per (side: 0 d_dis, 1 d_chg; destination row; block of SOCs)."""
+    n_dest, n = d_dis.shape
+    n_blocks = (n + BLOCK - 1) // BLOCK
+    D_lo, D_hi = np.full((2, n_dest, n_blocks), np.inf), np.full((2, n_dest, n_blocks), -np.inf)
+    for d in range(n_dest):
+        for j in range(n):
+            b = j // BLOCK
+            D_lo[0, d, b], D_hi[0, d, b] = min(D_lo[0, d, b], d_dis[d, j]), max(D_hi[0, d, b], d_dis[d, j])
+            D_lo[1, d, b], D_hi[1, d, b] = min(D_lo[1, d, b], d_chg[d, j]), max(D_hi[1, d, b], d_chg[d, j])
+    return D_lo, D_hi
+
+
+@_njit()
+def _chord_bounds(g0, g1, groups, D_lo, D_hi, d_dis, d_chg, j_low, E, EX, EY):
+    """E[g − g0, j]: a lower bound on the cost of every row of group g (of one state) at SOC j. A
+    row's bound base + J_low − max(u_lo·D, u_hi·D) is concave in D, and so is the group's least,
+    which over a block of SOCs is therefore at least the chord between its values at the ends of
+    the block's D range."""
+    g_src, g_dest, g_side, g_start, rows, base, u_lo, u_hi, gp, gf, s_start, full = groups
+    n, n_blocks = E.shape[1], EX.shape[1]
+    for g in range(g0, g1):
+        d, side, Xg, Yg = g_dest[g], g_side[g], EX[g - g0], EY[g - g0]
+        lo_b, hi_b = D_lo[side, d], D_hi[side, d]
+        for b in range(n_blocks):
+            Xg[b], Yg[b] = np.inf, np.inf
+        for i in range(g_start[g], g_start[g + 1]):
+            bi, li, hi = base[i], u_lo[i], u_hi[i]
+            for b in range(n_blocks):
+                x, y = lo_b[b], hi_b[b]
+                ex, ey = bi - max(li * x, hi * x), bi - max(li * y, hi * y)
+                Xg[b] = ex if ex < Xg[b] else Xg[b]
+                Yg[b] = ey if ey < Yg[b] else Yg[b]
+        Dd, Eg = (d_dis[d] if side == 0 else d_chg[d]), E[g - g0]
+        for b in range(n_blocks):
+            x, y = lo_b[b], hi_b[b]
+            wide = y - x > 1e-12 * (abs(x) + abs(y))
+            slope = (Yg[b] - Xg[b]) / (y - x) if wide else 0.0
+            e0 = Xg[b] if wide else min(Xg[b], Yg[b])
+            for j in range(b * BLOCK, min((b + 1) * BLOCK, n)):
+                Eg[j] = e0 + slope * (Dd[j] - x) + j_low[d, j]
+
+
+@_njit()
+def _candidates(g0, g1, groups, E, v_low, cand):
+    """Per SOC the groups (of one state) to evaluate first: on each side the one of least bound among
+    those that can be feasible there (rows 0, 1 of ``cand``), and the one of least V_{k+1} in reach
+    (row 2); −1 where there is none."""
+    g_dest, g_side = groups[1], groups[2]
+    n = E.shape[1]
+    lb, vb = np.full((2, n), np.inf), np.full(n, np.inf)
+    cand[:] = -1
+    for g in range(g0, g1):
+        d, side = g_dest[g], g_side[g]
+        Eg, vl, lbs, cs = E[g - g0], v_low[d], lb[side], cand[side]
+        for j in range(n):
+            x = Eg[j] if vl[j] <= FEASIBLE_TOL else np.inf
+            take = x < lbs[j]
+            lbs[j] = x if take else lbs[j]
+            cs[j] = g if take else cs[j]
+            take_v = vl[j] < vb[j]
+            vb[j] = vl[j] if take_v else vb[j]
+            cand[2, j] = g if take_v else cand[2, j]
+
+
+@_njit()
+def _needed_items(g0, g1, groups, E, j_low, v_low, cand, ub, ub_v, items_g, items_j):
+    """The (group, SOC) items of one state that can change a result, besides the candidates already
+    evaluated: every group whose bound is within the upper bound ``ub``, or whose violation could
+    be below the known least ``ub_v`` (the kernel records a least violation in (0, FEASIBLE_TOL] as
+    0, so where a candidate is feasible only a pair below min(ub_v, 0) can change V; where none is,
+    a tie changes the cost kept); and the least-V group where no candidate is feasible. Returns
+    their number."""
+    g_dest = groups[1]
+    n = E.shape[1]
+    n_items = 0
+    thr = np.empty(n)
+    for j in range(n):
+        if ub_v[j] > FEASIBLE_TOL and cand[2, j] >= 0 and cand[2, j] != cand[0, j] and cand[2, j] != cand[1, j]:
+            items_g[n_items], items_j[n_items] = cand[2, j], j
+            n_items += 1
+        thr[j] = min(ub_v[j], 0.0) if ub_v[j] <= FEASIBLE_TOL else ub_v[j]
+    for g in range(g0, g1):
+        d = g_dest[g]
+        Eg, vl = E[g - g0], v_low[d]
+        for j in range(n):
+            if g == cand[0, j] or g == cand[1, j] or (g == cand[2, j] and ub_v[j] > FEASIBLE_TOL):
+                continue
+            w = ub[j] - j_low[d, j] if vl[j] <= FEASIBLE_TOL else -np.inf
+            e = Eg[j] - j_low[d, j]
+            nv = (vl[j] < thr[j]) | ((vl[j] <= ub_v[j]) & (ub[j] == np.inf))
+            if nv or e <= w + 1e-10 * (abs(w) + abs(e) + 1.0):
+                items_g[n_items], items_j[n_items] = g, j
+                n_items += 1
+    return n_items
+
+
+@_njit(error_model="numpy")
+def _evaluate_items(s, n_items, items_g, items_j, groups, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next, kept,
+                    ub, ub_v, bound):
+    """Every row of each (group, SOC) item of state ``s``, exactly; the group's first least violation
+    and first cheapest feasible pair (rows ascend within a group) merged into ``kept`` (least_v, its
+    cost, its row, best cost, its row, its next SOC) with ties to the lower row; with ``bound``,
+    also into the upper bounds (ub, ub_v). At an interior SOC all the group's rows at once,
+    branch-free, the arithmetic of :func:`splitsearch.dp.kernel._interior_row` (the next SOC of
+    a row the bound covers is within a cell of j); at the grid's ends the scalar path. Returns the
+    pairs evaluated."""
+    g_src, g_dest, g_side, g_start, rows, base, u_lo, u_hi, gp, gf, s_start, full = groups
+    least_v, least_v_cost, least_v_row, best_cost, best_row, best_next = kept
+    n = soc.shape[0]
+    inv_dsoc = 1.0 / (soc[1] - soc[0])
+    soc0, soc_hi = soc[0], soc[-1]
+    max_rows = 1
+    for it in range(n_items):
+        max_rows = max(max_rows, g_start[items_g[it] + 1] - g_start[items_g[it]])
+    sc_c, sc_v, sc_n = np.empty(max_rows), np.empty(max_rows), np.empty(max_rows)
+    sc_ok = np.empty(max_rows, dtype=np.bool_)
+    pairs = 0
+    for it in range(n_items):
+        g, j = items_g[it], items_j[it]
+        d, side = g_dest[g], g_side[g]
+        a, m = g_start[g], g_start[g + 1] - g_start[g]
+        if 0 < j < n - 1:
+            voc, rj = cols[VOC, j], (cols[R_DIS, j] if side == 0 else cols[R_CHG, j])
+            plo, phi = cols[P_LO, j] - POWER_TOL_W, cols[P_HI, j] + POWER_TOL_W
+            Ja, Jb, Jc = J_next[d, j - 1], J_next[d, j], J_next[d, j + 1]
+            Va, Vb, Vc = V_next[d, j - 1], V_next[d, j], V_next[d, j + 1]
+            sj = soc[j]
+            for k in range(m):
+                p = gp[a + k]
+                disc = voc * voc - 4.0 * p * rj
+                disc = disc if disc >= 0.0 else 0.0
+                nxt = sj - (voc - math.sqrt(disc)) / (2.0 * rj) * dt_per_capacity
+                bb = (nxt - soc0) * inv_dsoc
+                up = bb >= j
+                h = bb - (j if up else j - 1)
+                vi = (1.0 - h) * (Vb if up else Va) + h * (Vc if up else Vb)
+                sa, sb = nxt - soc_hi, soc0 - nxt
+                sv = sb if sb > sa else sa
+                sc_v[k] = vi if vi > sv else sv
+                sc_c[k] = gf[a + k] + ((1.0 - h) * (Jb if up else Ja) + h * (Jc if up else Jb))
+                sc_n[k] = nxt
+                sc_ok[k] = (p >= plo) & (p <= phi)
+        else:
+            for k in range(m):
+                r = rows[a + k]
+                nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
+                sc_ok[k], sc_n[k] = ok, nxt
+                if ok:
+                    sc_v[k], sc_c[k] = _pair_value(nxt, i0[r], i1[r], f[r], soc, inv_dsoc, J_next, V_next)
+                    sc_c[k] += fuel_g[r]
+        gv, gvc, gvr, gc, gr, gn = np.inf, 0.0, -1, np.inf, -1, 0.0
+        for k in range(m):
+            if not sc_ok[k]:
+                continue
+            v, c = sc_v[k], sc_c[k]
+            if v < gv:
+                gv, gvc, gvr = v, c, rows[a + k]
+            if v <= FEASIBLE_TOL and c < gc:
+                gc, gr, gn = c, rows[a + k], sc_n[k]
+        pairs += m
+        if bound:
+            ub_v[j] = min(ub_v[j], gv)
+            ub[j] = min(ub[j], gc)
+        if gvr >= 0 and (gv < least_v[s, j] or (gv == least_v[s, j] and gvr < least_v_row[s, j])):
+            least_v[s, j], least_v_cost[s, j], least_v_row[s, j] = gv, gvc, gvr
+        if gr >= 0 and (gc < best_cost[s, j] or (gc == best_cost[s, j] and gr < best_row[s, j])):
+            best_cost[s, j], best_row[s, j], best_next[s, j] = gc, gr, gn
+    return pairs
+
+
 @_njit(error_model="numpy")
 def grouped_step(groups, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next, n_states,
                  dead_cost, dead_violation, violation_cost, stats):
@@ -147,28 +321,23 @@ def grouped_step(groups, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capa
     (transition, SOC) pairs that provably change no output left out: bit-identical results
     (``tests/unit/test_ddp.py``).
 
-    The rows of :func:`prune_groups` are taken a group at a time. A pair's cost is at least
-    base + J_low[d, j] − max(u_lo·D, u_hi·D) (D: J_{k+1}'s difference towards the next SOC, see the
-    module text); the group's least such bound is concave in D, so over a block of SOCs it is at
-    least the chord between its values at the ends of the block's D range — two operations per
-    group and SOC. Per state and SOC an upper bound comes from evaluating, exactly, the group of
-    least bound on either side (and, where neither is feasible, the group of least V_{k+1} in
-    reach); then every group whose bound is within it, or whose violation could be less than the
-    known least, is evaluated at that SOC, all its rows at once (branch-free, the arithmetic of
-    :func:`splitsearch.dp.kernel._interior_row`). The rows outside the bound (``full``) are
-    evaluated at every SOC. Ties go to the lower row whatever the order the pairs come in (as
-    the first row in the unpruned kernel). ``stats[0]`` counts the pairs evaluated."""
+    The rows of :func:`prune_groups` are taken a group at a time, state by state: a lower bound
+    per group and SOC (:func:`_chord_bounds`); an exact upper bound per SOC from evaluating the
+    most promising groups (:func:`_candidates`); then every group that can change a result there
+    (:func:`_needed_items`), all its rows at once (:func:`_evaluate_items`). The rows outside the
+    bound (``full``) are evaluated at every SOC as the unpruned kernel does. Ties go to the lower
+    row whatever order the pairs come in (the first row in the unpruned kernel). ``stats[0]``
+    counts the pairs evaluated."""
     g_src, g_dest, g_side, g_start, rows, base, u_lo, u_hi, gp, gf, s_start, full = groups
     n_rows, n = src.shape[0], soc.shape[0]
     inv_dsoc = 1.0 / (soc[1] - soc[0])
-    soc0, soc_hi = soc[0], soc[-1]
     best_cost = np.full((n_states, n), np.inf)
     best_row = np.full((n_states, n), -1, dtype=np.int64)
     best_next = np.zeros((n_states, n))
     least_v = np.full((n_states, n), np.inf)
     least_v_cost = np.full((n_states, n), dead_cost)
     least_v_row = np.full((n_states, n), n_rows, dtype=np.int64)
-    # rows outside the linear bound: every SOC, on the unpruned kernel's path
+    kept = (least_v, least_v_cost, least_v_row, best_cost, best_row, best_next)
     p_lo, p_hi = narrow_power_band(cols, soc, dt_per_capacity)
     for r in range(n_rows):
         if full[r]:
@@ -176,149 +345,33 @@ def grouped_step(groups, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capa
                        p_lo, p_hi, best_cost, best_row, best_next, least_v, least_v_cost, least_v_row)
             stats[0] += n
     d_dis, d_chg, j_low, v_low = bound_tables(J_next, V_next)
-    max_groups, max_rows = 1, 1
+    D_lo, D_hi = _block_ranges(d_dis, d_chg)
+    max_groups = 1
     for s in range(n_states):
         max_groups = max(max_groups, s_start[s + 1] - s_start[s])
-    for g in range(g_src.shape[0]):
-        max_rows = max(max_rows, g_start[g + 1] - g_start[g])
-    n_blocks = (n + BLOCK - 1) // BLOCK
-    n_dest = J_next.shape[0]
-    D_lo, D_hi = np.full((2, n_dest, n_blocks), np.inf), np.full((2, n_dest, n_blocks), -np.inf)
-    for d in range(n_dest):
-        for j in range(n):
-            b = j // BLOCK
-            D_lo[0, d, b], D_hi[0, d, b] = min(D_lo[0, d, b], d_dis[d, j]), max(D_hi[0, d, b], d_dis[d, j])
-            D_lo[1, d, b], D_hi[1, d, b] = min(D_lo[1, d, b], d_chg[d, j]), max(D_hi[1, d, b], d_chg[d, j])
+    n_blocks = D_lo.shape[2]
     E, EX, EY = np.empty((max_groups, n)), np.empty((max_groups, n_blocks)), np.empty((max_groups, n_blocks))
-    lb, vb = np.empty((2, n)), np.empty(n)
     cand = np.empty((3, n), np.int64)
-    ub, ub_v, thr = np.empty(n), np.empty(n), np.empty(n)
+    ub, ub_v = np.empty(n), np.empty(n)
     items_g, items_j = np.empty(max_groups * n, np.int64), np.empty(max_groups * n, np.int64)
-    sc_c, sc_v, sc_n = np.empty(max_rows), np.empty(max_rows), np.empty(max_rows)
-    sc_ok = np.empty(max_rows, dtype=np.bool_)
     for s in range(n_states):
         g0, g1 = s_start[s], s_start[s + 1]
         if g0 == g1:
             continue
-        # the chord bound of each group at every SOC
-        for g in range(g0, g1):
-            d, side, Xg, Yg = g_dest[g], g_side[g], EX[g - g0], EY[g - g0]
-            lo_b, hi_b = D_lo[side, d], D_hi[side, d]
-            for b in range(n_blocks):
-                Xg[b], Yg[b] = np.inf, np.inf
-            for i in range(g_start[g], g_start[g + 1]):
-                bi, li, hi = base[i], u_lo[i], u_hi[i]
-                for b in range(n_blocks):
-                    x, y = lo_b[b], hi_b[b]
-                    ex, ey = bi - max(li * x, hi * x), bi - max(li * y, hi * y)
-                    Xg[b] = ex if ex < Xg[b] else Xg[b]
-                    Yg[b] = ey if ey < Yg[b] else Yg[b]
-            Dd, Eg = (d_dis[d] if side == 0 else d_chg[d]), E[g - g0]
-            for b in range(n_blocks):
-                x, y = lo_b[b], hi_b[b]
-                wide = y - x > 1e-12 * (abs(x) + abs(y))
-                slope = (Yg[b] - Xg[b]) / (y - x) if wide else 0.0
-                e0 = Xg[b] if wide else min(Xg[b], Yg[b])
-                for j in range(b * BLOCK, min((b + 1) * BLOCK, n)):
-                    Eg[j] = e0 + slope * (Dd[j] - x) + j_low[d, j]
-        # candidates per SOC: on each side the group of least bound among those that can be feasible there,
-        # and the group of least V_{k+1} in reach
-        for j in range(n):
-            lb[0, j], lb[1, j], vb[j] = np.inf, np.inf, np.inf
-            cand[0, j], cand[1, j], cand[2, j] = -1, -1, -1
-        for g in range(g0, g1):
-            d, side = g_dest[g], g_side[g]
-            Eg, vl, lbs, cs = E[g - g0], v_low[d], lb[side], cand[side]
+        _chord_bounds(g0, g1, groups, D_lo, D_hi, d_dis, d_chg, j_low, E, EX, EY)
+        _candidates(g0, g1, groups, E, v_low, cand)
+        n_items = 0
+        for t in range(2):
             for j in range(n):
-                x = Eg[j] if vl[j] <= FEASIBLE_TOL else np.inf
-                take = x < lbs[j]
-                lbs[j] = x if take else lbs[j]
-                cs[j] = g if take else cs[j]
-                take_v = vl[j] < vb[j]
-                vb[j] = vl[j] if take_v else vb[j]
-                cand[2, j] = g if take_v else cand[2, j]
-        for j in range(n):
-            ub[j], ub_v[j] = np.inf, np.inf
-        # two rounds of (group, SOC) items: the candidates (whose figures give the upper bounds), then every
-        # group within the bounds that is not a candidate there
-        for round_ in range(2):
-            n_items = 0
-            if round_ == 0:
-                for t in range(2):
-                    for j in range(n):
-                        if cand[t, j] >= 0:
-                            items_g[n_items], items_j[n_items] = cand[t, j], j
-                            n_items += 1
-            else:
-                for j in range(n):
-                    if ub_v[j] > FEASIBLE_TOL and cand[2, j] >= 0 and cand[2, j] != cand[0, j] and cand[2, j] != cand[1, j]:
-                        items_g[n_items], items_j[n_items] = cand[2, j], j  # no feasible candidate: the least-V group too
-                        n_items += 1
-                    thr[j] = min(ub_v[j], 0.0) if ub_v[j] <= FEASIBLE_TOL else ub_v[j]
-                for g in range(g0, g1):
-                    d = g_dest[g]
-                    Eg, vl = E[g - g0], v_low[d]
-                    for j in range(n):
-                        if g == cand[0, j] or g == cand[1, j] or (g == cand[2, j] and ub_v[j] > FEASIBLE_TOL):
-                            continue
-                        w = ub[j] - j_low[d, j] if vl[j] <= FEASIBLE_TOL else -np.inf
-                        e = Eg[j] - j_low[d, j]
-                        # the kernel records a least violation in (0, FEASIBLE_TOL] as 0: where a candidate is feasible
-                        # only a pair below min(ub_v, 0) can change V; where none is, a tie changes the cost kept
-                        nv = (vl[j] < thr[j]) | ((vl[j] <= ub_v[j]) & (ub[j] == np.inf))
-                        if nv or e <= w + 1e-10 * (abs(w) + abs(e) + 1.0):
-                            items_g[n_items], items_j[n_items] = g, j
-                            n_items += 1
-            for it in range(n_items):
-                g, j = items_g[it], items_j[it]
-                d, side = g_dest[g], g_side[g]
-                a, m = g_start[g], g_start[g + 1] - g_start[g]
-                if 0 < j < n - 1:  # all the group's rows at once, branch-free (the next SOC is within a cell of j)
-                    voc, rj = cols[VOC, j], (cols[R_DIS, j] if side == 0 else cols[R_CHG, j])
-                    plo, phi = cols[P_LO, j] - POWER_TOL_W, cols[P_HI, j] + POWER_TOL_W
-                    Ja, Jb, Jc = J_next[d, j - 1], J_next[d, j], J_next[d, j + 1]
-                    Va, Vb, Vc = V_next[d, j - 1], V_next[d, j], V_next[d, j + 1]
-                    sj = soc[j]
-                    for k in range(m):
-                        p = gp[a + k]
-                        disc = voc * voc - 4.0 * p * rj
-                        disc = disc if disc >= 0.0 else 0.0
-                        nxt = sj - (voc - math.sqrt(disc)) / (2.0 * rj) * dt_per_capacity
-                        bb = (nxt - soc0) * inv_dsoc
-                        up = bb >= j
-                        h = bb - (j if up else j - 1)
-                        vi = (1.0 - h) * (Vb if up else Va) + h * (Vc if up else Vb)
-                        sa, sb = nxt - soc_hi, soc0 - nxt
-                        sv = sb if sb > sa else sa
-                        sc_v[k] = vi if vi > sv else sv
-                        sc_c[k] = gf[a + k] + ((1.0 - h) * (Jb if up else Ja) + h * (Jc if up else Jb))
-                        sc_n[k] = nxt
-                        sc_ok[k] = (p >= plo) & (p <= phi)
-                else:
-                    for k in range(m):
-                        r = rows[a + k]
-                        nxt, ok = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
-                        sc_ok[k], sc_n[k] = ok, nxt
-                        if ok:
-                            sc_v[k], sc_c[k] = _pair_value(nxt, i0[r], i1[r], f[r], soc, inv_dsoc, J_next, V_next)
-                            sc_c[k] += fuel_g[r]
-                # the group's first least violation and first cheapest feasible pair (rows ascend within a group)
-                gv, gvc, gvr, gc, gr, gn = np.inf, 0.0, -1, np.inf, -1, 0.0
-                for k in range(m):
-                    if not sc_ok[k]:
-                        continue
-                    v, c = sc_v[k], sc_c[k]
-                    if v < gv:
-                        gv, gvc, gvr = v, c, rows[a + k]
-                    if v <= FEASIBLE_TOL and c < gc:
-                        gc, gr, gn = c, rows[a + k], sc_n[k]
-                stats[0] += m
-                if round_ == 0:
-                    ub_v[j] = min(ub_v[j], gv)
-                    ub[j] = min(ub[j], gc)
-                if gvr >= 0 and (gv < least_v[s, j] or (gv == least_v[s, j] and gvr < least_v_row[s, j])):
-                    least_v[s, j], least_v_cost[s, j], least_v_row[s, j] = gv, gvc, gvr
-                if gr >= 0 and (gc < best_cost[s, j] or (gc == best_cost[s, j] and gr < best_row[s, j])):
-                    best_cost[s, j], best_row[s, j], best_next[s, j] = gc, gr, gn
+                if cand[t, j] >= 0:
+                    items_g[n_items], items_j[n_items] = cand[t, j], j
+                    n_items += 1
+        ub[:] = np.inf
+        ub_v[:] = np.inf
+        stats[0] += _evaluate_items(s, n_items, items_g, items_j, groups, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next,
+                                    kept, ub, ub_v, True)
+        n_items = _needed_items(g0, g1, groups, E, j_low, v_low, cand, ub, ub_v, items_g, items_j)
+        stats[0] += _evaluate_items(s, n_items, items_g, items_j, groups, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next,
+                                    kept, ub, ub_v, False)
     finish_step(best_cost, best_row, least_v, least_v_cost, dead_violation, violation_cost)
     return best_cost, best_row, best_next, least_v

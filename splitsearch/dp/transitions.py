@@ -16,7 +16,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from splitsearch.dp.landing import grid_landing
+from splitsearch.dp.landing import assemble_mode, grid_landing
 from splitsearch.dp.problem import DPProblem
 
 
@@ -111,14 +111,14 @@ def limits_ok(s) -> np.ndarray:
 
 
 def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: bool | None = None, mode: int = 0,
-                      detail: bool = True, compiled: bool = True) -> StepTransitions:
+                      detail: bool = True, compiled: bool = True, on_on: bool = True) -> StepTransitions:
     """The SOC-independent part of step k for every engine-speed state and control (vectorised).
 
     Each transition is checked against Eq. (5.12): engine speed within its grid, |ω̇_e| within
     the limit, MG speeds at both ends of the step and MG torques (at mid-step speed) within
     their limits, and a friction-brake torque that only brakes. ``compiled``: the on -> on landing
     rows from the grid's speeds by :mod:`splitsearch.dp.landing` (bit-identical; False: the step
-    model's numpy path, the reference).
+    model's numpy path, the reference). ``on_on=False``: without the on -> on rows.
     """
     g, dt = problem.grids, problem.dt_s
     step = problem.steps[mode]
@@ -129,7 +129,9 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
     t_e_grid = (problem.grid_engine_torque_nm if source_speeds is None
                 else problem.powertrain.engine.torque_from_throttle(g.throttle[None, :], on_speeds[:, None]))
     batches = _Batches(step, out)
-    if g.mg1_control == "next_speed":
+    if not on_on:
+        pass
+    elif g.mg1_control == "next_speed":
         _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, source_speeds is None, compiled)
     else:
         _on_to_on_torque_grid(problem, step, out, on_speeds, t_e_grid, batches)
@@ -324,3 +326,51 @@ def all_transitions(problem: DPProblem, k: int, detail: bool = True, compiled: b
     modes = [int(problem.rule_modes[k])] if problem.rule_modes is not None else range(problem.n_modes)
     return concat([with_shifts(problem, k, stage_transitions(problem, k, mode=m, detail=detail, compiled=compiled), m, m * n_states)
                    for m in modes])
+
+
+_NO_ROWS = StepTransitions(*(np.zeros(0, dtype=t) for t in (np.int64, np.int64, np.int64, np.int64, float, float, float)))
+
+
+def backward_transitions(problem: DPProblem, k: int) -> tuple[StepTransitions, tuple]:
+    """:func:`all_transitions` (``detail=False``) and its kernel inputs
+    (:func:`splitsearch.dp.backward.kernel_inputs`) for the backward pass under ``mg1_control =
+    next_speed``, the same rows and values, with the landing rows, shift copies and kernel inputs
+    written by one compiled pass (:func:`splitsearch.dp.landing.assemble_mode`) instead of some
+    forty whole-array numpy operations per step (``tests/unit/test_ddp_landing.py``)."""
+    g, dt = problem.grids, problem.dt_s
+    n_states, n_on = g.n_states, g.n_on
+    modes = [int(problem.rule_modes[k])] if problem.rule_modes is not None else list(range(problem.n_modes))
+    rule = int(problem.rule_modes[k + 1]) if problem.rule_modes is not None else -1
+    shifting = rule < 0 and problem.join_mg is not None
+    w = g.engine_speed_radps
+    pieces, total = [], 0
+    for m in modes:
+        step = problem.steps[m]
+        out = step.output_over_step(problem.speeds_mps[k], problem.speeds_mps[k + 1], dt)
+        l_src, l_thr, l_nxt, _, _, _, l_fuel, l_power = grid_landing(problem, step, out)
+        # the rows from and to the engine-off state (none without it)
+        small = stage_transitions(problem, k, mode=m, detail=False, on_on=False) if g.engine_off else _NO_ROWS
+        if shifting:
+            w_out1 = problem.powertrain.output_speed_radps(problem.speeds_mps[k + 1])
+            tol = problem.shift_tolerance_radps
+            shift_at = np.abs(problem.modes[m].joined_mg_speed(problem.join_mg, w, w_out1)) <= tol
+            s_shift = np.abs(problem.modes[m].joined_mg_speed(problem.join_mg, small.dest_speed, w_out1)) <= tol
+            n = l_src.size + small.src.size + int(np.count_nonzero(shift_at[l_nxt])) + int(np.count_nonzero(s_shift))
+        else:
+            shift_at, s_shift = np.zeros(n_on, dtype=bool), np.zeros(small.src.size, dtype=bool)
+            n = l_src.size + small.src.size
+        pieces.append((m, l_src, l_thr, l_nxt, l_fuel, l_power, small, shift_at, s_shift))
+        total += n
+    i64, f64 = np.int64, np.float64
+    arrays = tuple(np.empty(total, dtype=t) for t in (i64, i64, i64, i64, f64, f64, f64, i64, i64, i64, f64))
+    at = 0
+    for m, l_src, l_thr, l_nxt, l_fuel, l_power, small, shift_at, s_shift in pieces:
+        c = lambda x, t: np.ascontiguousarray(x, dtype=t)  # noqa: E731
+        at = assemble_mode(arrays, at, l_src, l_thr, l_nxt, l_fuel, l_power, np.ascontiguousarray(w, dtype=f64), float(dt),
+                           c(small.src, i64), c(small.throttle_idx, i64), c(small.mg1_idx, i64), c(small.kind, i64), c(small.dest_speed, f64),
+                           c(small.fuel_g, f64), c(small.battery_power_w, f64), s_shift, shift_at, m, rule if rule >= 0 else (m if not shifting else -1),
+                           m * n_states, n_states, n_on)
+    src, thr, mg1, kind, speed, fuel, power, dmode, i0, i1, f = arrays
+    tr = StepTransitions(src=src, throttle_idx=thr, mg1_idx=mg1, kind=kind, dest_speed=speed, fuel_g=fuel, battery_power_w=power,
+                         dest_mode=dmode)
+    return tr, (i0, i1, f, src, fuel, power)
