@@ -16,6 +16,7 @@ from splitsearch.dp.problem import DPProblem, Grids
 from splitsearch.dp.prune import grouped_step, prune_groups
 from splitsearch.dp.transitions import StepTransitions, TransitionKind, all_transitions, backward_transitions
 from splitsearch.errors import ConfigError
+from splitsearch.jit import njit_cached
 
 BIG = 1e9  # cost-to-go of a state with no transition at all (g); finite so that interpolation stays finite
 DEAD_VIOLATION = 1e3  # V of a state with no transition (SOC units): any weight on it above 1e-3 is infeasible
@@ -151,6 +152,20 @@ def best_of_step(problem: DPProblem, tr: StepTransitions, J_next: np.ndarray, V_
                             BIG, DEAD_VIOLATION, VIOLATION_COST_G, True)
 
 
+@njit_cached()
+def policy_of_rows(best_row, kind, throttle_idx, mg1_idx, dest_mode, out):
+    """``out[s, j]`` = (kind, throttle, MG1 index, next mode) of transition ``best_row[s, j]`` as int16,
+    −2 where there is none (−1)."""
+    n_states, n_soc = best_row.shape
+    for s in range(n_states):
+        for j in range(n_soc):
+            r = best_row[s, j]
+            if r < 0:
+                out[s, j, 0] = out[s, j, 1] = out[s, j, 2] = out[s, j, 3] = -2
+            else:
+                out[s, j, 0], out[s, j, 1], out[s, j, 2], out[s, j, 3] = kind[r], throttle_idx[r], mg1_idx[r], dest_mode[r]
+
+
 class StepCache:
     """The SOC-independent transitions of a step depend only on the cycle speeds at its two ends
     (and the thesis's mode rule there): steps that repeat them (FTP75: 335 of 1874 steps stand
@@ -225,10 +240,7 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
         else:
             stats["transitions"] += tr.src.size
             J[k], best_row, _, V[k] = best_of_step(problem, tr, J[k + 1], V[k + 1], n_states, stats=stats)
-            has = best_row >= 0
-            rows = np.where(has, best_row, 0)
-            chosen = np.stack([tr.kind[rows], tr.throttle_idx[rows], tr.mg1_idx[rows], tr.dest_mode[rows]], axis=-1).astype(np.int16)
-            policy[k] = np.where(has[..., None], chosen, -2)
+            policy_of_rows(best_row, tr.kind, tr.throttle_idx, tr.mg1_idx, tr.dest_mode, policy[k])
         if progress and k % 50 == 0:
             progress((n - k) / n)
     dead = [k for k in range(n) if not (V[k] <= FEASIBLE_TOL).any()]

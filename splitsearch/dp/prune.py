@@ -32,24 +32,35 @@ BLOCK = 16  # SOC points per block of the chord bound
 MARGIN = 1e-9  # relative rounding margin of the lower bound
 
 
+@_njit(inline="always")
+def _corners(cols):
+    """The (V_oc, R) range over the SOC grid: v_min, v_max, R_dis min and max, R_chg min and max."""
+    return cols[VOC].min(), cols[VOC].max(), cols[R_DIS].min(), cols[R_DIS].max(), cols[R_CHG].min(), cols[R_CHG].max()
+
+
+@_njit(inline="always")
+def _shift_bound(p, corners, scale):
+    """(lo, hi) of :func:`shift_bounds` for one battery power ``p``."""
+    v_min, v_max, rd_min, rd_max, rc_min, rc_max = corners
+    if p >= 0.0:
+        a, b = battery_current_a(p, v_max, rd_min) * scale, battery_current_a(p, v_min, rd_max) * scale
+    else:
+        a, b = battery_current_a(p, v_min, rc_min) * scale, battery_current_a(p, v_max, rc_max) * scale
+    widen = 1e-9 * (abs(a) + abs(b)) + 1e-12
+    return a - widen, b + widen
+
+
 @_njit()
 def shift_bounds(power_w, cols, scale):
     """Bounds (lo, hi) per transition on u = (SOC_j − SOC'_j)/ΔSOC_grid over every grid SOC j. The
     current of Eq. (2.13), I = 2P / (V_oc + sqrt(V_oc² − 4PR)), is monotone in V_oc and in R on
     either side of P = 0, so its extremes over the SOCs are at the corners of the (V_oc, R) range.
     Widened by 1e-9 relative and 1e-12 absolute for rounding."""
-    v_min, v_max = cols[VOC].min(), cols[VOC].max()
-    rd_min, rd_max, rc_min, rc_max = cols[R_DIS].min(), cols[R_DIS].max(), cols[R_CHG].min(), cols[R_CHG].max()
+    corners = _corners(cols)
     n = power_w.shape[0]
     lo, hi = np.empty(n), np.empty(n)
     for r in range(n):
-        p = power_w[r]
-        if p >= 0.0:
-            a, b = battery_current_a(p, v_max, rd_min) * scale, battery_current_a(p, v_min, rd_max) * scale
-        else:
-            a, b = battery_current_a(p, v_min, rc_min) * scale, battery_current_a(p, v_max, rc_max) * scale
-        widen = 1e-9 * (abs(a) + abs(b)) + 1e-12
-        lo[r], hi[r] = a - widen, b + widen
+        lo[r], hi[r] = _shift_bound(power_w[r], corners, scale)
     return lo, hi
 
 
@@ -97,7 +108,7 @@ def prune_groups(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, n_
     rows left to be evaluated at every SOC."""
     n_rows = src.shape[0]
     p_lo, p_hi = narrow_power_band(cols, soc, dt_per_capacity)
-    u_lo, u_hi = shift_bounds(power_w, cols, dt_per_capacity / (soc[1] - soc[0]))
+    corners, scale = _corners(cols), dt_per_capacity / (soc[1] - soc[0])
     n_keys = n_states * n_dest * 2
     count = np.zeros(n_keys + 1, np.int64)
     key = np.empty(n_rows, np.int64)
@@ -129,11 +140,15 @@ def prune_groups(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, n_
     n_el = g_start[n_groups]
     rows = np.empty(n_el, np.int64)
     base, lo, hi, gp, gf = np.empty(n_el), np.empty(n_el), np.empty(n_el), np.empty(n_el), np.empty(n_el)
-    for r in range(n_rows):
+    for r in range(n_rows):  # the rows in group order (scattered), then their figures read in that order
         if key[r] >= 0:
-            i = fill[key[r]]
+            rows[fill[key[r]]] = r
             fill[key[r]] += 1
-            rows[i], base[i], lo[i], hi[i], gp[i], gf[i] = r, fuel_g[r] * (1.0 - MARGIN), u_lo[r], u_hi[r], power_w[r], fuel_g[r]
+    for i in range(n_el):
+        r = rows[i]
+        p = power_w[r]
+        lo[i], hi[i] = _shift_bound(p, corners, scale)
+        base[i], gp[i], gf[i] = fuel_g[r] * (1.0 - MARGIN), p, fuel_g[r]
     s_start = np.zeros(n_states + 1, np.int64)
     for gg in range(n_groups):
         s_start[g_src[gg] + 1] += 1
@@ -209,7 +224,7 @@ def _candidates(g0, g1, groups, E, v_low, cand):
 
 
 @_njit()
-def _needed_items(g0, g1, groups, E, j_low, v_low, cand, ub, ub_v, items_g, items_j):
+def _needed_items(g0, g1, groups, E, v_low, cand, ub, ub_v, items_g, items_j):
     """The (group, SOC) items of one state that can change a result, besides the candidates already
     evaluated: every group whose bound is within the upper bound ``ub``, or whose violation could
     be below the known least ``ub_v`` (the kernel records a least violation in (0, FEASIBLE_TOL] as
@@ -225,18 +240,21 @@ def _needed_items(g0, g1, groups, E, j_low, v_low, cand, ub, ub_v, items_g, item
             items_g[n_items], items_j[n_items] = cand[2, j], j
             n_items += 1
         thr[j] = min(ub_v[j], 0.0) if ub_v[j] <= FEASIBLE_TOL else ub_v[j]
+    need = np.empty(n, np.uint8)
     for g in range(g0, g1):
-        d = g_dest[g]
-        Eg, vl = E[g - g0], v_low[d]
-        for j in range(n):
-            if g == cand[0, j] or g == cand[1, j] or (g == cand[2, j] and ub_v[j] > FEASIBLE_TOL):
-                continue
-            w = ub[j] - j_low[d, j] if vl[j] <= FEASIBLE_TOL else -np.inf
-            e = Eg[j] - j_low[d, j]
+        Eg, vl = E[g - g0], v_low[g_dest[g]]
+        any_need = np.uint8(0)
+        for j in range(n):  # branch-free (vector instructions), then the few needed listed
+            evaluated = (g == cand[0, j]) | (g == cand[1, j]) | ((g == cand[2, j]) & (ub_v[j] > FEASIBLE_TOL))
+            cost = (vl[j] <= FEASIBLE_TOL) & (Eg[j] <= ub[j] + 1e-10 * (abs(ub[j]) + abs(Eg[j]) + 1.0))
             nv = (vl[j] < thr[j]) | ((vl[j] <= ub_v[j]) & (ub[j] == np.inf))
-            if nv or e <= w + 1e-10 * (abs(w) + abs(e) + 1.0):
-                items_g[n_items], items_j[n_items] = g, j
-                n_items += 1
+            need[j] = np.uint8(nv | cost) & np.uint8(not evaluated)
+            any_need |= need[j]
+        if any_need:
+            for j in range(n):
+                if need[j]:
+                    items_g[n_items], items_j[n_items] = g, j
+                    n_items += 1
     return n_items
 
 
@@ -353,7 +371,7 @@ def grouped_step(groups, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capa
     E, EX, EY = np.empty((max_groups, n)), np.empty((max_groups, n_blocks)), np.empty((max_groups, n_blocks))
     cand = np.empty((3, n), np.int64)
     ub, ub_v = np.empty(n), np.empty(n)
-    items_g, items_j = np.empty(max_groups * n, np.int64), np.empty(max_groups * n, np.int64)
+    items_g, items_j = np.empty((max_groups + 1) * n, np.int64), np.empty((max_groups + 1) * n, np.int64)
     for s in range(n_states):
         g0, g1 = s_start[s], s_start[s + 1]
         if g0 == g1:
@@ -370,7 +388,7 @@ def grouped_step(groups, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capa
         ub_v[:] = np.inf
         stats[0] += _evaluate_items(s, n_items, items_g, items_j, groups, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next,
                                     kept, ub, ub_v, True)
-        n_items = _needed_items(g0, g1, groups, E, j_low, v_low, cand, ub, ub_v, items_g, items_j)
+        n_items = _needed_items(g0, g1, groups, E, v_low, cand, ub, ub_v, items_g, items_j)
         stats[0] += _evaluate_items(s, n_items, items_g, items_j, groups, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next,
                                     kept, ub, ub_v, False)
     finish_step(best_cost, best_row, least_v, least_v_cost, dead_violation, violation_cost)
