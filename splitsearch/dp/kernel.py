@@ -1,11 +1,13 @@
-"""The DP's SOC-dependent inner loop, compiled with numba (the one compiled kernel of the package).
+"""The DP's SOC-dependent inner loop, compiled with numba: the unpruned kernel (every pair; the
+reference of the backward pass's pruned one, :mod:`splitsearch.dp.prune`, and the forward pass's).
 
 For one step, every mechanically feasible transition (rows, from :func:`splitsearch.dp.transitions.stage_transitions`)
 is combined with every current SOC (columns): the battery gives the next SOC (Eqs. 2.12-2.13, the
 physical root of the quadratic) and its power limits make the pair infeasible; the cost-to-go
 J_{k+1} and the level-set violation V_{k+1} (see :class:`splitsearch.dp.backward.Backward`) are interpolated
 bilinearly at (next engine speed, next SOC). The least ``fuel + J_{k+1}`` over the feasible pairs is
-kept per (source state, SOC), ties to the first row (Eq. 5.8), with the least violation.
+kept per (source state, SOC), ties to the first row (Eq. 5.8), with the least violation (ties to
+the first row too, so that the pruned kernel, which takes rows in another order, can match it).
 
 Why compiled: with numpy this is ~45 whole-array passes over (rows × SOC) temporaries per step, and
 it was two thirds of the solve time (13.6 ms per step on the HMMWV two-mode at the Table 5.2 grid,

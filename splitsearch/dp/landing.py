@@ -69,12 +69,12 @@ def _least_brake(t1_0, t2_0, c1, c2, lo1, hi1, lo2, hi2):
 
 
 @njit_cached(error_model="numpy")
-def _pair_terms(w_grid, dt, N, out_start, out_end, mid_out, decel, dt_brake, accel_limit, mg1_axis, mg1_motor, mg1_gen, mg1_mirror,
+def _pair_terms(w_grid, sources, dt, N, out_start, out_end, mid_out, decel, dt_brake, accel_limit, mg1_axis, mg1_motor, mg1_gen, mg1_mirror,
                 mg2_axis, mg2_motor, mg2_gen, mg2_mirror, mg1_max_speed, mg2_max_speed):
     """Per (source, next grid speed) of :func:`landing_rows`: the engine acceleration, whether the MG
     speeds (both ends) and the engine acceleration are within their limits, the MG mid-step speeds,
     the torque limits there and at the brake rule's speeds, and per source MG2's regeneration limit."""
-    E = n = w_grid.shape[0]
+    E, n = sources.shape[0], w_grid.shape[0]
     N00, N01, N10, N11 = N[0, 0], N[0, 1], N[1, 0], N[1, 1]
     # per (source, next speed): the engine acceleration, whether the speeds and acceleration are within
     # their limits, the MG mid-step speeds and the torque limits there and at the brake rule's speeds
@@ -84,7 +84,7 @@ def _pair_terms(w_grid, dt, N, out_start, out_end, mid_out, decel, dt_brake, acc
     lim = np.empty((E, n, 7))  # lo1, hi1, lo2, hi2 at mid-step speeds; lo1, hi1, hi2 of _more_brake
     regen = np.empty(E)
     for e in range(E):
-        w0 = w_grid[e]
+        w0 = w_grid[sources[e]]
         regen[e] = _limits(N10 * w0 + N11 * mid_out, mg2_axis, mg2_motor, mg2_gen, mg2_mirror)[0]
         w1_0, w2_0 = N00 * w0 + N01 * out_start, N10 * w0 + N11 * out_start
         for k in range(n):
@@ -107,16 +107,18 @@ def _pair_terms(w_grid, dt, N, out_start, out_end, mid_out, decel, dt_brake, acc
 
 
 @njit_cached(error_model="numpy")
-def landing_rows(w_grid, dt, t_e_grid, fuel_gps, M, N, out_start, out_end, out_accel, out_torque, accel_limit,
+def landing_rows(w_grid, sources, dt, t_e_grid, fuel_gps, M, N, out_start, out_end, out_accel, out_torque, accel_limit,
                  mg1_axis, mg1_motor, mg1_gen, mg1_mirror, mg2_axis, mg2_motor, mg2_gen, mg2_mirror,
                  mg1_speed_axis, mg1_torque_axis, mg1_eff, mg2_speed_axis, mg2_torque_axis, mg2_eff,
                  mg1_max_speed, mg2_max_speed, accessory_w):
-    """The feasible on -> on landing rows from every grid speed (source, throttle, next speed, in
-    that row-major order): (source, throttle, next, T_MG1, T_MG2, T_brake, fuel rate g/s, battery power W).
-    ``fuel_gps``: :attr:`DPProblem.landing_fuel_gps`; ``M``, ``N``: the mode's Eq. (3.4) and (4.8)
+    """The feasible on -> on landing rows from the grid speeds ``sources`` (their indices; source,
+    throttle, next speed, in that row-major order, the source numbered by its place in ``sources``):
+    (source, throttle, next, T_MG1, T_MG2, T_brake, fuel rate g/s, battery power W). ``t_e_grid``,
+    ``fuel_gps``: the sources' rows of :attr:`DPProblem.grid_engine_torque_nm` and
+    :attr:`DPProblem.landing_fuel_gps`; ``M``, ``N``: the mode's Eq. (3.4) and (4.8)
     matrices; the output's motion over the step (:meth:`StepModel.output_over_step`); the MGs'
     torque curves (on ``mg*_axis``) and efficiency maps."""
-    E, H = t_e_grid.shape
+    E, H = t_e_grid.shape  # E = the sources
     n = w_grid.shape[0]
     M00, M01, M02, M03 = M[0, 0], M[0, 1], M[0, 2], M[0, 3]
     M10, M11, M12, M13 = M[1, 0], M[1, 1], M[1, 2], M[1, 3]
@@ -127,7 +129,7 @@ def landing_rows(w_grid, dt, t_e_grid, fuel_gps, M, N, out_start, out_end, out_a
     det_b = M02 * M11 - M01 * M12
     c1, c2 = ((-M01) * M13 - M03 * (-M11)) / det, (M02 * (-M11) - M12 * (-M01)) / det
     ix1, ix2 = inverse_step(mg1_speed_axis), inverse_step(mg2_speed_axis)
-    dw, pair_ok, mid1, mid2, lim, regen = _pair_terms(w_grid, dt, N, out_start, out_end, mid_out, decel, dt_brake, accel_limit, mg1_axis, mg1_motor,
+    dw, pair_ok, mid1, mid2, lim, regen = _pair_terms(w_grid, sources, dt, N, out_start, out_end, mid_out, decel, dt_brake, accel_limit, mg1_axis, mg1_motor,
                                                      mg1_gen, mg1_mirror, mg2_axis, mg2_motor, mg2_gen, mg2_mirror, mg1_max_speed, mg2_max_speed)
     # each pair's MG speed cells found once; the candidates in row-major (source, throttle, next speed)
     # order, written compact as they are kept, each pair's torque cells walking from the previous throttle's
@@ -194,15 +196,21 @@ def _machine(mg) -> tuple:
         (f(mg.speed_radps), f(mg.torque_nm), f(mg.efficiency_map))
 
 
-def grid_landing(problem, step, out) -> tuple:
+def grid_landing(problem, step, out, sources=None) -> tuple:
     """:func:`landing_rows` for one mode's :class:`StepModel` ``step`` and output motion ``out`` of a
-    :class:`splitsearch.dp.problem.DPProblem` (every grid speed a source)."""
+    :class:`splitsearch.dp.problem.DPProblem`, from the grid speeds ``sources`` (indices; None: every
+    grid speed)."""
     g, pt = problem.grids, problem.powertrain
     (c1, m1), (c2, m2) = _machine(pt.mg1), _machine(pt.mg2)
     M = np.ascontiguousarray(np.asarray(step.M, dtype=float)[:2])
     N = np.ascontiguousarray(np.asarray(step.N, dtype=float))
-    return landing_rows(np.ascontiguousarray(g.engine_speed_radps, dtype=float), float(problem.dt_s),
-                        np.ascontiguousarray(problem.grid_engine_torque_nm, dtype=float), np.ascontiguousarray(problem.landing_fuel_gps, dtype=float),
+    t_e, fuel = problem.grid_engine_torque_nm, problem.landing_fuel_gps
+    if sources is None:
+        sources = np.arange(g.n_on)
+    else:
+        t_e, fuel = t_e[sources], fuel[sources]
+    return landing_rows(np.ascontiguousarray(g.engine_speed_radps, dtype=float), np.ascontiguousarray(sources, dtype=np.int64), float(problem.dt_s),
+                        np.ascontiguousarray(t_e, dtype=float), np.ascontiguousarray(fuel, dtype=float),
                         M, N, float(out.start_radps), float(out.end_radps), float(out.accel_radps2), float(out.torque_nm),
                         float(g.engine_accel_limit_radps2), *c1, *c2, *m1, *m2, float(step.mg_max_speed_radps[0]), float(step.mg_max_speed_radps[1]),
                         float(step.accessory_power_w))

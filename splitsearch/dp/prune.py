@@ -224,50 +224,55 @@ def _candidates(g0, g1, groups, E, v_low, cand):
 
 
 @_njit()
-def _needed_items(g0, g1, groups, E, v_low, cand, ub, ub_v, items_g, items_j):
+def _needed_items(g0, g1, groups, E, j_low, v_low, cand, ub, ub_v, items_g, items_j, items_w):
     """The (group, SOC) items of one state that can change a result, besides the candidates already
     evaluated: every group whose bound is within the upper bound ``ub``, or whose violation could
     be below the known least ``ub_v`` (the kernel records a least violation in (0, FEASIBLE_TOL] as
     0, so where a candidate is feasible only a pair below min(ub_v, 0) can change V; where none is,
-    a tie changes the cost kept); and the least-V group where no candidate is feasible. Returns
-    their number."""
+    a tie changes the cost kept); and the least-V group where no candidate is feasible. ``items_w``:
+    the bound W = ub − J_low a row's cost bound must be within to matter (inf: every row can, by
+    its violation). Returns their number."""
     g_dest = groups[1]
     n = E.shape[1]
     n_items = 0
     thr = np.empty(n)
     for j in range(n):
         if ub_v[j] > FEASIBLE_TOL and cand[2, j] >= 0 and cand[2, j] != cand[0, j] and cand[2, j] != cand[1, j]:
-            items_g[n_items], items_j[n_items] = cand[2, j], j
+            items_g[n_items], items_j[n_items], items_w[n_items] = cand[2, j], j, np.inf
             n_items += 1
         thr[j] = min(ub_v[j], 0.0) if ub_v[j] <= FEASIBLE_TOL else ub_v[j]
-    need = np.empty(n, np.uint8)
+    need, by_v = np.empty(n, np.uint8), np.empty(n, np.uint8)
     for g in range(g0, g1):
-        Eg, vl = E[g - g0], v_low[g_dest[g]]
+        d = g_dest[g]
+        Eg, vl = E[g - g0], v_low[d]
         any_need = np.uint8(0)
         for j in range(n):  # branch-free (vector instructions), then the few needed listed
             evaluated = (g == cand[0, j]) | (g == cand[1, j]) | ((g == cand[2, j]) & (ub_v[j] > FEASIBLE_TOL))
             cost = (vl[j] <= FEASIBLE_TOL) & (Eg[j] <= ub[j] + 1e-10 * (abs(ub[j]) + abs(Eg[j]) + 1.0))
             nv = (vl[j] < thr[j]) | ((vl[j] <= ub_v[j]) & (ub[j] == np.inf))
             need[j] = np.uint8(nv | cost) & np.uint8(not evaluated)
+            by_v[j] = np.uint8(nv)
             any_need |= need[j]
         if any_need:
             for j in range(n):
                 if need[j]:
                     items_g[n_items], items_j[n_items] = g, j
+                    items_w[n_items] = np.inf if by_v[j] else ub[j] - j_low[d, j]
                     n_items += 1
     return n_items
 
 
 @_njit(error_model="numpy")
-def _evaluate_items(s, n_items, items_g, items_j, groups, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next, kept,
-                    ub, ub_v, bound):
+def _evaluate_items(s, n_items, items_g, items_j, items_w, groups, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next,
+                    d_dis, d_chg, kept, ub, ub_v, bound):
     """Every row of each (group, SOC) item of state ``s``, exactly; the group's first least violation
     and first cheapest feasible pair (rows ascend within a group) merged into ``kept`` (least_v, its
     cost, its row, best cost, its row, its next SOC) with ties to the lower row; with ``bound``,
     also into the upper bounds (ub, ub_v). At an interior SOC all the group's rows at once,
     branch-free, the arithmetic of :func:`splitsearch.dp.kernel._interior_row` (the next SOC of
-    a row the bound covers is within a cell of j); at the grid's ends the scalar path. Returns the
-    pairs evaluated."""
+    a row the bound covers is within a cell of j); at the grid's ends the scalar path. An item
+    none of whose rows has its own bound within ``items_w`` is passed over (it changes nothing).
+    Returns the pairs evaluated."""
     g_src, g_dest, g_side, g_start, rows, base, u_lo, u_hi, gp, gf, s_start, full = groups
     least_v, least_v_cost, least_v_row, best_cost, best_row, best_next = kept
     n = soc.shape[0]
@@ -283,6 +288,15 @@ def _evaluate_items(s, n_items, items_g, items_j, groups, fuel_g, power_w, i0, i
         g, j = items_g[it], items_j[it]
         d, side = g_dest[g], g_side[g]
         a, m = g_start[g], g_start[g + 1] - g_start[g]
+        w = items_w[it]
+        if w < np.inf:  # the rows' own bounds first: the group's may be within W where none of its rows' is
+            D = d_dis[d, j] if side == 0 else d_chg[d, j]
+            passes = False
+            for k in range(a, a + m):
+                x, y = u_lo[k] * D, u_hi[k] * D
+                passes |= base[k] <= w + (x if x > y else y)
+            if not passes:
+                continue
         if 0 < j < n - 1:
             voc, rj = cols[VOC, j], (cols[R_DIS, j] if side == 0 else cols[R_CHG, j])
             plo, phi = cols[P_LO, j] - POWER_TOL_W, cols[P_HI, j] + POWER_TOL_W
@@ -372,6 +386,7 @@ def grouped_step(groups, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capa
     cand = np.empty((3, n), np.int64)
     ub, ub_v = np.empty(n), np.empty(n)
     items_g, items_j = np.empty((max_groups + 1) * n, np.int64), np.empty((max_groups + 1) * n, np.int64)
+    items_w = np.empty((max_groups + 1) * n)
     for s in range(n_states):
         g0, g1 = s_start[s], s_start[s + 1]
         if g0 == g1:
@@ -382,14 +397,14 @@ def grouped_step(groups, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capa
         for t in range(2):
             for j in range(n):
                 if cand[t, j] >= 0:
-                    items_g[n_items], items_j[n_items] = cand[t, j], j
+                    items_g[n_items], items_j[n_items], items_w[n_items] = cand[t, j], j, np.inf
                     n_items += 1
         ub[:] = np.inf
         ub_v[:] = np.inf
-        stats[0] += _evaluate_items(s, n_items, items_g, items_j, groups, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next,
-                                    kept, ub, ub_v, True)
-        n_items = _needed_items(g0, g1, groups, E, v_low, cand, ub, ub_v, items_g, items_j)
-        stats[0] += _evaluate_items(s, n_items, items_g, items_j, groups, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, J_next, V_next,
-                                    kept, ub, ub_v, False)
+        stats[0] += _evaluate_items(s, n_items, items_g, items_j, items_w, groups, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity,
+                                    J_next, V_next, d_dis, d_chg, kept, ub, ub_v, True)
+        n_items = _needed_items(g0, g1, groups, E, j_low, v_low, cand, ub, ub_v, items_g, items_j, items_w)
+        stats[0] += _evaluate_items(s, n_items, items_g, items_j, items_w, groups, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity,
+                                    J_next, V_next, d_dis, d_chg, kept, ub, ub_v, False)
     finish_step(best_cost, best_row, least_v, least_v_cost, dead_violation, violation_cost)
     return best_cost, best_row, best_next, least_v

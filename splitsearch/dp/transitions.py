@@ -48,7 +48,7 @@ class StepTransitions:
     battery_power_w: np.ndarray  # MG electrical power + accessories (W, > 0 discharging)
     detail: dict = field(default_factory=dict)  # torques and speeds, for trajectories and audits
     dest_mode: np.ndarray | None = None  # mode after the step (dual-mode designs); None: all 0
-    prepared: tuple | None = None  # the backward pass's kernel inputs, kept with a cached step (dp.backward.StepCache)
+    prepared: tuple | None = None  # the backward pass's (kernel inputs, pruning groups), kept with a cached step (dp.backward.StepCache)
 
 
 class _Batches:
@@ -153,11 +153,14 @@ def _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, grid_sou
     table (:attr:`DPProblem.landing_fuel_gps`). Same arithmetic elementwise as one flat evaluation,
     rows in the same (source, throttle, next speed) order."""
     g, dt = problem.grids, problem.dt_s
-    if grid_sources and compiled:  # the same rows, bit for bit, from the compiled chain (dp.landing)
-        src, thr_i, nxt, t1, t2, t_brake, fuel, power = grid_landing(problem, step, out)
-        w, H = g.engine_speed_radps, t_e_grid.shape[1]
-        batches.add(src, thr_i, nxt, TransitionKind.ON_ON, w[src], w[nxt], t_e_grid.reshape(-1)[src * H + thr_i], t1, t2, t_brake, True,
-                    fuel, power)
+    w = g.engine_speed_radps
+    on_grid = grid_sources or bool(np.isin(on_speeds, w).all())  # a forward trace's engine speed is a grid speed
+    if on_grid and compiled:  # the same rows, bit for bit, from the compiled chain (dp.landing)
+        sources = None if grid_sources else np.searchsorted(w, on_speeds)
+        src, thr_i, nxt, t1, t2, t_brake, fuel, power = grid_landing(problem, step, out, sources)
+        H = t_e_grid.shape[1]
+        batches.add(src, thr_i, nxt, TransitionKind.ON_ON, on_speeds[src], w[nxt], t_e_grid.reshape(-1)[src * H + thr_i], t1, t2, t_brake,
+                    True, fuel, power)
         return
     w0 = on_speeds[:, None, None]
     w1 = g.engine_speed_radps[None, None, :]

@@ -49,3 +49,58 @@ def test_compiled_landing_rows_equal_the_step_models(repo_root, vehicle, design,
             if detail:
                 braked += int((fast.detail["t_brake"] < 0).sum())
     assert braked > 0  # the brake rule was exercised
+
+
+@pytest.mark.parametrize("vehicle, design, mode2, mg_kw, update", [
+    ("hmmwv.toml", "C0 0C S0 RS", "C0 0C SR RS", 60, {}),  # two modes, synchronous shift copies
+    ("hmmwv.toml", "C0 0C S0 RS", "C0 0C SR RS", 30, {"mode_rule": "thesis"}),  # the rule's next mode, no copies
+    ("hmmwv.toml", "R0 CC S0 0S", "R0 CC SR 0S", 60, {"engine_off": False}),  # no engine-off rows
+    ("prius_ths.toml", None, None, None, {}),  # one mode
+])
+def test_backward_transitions_equal_all_transitions_and_kernel_inputs(repo_root, vehicle, design, mode2, mg_kw, update):
+    """The backward pass's compiled assembly of a step (dp.transitions.backward_transitions) against
+    the numpy assembly it replaces there: every row, field and kernel input, in order, bit for bit."""
+    from splitsearch.dp.backward import kernel_inputs
+    from splitsearch.dp.transitions import backward_transitions
+
+    config = load_vehicle_config(repo_root / "configs" / vehicle)
+    if mg_kw:
+        config = with_mg_ratings(config, mg_kw, mg_kw)
+    config = config.model_copy(update={"ddp": config.ddp.model_copy(update=update)})
+    pt = build_powertrain(config, design or config.design.code, mode2)
+    problem = DPProblem.build(pt, cycles.load("FTP75").truncated(200), Grids.from_config(config.ddp))
+    shifted = 0
+    for k in range(0, problem.n_steps, 9):
+        slow = all_transitions(problem, k, detail=False)
+        fast, inputs = backward_transitions(problem, k)
+        for name in FIELDS:
+            x, y = getattr(fast, name), getattr(slow, name)
+            assert x.dtype == y.dtype and np.array_equal(x, y), (k, name)
+        for x, y in zip(inputs, kernel_inputs(problem, slow)):
+            assert x.dtype == y.dtype and np.array_equal(x, y), k
+        shifted += int((slow.dest_mode != slow.src // problem.grids.n_states).sum())
+    if mode2 and not update:
+        assert shifted > 0  # shift copies were made
+
+
+def test_compiled_landing_from_one_grid_speed_equals_the_step_models(repo_root):
+    """A forward trace asks for the transitions from its own engine speed, a grid speed under the
+    default control: the compiled rows from that source alone (dp.landing with ``sources``) must be
+    the step model's, bit for bit, torques, mid-step speeds and fuel included."""
+    from splitsearch.dp.transitions import stage_transitions
+
+    problem = _problem(repo_root, "hmmwv.toml", "C0 0C S0 RS", "C0 0C SR RS", 60, 200)
+    w = problem.grids.engine_speed_radps
+    compared = 0
+    for k in (5, 24, 40, 60, 120, 150):
+        for i in (0, 7, 20, len(w) - 1):
+            for mode in (0, 1):
+                fast = stage_transitions(problem, k, source_speeds=[w[i]], from_off=False, mode=mode, compiled=True)
+                slow = stage_transitions(problem, k, source_speeds=[w[i]], from_off=False, mode=mode, compiled=False)
+                for name in FIELDS[:-1]:
+                    x, y = getattr(fast, name), getattr(slow, name)
+                    assert x.dtype == y.dtype and np.array_equal(x, y), (k, i, mode, name)
+                for name in slow.detail:
+                    assert np.array_equal(fast.detail[name], slow.detail[name]), (k, i, mode, name)
+                compared += fast.src.size
+    assert compared > 1000
