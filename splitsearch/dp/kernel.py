@@ -208,6 +208,14 @@ def _whole_row(r, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity, s
 
 
 @_njit()
+def empty_kept(n_states, n_soc, n_rows, dead_cost):
+    """What a step keeps per (state, SOC) before any pair: (least violation, its cost, its row, best
+    cost, its row, its next SOC) — none yet (inf; ``dead_cost``; past the last row; inf; −1; 0)."""
+    return (np.full((n_states, n_soc), np.inf), np.full((n_states, n_soc), dead_cost), np.full((n_states, n_soc), n_rows, dtype=np.int64),
+            np.full((n_states, n_soc), np.inf), np.full((n_states, n_soc), -1, dtype=np.int64), np.zeros((n_states, n_soc)))
+
+
+@_njit()
 def finish_step(best_cost, best_row, least_v, least_v_cost, dead_violation, violation_cost):
     """The outputs of :func:`best_transitions` from what it kept: where no transition is feasible
     the least-violating one's cost plus ``violation_cost`` per unit violation, ``dead_violation``
@@ -254,12 +262,7 @@ def best_transitions(src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capacity
     no output and must match this bit for bit.
     """
     n_rows, n_soc = src.shape[0], soc.shape[0]
-    best_cost = np.full((n_states, n_soc), np.inf)
-    best_row = np.full((n_states, n_soc), -1, dtype=np.int64)
-    best_next = np.zeros((n_states, n_soc))
-    least_v = np.full((n_states, n_soc), np.inf)
-    least_v_cost = np.full((n_states, n_soc), dead_cost)
-    least_v_row = np.full((n_states, n_soc), n_rows, dtype=np.int64)
+    least_v, least_v_cost, least_v_row, best_cost, best_row, best_next = empty_kept(n_states, n_soc, n_rows, dead_cost)
     inv_dsoc = 1.0 / (soc_grid[1] - soc_grid[0])
     on_grid = vector and n_soc == soc_grid.shape[0] and n_soc >= 3
     for j in range(n_soc):

@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from splitsearch.dp.kernel import (
-    FEASIBLE_TOL, P_HI, P_LO, POWER_TOL_W, R_CHG, R_DIS, VOC, _njit, _pair_value, _whole_row, battery_current_a, finish_step, narrow_power_band,
+    FEASIBLE_TOL, P_HI, P_LO, POWER_TOL_W, R_CHG, R_DIS, VOC, _njit, _pair_value, _whole_row, battery_current_a, empty_kept, finish_step, narrow_power_band,
     next_soc,
 )
 
@@ -363,13 +363,8 @@ def grouped_step(groups, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capa
     g_src, g_dest, g_side, g_start, rows, base, u_lo, u_hi, gp, gf, s_start, full = groups
     n_rows, n = src.shape[0], soc.shape[0]
     inv_dsoc = 1.0 / (soc[1] - soc[0])
-    best_cost = np.full((n_states, n), np.inf)
-    best_row = np.full((n_states, n), -1, dtype=np.int64)
-    best_next = np.zeros((n_states, n))
-    least_v = np.full((n_states, n), np.inf)
-    least_v_cost = np.full((n_states, n), dead_cost)
-    least_v_row = np.full((n_states, n), n_rows, dtype=np.int64)
-    kept = (least_v, least_v_cost, least_v_row, best_cost, best_row, best_next)
+    kept = empty_kept(n_states, n, n_rows, dead_cost)
+    least_v, least_v_cost, least_v_row, best_cost, best_row, best_next = kept
     p_lo, p_hi = narrow_power_band(cols, soc, dt_per_capacity)
     for r in range(n_rows):
         if full[r]:

@@ -129,11 +129,9 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
     t_e_grid = (problem.grid_engine_torque_nm if source_speeds is None
                 else problem.powertrain.engine.torque_from_throttle(g.throttle[None, :], on_speeds[:, None]))
     batches = _Batches(step, out)
-    if not on_on:
-        pass
-    elif g.mg1_control == "next_speed":
+    if on_on and g.mg1_control == "next_speed":
         _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, source_speeds is None, compiled)
-    else:
+    elif on_on:
         _on_to_on_torque_grid(problem, step, out, on_speeds, t_e_grid, batches)
     if from_off:
         _from_off(problem, step, out, batches)
