@@ -38,7 +38,7 @@ class Backward:
     cost_to_go: np.ndarray  # (N + 1, n_states, n_soc)
     violation: np.ndarray  # (N + 1, n_states, n_soc): ≤ FEASIBLE_TOL where the cycle can be finished
     policy: np.ndarray  # (N, n_modes·n_states, n_soc, 4): kind, throttle, MG1, next mode; -2 where infeasible
-    blocked_step: int | None = None  # first step no input can drive, else the latest step no state can finish from
+    blocked_step: int | None = None  # the first step evaluated that no input can drive, else the latest step no state can finish from
     blocked_cause: str | None = None
     stats: dict = field(default_factory=dict)  # work done: transitions and (transition, SOC) pairs evaluated, steps evaluated
 
@@ -228,10 +228,10 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
         if not (V[k + 1] <= FEASIBLE_TOL).any():
             # no state at step k + 1 can finish the cycle, so none before it can: the cycle cannot be
             # followed, and the earlier steps are all dead (their J and V would only say so again)
+            # (the first step no input sequence gets past is the forward reachability pass's to find,
+            # splitsearch.dp.reachability: scanning the earlier steps for one with no input at all
+            # here cost a transition evaluation per step, 15 s of an 18 s pass, and found nothing it does not)
             J[: k + 1], V[: k + 1] = BIG, DEAD_VIOLATION
-            first_dead = next((i for i in range(k + 1) if cache.transitions(i).src.size == 0), None)  # without the kernel
-            if first_dead is not None:
-                locally_dead.append(first_dead)
             break
         tr = cache.transitions(k)
         if tr.src.size == 0:
@@ -244,7 +244,7 @@ def backward_pass(problem: DPProblem, terminal: str = "penalty", soc_final: floa
         if progress and k % 50 == 0:
             progress((n - k) / n)
     dead = [k for k in range(n) if not (V[k] <= FEASIBLE_TOL).any()]
-    # the first step that no input can drive at all; else the latest step no state can finish from
+    # the first evaluated step that no input can drive at all; else the latest step no state can finish from
     blocked = min(locally_dead) if locally_dead else (max(dead) if dead else None)
     cause = None if blocked is None else ("no feasible input" if locally_dead else "no reachable continuation")
     stats["steps_evaluated"] = cache.evaluations

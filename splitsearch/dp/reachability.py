@@ -35,9 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from splitsearch.dp.backward import speed_weights
-from splitsearch.dp.kernel import FEASIBLE_TOL, P_HI, P_LO, POWER_TOL_W, battery_columns, soc_steps
+from splitsearch.dp.kernel import FEASIBLE_TOL, P_HI, P_LO, POWER_TOL_W, battery_columns, next_soc
 from splitsearch.dp.problem import DPProblem
-from splitsearch.dp.transitions import all_transitions
+from splitsearch.dp.transitions import all_transitions, backward_transitions
+from splitsearch.jit import njit_cached
 from splitsearch.units import RPM_PER_RADPS
 
 SOC_SAMPLE_STEP = 5e-4  # the fine SOC sample on which the battery's power limits are bounded over an interval
@@ -94,12 +95,20 @@ def power_bounds(battery, soc_lo: np.ndarray, soc_hi: np.ndarray, soc_range) -> 
     return p_lo, p_hi
 
 
-def _next_soc_unlimited(problem: DPProblem, power_w: np.ndarray, soc: np.ndarray) -> np.ndarray:
-    """The kernel's next SOC (rows × SOC, Eqs. 2.12-2.13) without its power-limit test (applied apart)."""
-    cols = battery_columns(problem.powertrain.battery, soc)
-    cols[P_LO], cols[P_HI] = -np.inf, np.inf
-    nxt, _ = soc_steps(np.ascontiguousarray(power_w, dtype=float), np.ascontiguousarray(soc, dtype=float), cols, problem.dt_per_capacity)
-    return nxt
+@njit_cached()
+def interval_images(power_w, col, n_sources, soc, cols, dt_per_capacity):
+    """Per row: the least and the largest of :func:`splitsearch.dp.kernel.next_soc` at its source's
+    two interval ends (``soc[col]`` and ``soc[col + n_sources]``, columns of ``cols`` whose power limits
+    are open), the kernel's SOC arithmetic (Eqs. 2.12-2.13) row by row."""
+    n = power_w.shape[0]
+    a = np.empty(n)
+    b = np.empty(n)
+    for r in range(n):
+        j = col[r]
+        x, _ = next_soc(power_w[r], soc[j], cols, j, dt_per_capacity)
+        y, _ = next_soc(power_w[r], soc[j + n_sources], cols, j + n_sources, dt_per_capacity)
+        a[r], b[r] = min(x, y), max(x, y)
+    return a, b
 
 
 def step_images(problem: DPProblem, tr, soc_lo: np.ndarray, soc_hi: np.ndarray):
@@ -111,20 +120,30 @@ def step_images(problem: DPProblem, tr, soc_lo: np.ndarray, soc_hi: np.ndarray):
     if rows.size == 0:
         return rows, rows.astype(float), rows.astype(float), 0
     src = tr.src[rows]
-    power = tr.battery_power_w[rows]
+    power = np.ascontiguousarray(tr.battery_power_w[rows], dtype=float)
     sources = np.unique(src)
     p_lo, p_hi = power_bounds(problem.powertrain.battery, soc_lo[sources], soc_hi[sources], (g[0], g[-1]))
     where = np.searchsorted(sources, src)
     ok = (power >= p_lo[where] - POWER_TOL_W) & (power <= p_hi[where] + POWER_TOL_W)
-    a = np.empty(rows.size)
-    b = np.empty(rows.size)
-    for i, s in enumerate(sources):
-        pick = np.flatnonzero(where == i)
-        nxt = _next_soc_unlimited(problem, power[pick], np.array([soc_lo[s], soc_hi[s]]))
-        a[pick], b[pick] = nxt.min(axis=1), nxt.max(axis=1)
+    ends = np.concatenate([soc_lo[sources], soc_hi[sources]])
+    cols = battery_columns(problem.powertrain.battery, ends)
+    cols[P_LO], cols[P_HI] = -np.inf, np.inf
+    a, b = interval_images(power, where.astype(np.int64), sources.size, ends, cols, problem.dt_per_capacity)
     ok &= (b >= g[0] - FEASIBLE_TOL) & (a <= g[-1] + FEASIBLE_TOL)
     keep = np.flatnonzero(ok)
     return rows[keep], np.maximum(a[keep], g[0]), np.minimum(b[keep], g[-1]), rows.size
+
+
+def step_rows(problem: DPProblem, k: int):
+    """Step k's transitions (:func:`splitsearch.dp.transitions.all_transitions`, no detail) and
+    their destination rows and weights (:func:`splitsearch.dp.backward.speed_weights`); under
+    ``next_speed`` the same rows and values assembled compiled
+    (:func:`splitsearch.dp.transitions.backward_transitions`)."""
+    if problem.grids.mg1_control == "next_speed":
+        tr, (i0, i1, f, *_) = backward_transitions(problem, k)
+        return tr, i0, i1, f
+    tr = all_transitions(problem, k, detail=False)
+    return (tr, *speed_weights(problem, tr))
 
 
 def reachability_pass(problem: DPProblem, soc0: float, engine_on0: bool = False, progress=None) -> Reachability:
@@ -139,12 +158,11 @@ def reachability_pass(problem: DPProblem, soc0: float, engine_on0: bool = False,
     lo[0, start] = hi[0, start] = float(soc0)
     blocked, n_from = None, 0
     for k in range(n):
-        tr = all_transitions(problem, k)
+        tr, i0, i1, f = step_rows(problem, k)
         rows, a, b, n_from = step_images(problem, tr, lo[k], hi[k])
         if rows.size == 0:
             blocked = k
             break
-        i0, i1, f = speed_weights(problem, tr)
         dest = np.concatenate([i0[rows][f[rows] < 1.0], i1[rows][f[rows] > 0.0]])
         a2 = np.concatenate([a[f[rows] < 1.0], a[f[rows] > 0.0]])
         b2 = np.concatenate([b[f[rows] < 1.0], b[f[rows] > 0.0]])

@@ -10,7 +10,8 @@ from splitsearch.config import Grid
 from splitsearch.dp import DPProblem, Grids, all_transitions
 from splitsearch.dp.backward import speed_weights
 from splitsearch.dp.capability import SearchResolution, capability_at
-from splitsearch.dp.reachability import initial_states, reachability_pass
+from splitsearch.dp.kernel import P_HI, P_LO, battery_columns, soc_steps
+from splitsearch.dp.reachability import initial_states, interval_images, reachability_pass, step_rows
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.cycles import Cycle
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
@@ -201,3 +202,31 @@ def test_hmmwv_gm_two_mode_30kw_ftp75_first_blocked_step():
     assert not cap.physical and cap.effect == "path"
     assert cap.demand_power_kw == pytest.approx(47.3, abs=0.1) and cap.max_power_kw > cap.demand_power_kw
     assert cap.max_torque_nm_by_mode["1"] == -np.inf and "mode 2" in cap.explanation and "last reachable at step 19" in cap.explanation
+
+
+def test_step_rows_and_interval_images_equal_their_numpy_twins():
+    """The pass's compiled pieces: step_rows are all_transitions' rows with speed_weights' weights,
+    and interval_images is the kernel's next SOC (soc_steps with open power limits) at each row's own
+    source's two interval ends, least and largest, exactly."""
+    problem = hmmwv(cycles.load("FTP75").speed_mps[180:186])
+    tr, i0, i1, f = step_rows(problem, 2)
+    ref = all_transitions(problem, 2, detail=False)
+    r0, r1, rf = speed_weights(problem, ref)
+    assert tr.src.size > 1000
+    for a, b in ((tr.src, ref.src), (tr.battery_power_w, ref.battery_power_w), (i0, r0), (i1, r1), (f, rf)):
+        assert np.array_equal(a, b)
+    rng = np.random.default_rng(3)
+    n_src = 7
+    ends = np.concatenate([rng.uniform(0.4, 0.55, n_src), rng.uniform(0.55, 0.7, n_src)])
+    col = rng.integers(0, n_src, 400)
+    power = rng.uniform(-8e4, 8e4, 400)
+    battery = problem.powertrain.battery
+    cols = battery_columns(battery, ends)
+    cols[P_LO], cols[P_HI] = -np.inf, np.inf
+    a, b = interval_images(power, col, n_src, ends, cols, problem.dt_per_capacity)
+    for r in range(400):
+        pair = np.array([ends[col[r]], ends[col[r] + n_src]])
+        c = battery_columns(battery, pair)
+        c[P_LO], c[P_HI] = -np.inf, np.inf
+        nxt, ok = soc_steps(power[r : r + 1], pair, c, problem.dt_per_capacity)
+        assert ok.all() and a[r] == nxt.min() and b[r] == nxt.max()
