@@ -39,32 +39,37 @@ def forward_pass(problem: DPProblem, backward: Backward, soc0: float, engine_on0
 
 def forward_passes(problem: DPProblem, backward: Backward, socs, engine_on0: bool = False) -> list[DPResult]:
     """:func:`forward_pass` from each initial SOC, the traces advanced step by step together so that
-    a (step, mode, engine state) that several of them reach has its transitions evaluated once (the
-    same function of the same inputs: each trace is what it would be alone)."""
+    a (step, mode, engine state) that several of them reach has its transitions evaluated once and
+    the kernel called once, with their SOCs as its columns (each column is computed on its own: each
+    trace is what it would be alone, ``tests/unit/test_ddp.py``)."""
     traces = [_trace(problem, backward, float(s), engine_on0) for s in socs]
     requests = [next(t) for t in traces]
     results: list = [None] * len(traces)
     while any(r is None for r in results):
-        k = min(req[0] for req, r in zip(requests, results) if r is None)
-        step_cache: dict = {}
-        for i, trace in enumerate(traces):
-            if results[i] is not None or requests[i][0] != k:
-                continue
-            key = requests[i]
-            if key not in step_cache:
-                _, mode, on, w_e = key
-                step_cache[key] = with_shifts(problem, k, stage_transitions(problem, k, source_speeds=[w_e] if on else [], from_off=not on,
-                                                                            mode=mode), mode)
-            try:
-                requests[i] = trace.send(step_cache[key])
-            except StopIteration as done:
-                results[i] = done.value
+        k = min(req[0][0] for req, r in zip(requests, results) if r is None)
+        sharing: dict = {}
+        for i in range(len(traces)):
+            if results[i] is None and requests[i][0][0] == k:
+                sharing.setdefault(requests[i][0], []).append(i)
+        for key, members in sharing.items():
+            _, mode, on, w_e = key
+            tr = with_shifts(problem, k, stage_transitions(problem, k, source_speeds=[w_e] if on else [], from_off=not on, mode=mode), mode)
+            if tr.src.size:
+                _, best_row, best_next, _ = best_of_step(problem, tr, backward.cost_to_go[k + 1], backward.violation[k + 1], 1,
+                                                         soc=[requests[i][1] for i in members], src=np.zeros(tr.src.size, dtype=np.int64))
+            for n, i in enumerate(members):
+                answer = (tr, int(best_row[0, n]), float(best_next[0, n])) if tr.src.size else (tr, -1, 0.0)
+                try:
+                    requests[i] = traces[i].send(answer)
+                except StopIteration as done:
+                    results[i] = done.value
     return results
 
 
 def _trace(problem: DPProblem, backward: Backward, soc0: float, engine_on0: bool):
-    """One forward trace as a generator: yields (step, mode, engine on, engine speed) and receives
-    that step's transitions; returns the :class:`DPResult`."""
+    """One forward trace as a generator: yields ((step, mode, engine on, engine speed), SOC) and
+    receives that step's transitions, the best of them from its SOC (−1: none) and the next SOC;
+    returns the :class:`DPResult`."""
     g, pt = problem.grids, problem.powertrain
     on = engine_on0 or not g.engine_off
     soc = float(soc0)
@@ -84,12 +89,7 @@ def _trace(problem: DPProblem, backward: Backward, soc0: float, engine_on0: bool
     rows = []
     infeasible = None
     for k in range(problem.n_steps):
-        tr = yield (k, mode, on, w_e)
-        if tr.src.size == 0:
-            infeasible = k
-            break
-        _, best_row, best_next, _ = best_of_step(problem, tr, backward.cost_to_go[k + 1], backward.violation[k + 1], 1, soc=[soc], src=np.zeros(tr.src.size, dtype=np.int64))
-        best = int(best_row[0, 0])
+        tr, best, soc_next = yield (k, mode, on, w_e), soc
         if best < 0:
             infeasible = k
             break
@@ -105,9 +105,9 @@ def _trace(problem: DPProblem, backward: Backward, soc0: float, engine_on0: bool
             "engine_speed_mid_radps": d["w_e_mid"], "mg1_speed_mid_radps": d["w1_mid"], "mg2_speed_mid_radps": d["w2_mid"],
             "output_speed_mid_radps": float(pt.output_speed_radps(0.5 * (v0 + v1))),
             "fuel_g": float(tr.fuel_g[best]), "battery_power_w": float(tr.battery_power_w[best]),
-            "soc": soc, "soc_next": float(best_next[0, 0]),
+            "soc": soc, "soc_next": soc_next,
         })
-        soc = float(best_next[0, 0])
+        soc = soc_next
         mode = int(tr.dest_mode[best])
         on = bool(TransitionKind.ends_on(tr.kind[best]))
         w_e = float(tr.dest_speed[best]) if on else 0.0

@@ -64,33 +64,63 @@ class _Batches:
         self.parts.append((src, thr, mg1i, int(kind), w_e0, w_e1, t_e, t1, t2, t_brake, bool(fuel_on), fuel_gps, power_w))
 
     def check(self, dt: float, detail: bool = True) -> StepTransitions:
-        """Eq. (5.12) on every candidate not checked yet (:func:`limits_ok`, batch by batch); fuel and
-        battery power of those kept (and, with ``detail``, their torques and mid-step speeds). Each
-        batch is evaluated by the step model once, where its figures are not known already."""
-        parts = []
-        for src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, fuel, power in self.parts:
-            arrays = [np.broadcast_to(x, np.shape(src)) for x in (src, thr, mg1i, w_e0, w_e1, t_e, t1, t2, t_brake)]
-            s = None
-            if fuel is None:
-                s = self.step.evaluate(self.out, *arrays[3:])
-                rows = np.flatnonzero(limits_ok(s))
-                arrays, s = [x[rows] for x in arrays], s.subset(rows)
-                fuel = s.fuel_rate_gps() if fuel_on else np.zeros(rows.size)
-            if s is None and (power is None or detail):
-                s = self.step.evaluate(self.out, *arrays[3:])
+        """Eq. (5.12) on every candidate not checked yet (:func:`limits_ok`); fuel and battery power
+        of those kept (and, with ``detail``, their torques and mid-step speeds). The batches the step
+        model must evaluate are evaluated together, as one array (every figure is elementwise, so
+        the values are those of one evaluation per batch; a step's six or so small batches cost a
+        sixth of the whole-array operations), and the rows keep the batches' order."""
+        parts = [(src, thr, mg1i, kind, [_full(x, np.shape(src)) for x in (src, thr, mg1i, w_e0, w_e1, t_e, t1, t2, t_brake)],
+                  fuel_on, fuel, power)
+                 for src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, fuel, power in self.parts]
+        # one evaluation of everything the step model must give: the unchecked batches, and the checked
+        # ones whose battery power or (with detail) torques are not known
+        todo = [i for i, p in enumerate(parts) if p[6] is None or p[7] is None or detail]
+        state, kept = None, {}
+        if todo:
+            cols = [np.concatenate([parts[i][4][c] for i in todo]) for c in range(9)]
+            state = self.step.evaluate(self.out, *cols[3:])
+            unchecked = np.concatenate([np.full(parts[i][4][0].size, parts[i][6] is None) for i in todo])
+            ok = np.flatnonzero(~unchecked | limits_ok(state))
+            state = state.subset(ok)
+            at = np.cumsum([0] + [parts[i][4][0].size for i in todo])
+            cut = np.searchsorted(ok, at)  # each batch's kept rows: ok[cut[n]:cut[n + 1]] - at[n]
+            fuelled = np.concatenate([np.full(cut[n + 1] - cut[n], parts[i][5] and parts[i][6] is None) for n, i in enumerate(todo)])
+            rate = np.zeros(ok.size)
+            if fuelled.any():
+                pick = np.flatnonzero(fuelled)
+                rate[pick] = state.subset(pick).fuel_rate_gps()
+            power = state.battery_power_w()
+            figures = [power, rate] + ([state.engine_torque_nm, state.mg1_torque_nm, state.mg2_torque_nm, state.brake_torque_nm,
+                                        state.engine_mid_radps, state.mg1_mid_radps, state.mg2_mid_radps] if detail else [])
+            figures = [_full(x, ok.shape) for x in figures]
+            for n, i in enumerate(todo):
+                a, b = cut[n], cut[n + 1]
+                kept[i] = (ok[a:b] - at[n], [x[a:b] for x in figures])
+        out = []
+        for i, (src, thr, mg1i, kind, arrays, fuel_on, fuel, power) in enumerate(parts):
+            if i in kept:
+                rows, figures = kept[i]
+                if fuel is None:
+                    arrays = [x[rows] for x in arrays]
+                    fuel = figures[1] if fuel_on else np.zeros(rows.size)
+                power = figures[0] if power is None else power
+                extra = figures[2:]
+            else:
+                extra = []
             n = arrays[0].size
-            part = [arrays[0], arrays[1], arrays[2], np.full(n, kind), arrays[4], np.where(fuel_on, fuel, 0.0),
-                    s.battery_power_w() if power is None else power]
-            if detail:
-                part += [s.engine_torque_nm, s.mg1_torque_nm, s.mg2_torque_nm, s.brake_torque_nm, s.engine_mid_radps, s.mg1_mid_radps,
-                         s.mg2_mid_radps]
-            parts.append(part)
-        cat = [np.concatenate(c) for c in zip(*parts)]
+            out.append([arrays[0], arrays[1], arrays[2], np.full(n, kind), arrays[4], np.where(fuel_on, fuel, 0.0), power] + list(extra))
+        cat = [np.concatenate(c) for c in zip(*out)]
         src, thr, mg1i, kinds, w_e1, fuel, power = cat[:7]
         return StepTransitions(
             src=src, throttle_idx=thr, mg1_idx=mg1i, kind=kinds, dest_speed=w_e1, fuel_g=fuel * dt, battery_power_w=power,
             detail=dict(zip(("t_e", "t1", "t2", "t_brake", "w_e_mid", "w1_mid", "w2_mid"), cat[7:])) if detail else {},
         )
+
+
+def _full(x, shape):
+    """``x`` as an array of ``shape`` (np.broadcast_to, skipped where it already is one: a step
+    checks some fifty arrays, most of them already whole)."""
+    return x if isinstance(x, np.ndarray) and x.shape == shape else np.broadcast_to(x, shape)
 
 
 def limits_ok(s) -> np.ndarray:

@@ -5,6 +5,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from splitsearch.powertrain.cycles import Cycle
@@ -318,6 +319,29 @@ def test_trajectory_energy_closes_exactly():
     assert result.feasible
     assert result.audit["balanced"], result.audit
     assert result.audit["mechanical_imbalance_relative"] < 1e-12
+
+
+def test_traces_advanced_together_equal_each_alone(repo_root):
+    """forward_passes shares a step's transitions and one kernel call among the traces in the same
+    state; every trace must be exactly what forward_pass gives from its SOC alone (HMMWV two-mode,
+    FTP75's first 120 s, five SOCs of which two coincide)."""
+    from splitsearch.dp.forward import forward_passes
+    from splitsearch.powertrain import cycles
+    from splitsearch.powertrain.sizing import with_mg_ratings
+    from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+
+    config = with_mg_ratings(load_vehicle_config(repo_root / "configs/hmmwv.toml"), 60, 60)
+    pt = build_powertrain(config, "C0 0C S0 RS", "C0 0C SR RS")
+    problem = DPProblem.build(pt, cycles.load("FTP75").truncated(120), Grids.from_config(config.ddp))
+    backward = backward_pass(problem, "penalty", 0.55, config.ddp.soc_weight)
+    socs = [0.52, 0.55, 0.55, 0.5575, 0.58]
+    together = forward_passes(problem, backward, socs)
+    for soc, trace in zip(socs, together):
+        alone = forward_pass(problem, backward, soc)
+        assert trace.feasible and alone.feasible
+        assert trace.fuel_g == alone.fuel_g and trace.soc_end == alone.soc_end
+        pd.testing.assert_frame_equal(trace.frame, alone.frame, check_exact=True)
+    assert len({t.fuel_g for t in together}) == 4, "the traces must differ"
 
 
 def test_engine_off_can_only_lower_the_fuel():

@@ -104,3 +104,68 @@ def test_compiled_landing_from_one_grid_speed_equals_the_step_models(repo_root):
                     assert np.array_equal(fast.detail[name], slow.detail[name]), (k, i, mode, name)
                 compared += fast.src.size
     assert compared > 1000
+
+
+def _check_batch_by_batch(batches, dt, detail):
+    """The reference of ``_Batches.check``: each batch evaluated by the step model on its own."""
+    from splitsearch.dp.transitions import limits_ok
+
+    parts = []
+    for src, thr, mg1i, kind, w_e0, w_e1, t_e, t1, t2, t_brake, fuel_on, fuel, power in batches.parts:
+        arrays = [np.broadcast_to(x, np.shape(src)) for x in (src, thr, mg1i, w_e0, w_e1, t_e, t1, t2, t_brake)]
+        s = None
+        if fuel is None:
+            s = batches.step.evaluate(batches.out, *arrays[3:])
+            rows = np.flatnonzero(limits_ok(s))
+            arrays, s = [x[rows] for x in arrays], s.subset(rows)
+            fuel = s.fuel_rate_gps() if fuel_on else np.zeros(rows.size)
+        if s is None and (power is None or detail):
+            s = batches.step.evaluate(batches.out, *arrays[3:])
+        n = arrays[0].size
+        part = [arrays[0], arrays[1], arrays[2], np.full(n, kind), arrays[4], np.where(fuel_on, fuel, 0.0),
+                s.battery_power_w() if power is None else power]
+        if detail:
+            part += [np.broadcast_to(x, (n,)) for x in (s.engine_torque_nm, s.mg1_torque_nm, s.mg2_torque_nm, s.brake_torque_nm,
+                                                          s.engine_mid_radps, s.mg1_mid_radps, s.mg2_mid_radps)]
+        parts.append(part)
+    return [np.concatenate(c) for c in zip(*parts)]
+
+
+@pytest.mark.parametrize("vehicle, design, mode2, mg_kw, control", [
+    ("hmmwv.toml", "C0 0C S0 RS", "C0 0C SR RS", 60, "next_speed"),
+    ("hmmwv.toml", "R0 CC S0 0S", "R0 CC SR 0S", 30, "torque_grid"),
+    ("prius_ths.toml", None, None, None, "next_speed"),
+])
+def test_batches_checked_together_equal_batch_by_batch(repo_root, vehicle, design, mode2, mg_kw, control, monkeypatch):
+    """``_Batches.check`` evaluates all its batches as one array; the values and the row order are
+    those of one evaluation per batch, bit for bit (landing rows from the numpy path, engine-off,
+    cranking, stopping and braking rows, with and without the torques)."""
+    from splitsearch.dp import transitions
+
+    problem = _problem(repo_root, vehicle, design, mode2, mg_kw, 200)
+    problem = DPProblem(problem.powertrain, problem.speeds_mps, problem.dt_s,
+                        Grids(**{**problem.grids.__dict__, "mg1_control": control}), problem.modes)
+    checked = []
+    real = transitions._Batches.check
+
+    def both(self, dt, detail=True):
+        got = real(self, dt, detail)
+        ref = _check_batch_by_batch(self, dt, detail)
+        names = ("src", "throttle_idx", "mg1_idx", "kind", "dest_speed", "fuel_g", "battery_power_w")
+        for i, name in enumerate(names):
+            want = ref[i] * dt if name == "fuel_g" else ref[i]
+            assert np.array_equal(getattr(got, name), want), name
+        for i, name in enumerate(("t_e", "t1", "t2", "t_brake", "w_e_mid", "w1_mid", "w2_mid")):
+            if detail:
+                assert np.array_equal(got.detail[name], ref[7 + i]), name
+        checked.append(len(self.parts))
+        return got
+
+    monkeypatch.setattr(transitions._Batches, "check", both)
+    a = np.diff(problem.speeds_mps)
+    steps = [int(np.flatnonzero(a > 0.5)[0]), int(np.flatnonzero(a < -1.0)[0]), int(np.flatnonzero(problem.speeds_mps[:-1] == 0)[0])]
+    for k in steps:
+        for detail in (False, True):
+            for compiled in (False, True):  # compiled: the landing rows come checked, with their figures
+                all_transitions(problem, k, detail=detail, compiled=compiled)
+    assert len(checked) >= 12 and max(checked) >= 4
