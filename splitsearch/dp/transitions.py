@@ -16,8 +16,13 @@ from enum import IntEnum
 
 import numpy as np
 
+from splitsearch.dp.engine_off import step_off_rows
 from splitsearch.dp.landing import assemble_mode, grid_landing
 from splitsearch.dp.problem import DPProblem
+
+
+_ROW_FIELDS = ("src", "throttle_idx", "mg1_idx", "kind", "dest_speed", "fuel_g", "battery_power_w")
+DETAIL = ("t_e", "t1", "t2", "t_brake", "w_e_mid", "w1_mid", "w2_mid")  # a transition's torques and mid-step speeds (``detail``)
 
 
 class TransitionKind(IntEnum):
@@ -113,7 +118,7 @@ class _Batches:
         src, thr, mg1i, kinds, w_e1, fuel, power = cat[:7]
         return StepTransitions(
             src=src, throttle_idx=thr, mg1_idx=mg1i, kind=kinds, dest_speed=w_e1, fuel_g=fuel * dt, battery_power_w=power,
-            detail=dict(zip(("t_e", "t1", "t2", "t_brake", "w_e_mid", "w1_mid", "w2_mid"), cat[7:])) if detail else {},
+            detail=dict(zip(DETAIL, cat[7:])) if detail else {},
         )
 
 
@@ -163,9 +168,21 @@ def stage_transitions(problem: DPProblem, k: int, source_speeds=None, from_off: 
         _on_to_on_landing(problem, step, out, on_speeds, t_e_grid, batches, source_speeds is None, compiled)
     elif on_on:
         _on_to_on_torque_grid(problem, step, out, on_speeds, t_e_grid, batches)
+    stopping = g.engine_off and len(on_speeds) > 0
+    if compiled and g.mg1_control == "next_speed" and (from_off or stopping):
+        # the engine-off rows by one compiled pass (dp.engine_off), after the on -> on rows
+        rows = step_off_rows(problem, step, out, on_speeds, from_off, stopping)
+        off = StepTransitions(src=rows[0], throttle_idx=np.full(rows[0].size, -1), mg1_idx=rows[1], kind=rows[2], dest_speed=rows[3],
+                              fuel_g=np.zeros(rows[0].size), battery_power_w=rows[4],
+                              detail=dict(zip(DETAIL, rows[5:])) if detail else {})
+        if not batches.parts:
+            return off
+        on = batches.check(dt, detail)
+        return StepTransitions(*(np.concatenate([getattr(on, f), getattr(off, f)]) for f in _ROW_FIELDS),
+                               detail={k: np.concatenate([on.detail[k], off.detail[k]]) for k in on.detail})
     if from_off:
         _from_off(problem, step, out, batches)
-    if g.engine_off and len(on_speeds):
+    if stopping:
         _stopping(problem, step, out, on_speeds, batches)
     return batches.check(dt, detail)
 

@@ -91,19 +91,26 @@ def test_compiled_landing_from_one_grid_speed_equals_the_step_models(repo_root):
 
     problem = _problem(repo_root, "hmmwv.toml", "C0 0C S0 RS", "C0 0C SR RS", 60, 200)
     w = problem.grids.engine_speed_radps
-    compared = 0
+    compared, kinds = 0, {}
+    G = len(problem.grids.mg1_torque_nm)
     for k in (5, 24, 40, 60, 120, 150):
-        for i in (0, 7, 20, len(w) - 1):
+        for i in (0, 7, 20, len(w) - 1, None):  # None: the engine off (the rows from the off state, the compiled dp.engine_off)
             for mode in (0, 1):
-                fast = stage_transitions(problem, k, source_speeds=[w[i]], from_off=False, mode=mode, compiled=True)
-                slow = stage_transitions(problem, k, source_speeds=[w[i]], from_off=False, mode=mode, compiled=False)
+                sources, from_off = ([w[i]], False) if i is not None else ([], True)
+                fast = stage_transitions(problem, k, source_speeds=sources, from_off=from_off, mode=mode, compiled=True)
+                slow = stage_transitions(problem, k, source_speeds=sources, from_off=from_off, mode=mode, compiled=False)
                 for name in FIELDS[:-1]:
                     x, y = getattr(fast, name), getattr(slow, name)
                     assert x.dtype == y.dtype and np.array_equal(x, y), (k, i, mode, name)
+                assert fast.detail.keys() == slow.detail.keys() and fast.dest_mode is None and slow.dest_mode is None
                 for name in slow.detail:
                     assert np.array_equal(fast.detail[name], slow.detail[name]), (k, i, mode, name)
                 compared += fast.src.size
+                for kind, m in zip(fast.kind, fast.mg1_idx):
+                    key = (int(kind), int(m) // G)  # MG1 index G + i: MG2's torque on the grid; 2G: the brake alone
+                    kinds[key] = kinds.get(key, 0) + 1
     assert compared > 1000
+    assert {(1, 0), (1, 1), (1, 2), (2, 0), (3, 0), (3, 1)} <= set(kinds), kinds  # every engine-off batch was compared
 
 
 def _check_batch_by_batch(batches, dt, detail):
