@@ -41,6 +41,7 @@ from splitsearch.dp.transitions import all_transitions, backward_transitions
 from splitsearch.jit import njit_cached
 from splitsearch.units import RPM_PER_RADPS
 
+HELD_STEPS = 8  # steps' rows kept for reuse by the pass (about 7 MB each on the HMMWV two-mode)
 SOC_SAMPLE_STEP = 5e-4  # the fine SOC sample on which the battery's power limits are bounded over an interval
 
 
@@ -157,8 +158,15 @@ def reachability_pass(problem: DPProblem, soc0: float, engine_on0: bool = False,
     start = initial_states(problem, engine_on0)
     lo[0, start] = hi[0, start] = float(soc0)
     blocked, n_from = None, 0
+    v, rule = problem.speeds_mps, problem.rule_modes
+    held: dict = {}  # a step's rows depend only on the cycle speeds at its ends (and the rule's modes): FTP75's stops repeat them
     for k in range(n):
-        tr, i0, i1, f = step_rows(problem, k)
+        key = (v[k], v[k + 1]) + ((int(rule[k]), int(rule[k + 1])) if rule is not None else ())
+        if key not in held:
+            if len(held) >= HELD_STEPS:
+                del held[next(iter(held))]  # the oldest
+            held[key] = step_rows(problem, k)
+        tr, i0, i1, f = held[key]
         rows, a, b, n_from = step_images(problem, tr, lo[k], hi[k])
         if rows.size == 0:
             blocked = k

@@ -74,6 +74,7 @@ def brute_force(problem, soc0):
 @pytest.mark.parametrize("control", ["next_speed", "torque_grid"])
 @pytest.mark.parametrize("speeds, blocked", [
     ([0.0, 1.0, 2.5, 4.0, 3.0, 1.0], None),
+    ([0.0, 0.0, 0.0, 1.0, 1.0, 1.0], None),  # repeated steps: the pass reuses their rows
     ([0.0, 1.0, 2.5, 30.0, 30.0, 30.0], 2),  # 2.5 -> 30 m/s in one second: nothing gets past step 2
 ])
 def test_reachability_equals_brute_force(control, speeds, blocked):
