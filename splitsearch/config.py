@@ -72,8 +72,13 @@ def format_validation_error(source: str, exc: ValidationError, model: type[BaseM
     """One line: ``source: [section.key] value: what is allowed``."""
     errors = exc.errors()
     err = next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
-    loc = ".".join(str(p) for p in err["loc"])
+    loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith("("))  # "(list)", "(grid)": a tagged union's branch, not a key
     value = err.get("input")
+    if not loc:  # a check of the whole file: its message names the section
+        message = err["msg"]
+        for pattern, replacement in _BOUNDS:
+            message = pattern.sub(replacement, message)
+        return f"{source}: {message}"
     if err["type"] == "extra_forbidden":
         allowed = _fields_at(model, err["loc"][:-1]) if model is not None else []
         close = difflib.get_close_matches(str(err["loc"][-1]), allowed, n=1)

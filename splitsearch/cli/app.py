@@ -18,6 +18,7 @@ from typer.core import TyperCommand, TyperGroup
 from splitsearch import __version__, memory
 from splitsearch.dp import CHARGE_METHODS
 from splitsearch.dp.infeasibility import describe as describe_infeasibility
+from splitsearch.errors import ConfigError
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import DPGridSection
 from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS
@@ -127,11 +128,23 @@ def _root(
         os.environ[memory.ENV] = repr(memory_limit)
 
 
-def _overridden(vehicle: Path, k1, k2, mg1_kw, mg2_kw, battery_rule, k3=None):
-    """The vehicle file, or its config with the --k1/--k2/--k3/--mg1-kw/--mg2-kw overrides (the sweep's rule)."""
+def _overridden(vehicle: Path, k1, k2, mg1_kw, mg2_kw, battery_rule, k3=None, design: str | None = None):
+    """The vehicle file, or its config with the --k1/--k2/--k3/--mg1-kw/--mg2-kw overrides (the sweep's rule).
+    A ratio given for a PG the design (``design``, else the vehicle file's) does not have is an error,
+    not ignored."""
     if all(v is None for v in (k1, k2, k3, mg1_kw, mg2_kw)):
         return vehicle
-    return apply_overrides(load_vehicle_config(vehicle), k1, k2, mg1_kw, mg2_kw, battery_rule, k3)
+    config = load_vehicle_config(vehicle)
+    code = design or config.design.code
+    if code:
+        from splitsearch.design.codes import Design
+
+        n_pgs = Design.parse(code).n_pgs
+        for j, (name, value) in enumerate((("--k1", k1), ("--k2", k2), ("--k3", k3))):
+            if value is not None and j >= n_pgs:
+                raise ConfigError(f"{name} {value:g}: design {code!r} has {n_pgs} planetary gear{'s' if n_pgs > 1 else ''}, "
+                                  f"so only {', '.join(f'--k{i + 1}' for i in range(n_pgs))} {'applies' if n_pgs == 1 else 'apply'}")
+    return apply_overrides(config, k1, k2, mg1_kw, mg2_kw, battery_rule, k3)
 
 
 def _previous(stage: str) -> str:

@@ -52,7 +52,7 @@ def simulate_cli(
     SOC-corrected mpg, cycle following, limits, energy audit) and RUN/simulate_{speed,soc,engine_map}.png.
     """
 
-    vehicle = _overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule)
+    vehicle = _overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule, design=design)
     info = _with_progress(
         "simulating",
         lambda progress: simulate_run(SimulationJob(vehicle, cycle, run, design, mode2, controller, step, end, not no_plots,
@@ -164,7 +164,7 @@ def ddp_cli(
             typer.echo(f"error: nothing benchmarked: {why} (exit code {EXIT_NOTHING_BENCHMARKED})", err=True)
             raise typer.Exit(EXIT_NOTHING_BENCHMARKED)
         return
-    job = replace(job, vehicle=_overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule))
+    job = replace(job, vehicle=_overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule, design=design))
     s = _with_progress("dynamic programming", lambda progress: ddp_run(job, progress)).summary
     if not s["feasible"]:
         typer.echo(f"error: {s['design']} cannot follow {s['cycle']}: {describe_infeasibility(s['infeasibility'])} "
@@ -184,7 +184,7 @@ def ddp_cli(
 def sweep_cli(
     config: Annotated[Path, typer.Option("--config", help="Sweep config (TOML), e.g. configs/sweep_appendix_c.toml.")],
     run: Annotated[Path, typer.Option("--run", help="Run folder: points/, sweep.parquet/.csv, reports and plots go here.")],
-    jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Local worker processes (1: in this process; default: all cores).")] = None,
+    jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Local worker processes (1: in this process; -1 or default: all cores).")] = None,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help=(
         "tcp://HOST:PORT of a running dask scheduler (workers with splitsearch installed), or local:N for a "
         "dask LocalCluster of N workers on this machine."))] = None,
@@ -199,8 +199,10 @@ def sweep_cli(
     blocking step and binding limit), RUN/contour_*.png (Fig. 5.6 style) and RUN/sweep_report.md.
     The `command` column reruns any point alone with `splitsearch ddp`.
     """
-    if jobs is not None and jobs < 1:
-        raise typer.BadParameter(f"{jobs}: must be >= 1", param_hint="--jobs")
+    if jobs is not None and (jobs == 0 or jobs < -1):
+        raise typer.BadParameter(f"{jobs}: must be >= 1, or -1 for all cores", param_hint="--jobs")
+    if jobs == -1:
+        jobs = None  # all cores, the default
     result = _with_sweep_progress(lambda progress: run_sweep(config, run, jobs, scheduler, force, progress))
     t = result.table
     counts = t["status"].value_counts()

@@ -72,7 +72,7 @@ def estimate_cli(
             typer.echo(f"estimating the survivors of {from_stage} (the last stage in {from_screen})")
     elif from_stage is not None:
         raise typer.BadParameter("applies to --from-screen only", param_hint="--from-stage")
-    job = EstimateJob(_overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule, k3), names, run, design, mode2, soc_start, end,
+    job = EstimateJob(_overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule, k3, design=design), names, run, design, mode2, soc_start, end,
                       engine_speed_step, throttle_step, mg1_torque_step, False if no_engine_off else None, plots=not no_plots)
     with _counted("estimating") as update:
         table = estimate_run(job, from_screen, jobs, update if from_screen is not None else None, from_stage)

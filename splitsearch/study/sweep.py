@@ -65,7 +65,7 @@ from splitsearch.study.sweep_config import SweepConfig, SweepSection, grid_value
 from splitsearch.study.sweep_engines import make_engine
 from splitsearch.study.sweep_report import write_reports
 
-KEY_SCHEMA = 1  # bump when what goes into a key, or a point record's fields, change
+KEY_SCHEMA = 2  # 2: records carry interpolated_mpg. Bump when what goes into a key, or a point record's fields, change
 SOC_SPREAD = 0.03  # interpolate: initial SOCs soc_target ± SOC_SPREAD ...
 N_TRACES = 5  # ... in this many forward traces (the solver's defaults, stated so they enter the key)
 
@@ -75,6 +75,7 @@ COLUMNS = (
     "design_name", "design", "mode2", "mg1_kw", "mg2_kw", "k1", "k2", "cycle", "feasible", "soc_corrected_mpg",
     "fuel_economy_mpg", "fuel_g", "soc_start", "soc_end", "engine_on_share", "solve_s", "reason", "key",
     "status", "battery_strings", "mass_kg", "infeasible_step", "infeasible_time_s", "binding_constraint", "command",
+    "interpolated_mpg",
 )
 
 
@@ -229,11 +230,15 @@ def plan_sweep(config: SweepConfig) -> list[PointTask]:
         traces[name] = trace.truncated(sweep.end_s) if sweep.end_s is not None else trace
     ratings, k1s, k2s = config.ratings.values(), grid_values(config.ratios.k1), grid_values(config.ratios.k2)
     tasks, seen = [], {}
-    for entry in config.designs:
-        code = Design.parse(entry.design).code
-        mode2 = Design.parse(entry.mode2).code if entry.mode2 else None
-        with_design = base.model_copy(update={"design": base.design.model_copy(update={"code": code, "mode2": mode2})})
-        build_powertrain(with_design)  # design codes, rank check and maps, once per design
+    for i, entry in enumerate(config.designs):
+        try:  # design codes, the mode pairing, rank check and maps, once per design
+            code = Design.parse(entry.design).code
+            mode2 = Design.parse(entry.mode2).code if entry.mode2 else None
+            with_design = base.model_copy(update={"design": base.design.model_copy(update={"code": code, "mode2": mode2})})
+            powertrain = build_powertrain(with_design)
+            powertrain.join_mg, powertrain.modes  # noqa: B018 (a dual mode's shift and every mode's matrices, checked now)
+        except (ConfigError, ValueError) as exc:
+            raise ConfigError(f"[designs.{i}] {entry.name!r}: {exc}") from None
         for cycle_name in sweep.cycles:
             for mg1_kw, mg2_kw in ratings:
                 sized = apply_overrides(with_design, mg1_kw=mg1_kw, mg2_kw=mg2_kw, battery=sweep.battery)
@@ -243,7 +248,10 @@ def plan_sweep(config: SweepConfig) -> list[PointTask]:
                         point = SweepPoint(entry.name, code, mode2, mg1_kw, mg2_kw, k1, k2, cycle_name)
                         key = point_key(vehicle, traces[cycle_name], sweep.charge, target)
                         if key in seen:
-                            raise ConfigError(f"sweep point {point} repeats {seen[key]}: every point must be different")
+                            q = seen[key]
+                            raise ConfigError(f"[ratings]/[ratios]: the point {entry.name} on {cycle_name} at MG1/MG2 {mg1_kw:g}/{mg2_kw:g} kW, "
+                                              f"K1 {k1:g}, K2 {k2:g} is the same DDP run as {q.design_name} at MG1/MG2 {q.mg1_kw:g}/{q.mg2_kw:g} kW, "
+                                              f"K1 {q.k1:g}, K2 {q.k2:g}: every point must be different (a value listed twice?)")
                         seen[key] = point
                         tasks.append(PointTask(point, key, vehicle, traces[cycle_name], sweep.charge, target, rerun_command(sweep, point)))
     return tasks
@@ -265,6 +273,7 @@ def ddp_point(vehicle, trace, charge: str, soc_target: float) -> dict:
     return {
         "feasible": feasible,
         "soc_corrected_mpg": float(s["soc_corrected_mpg"]) if feasible else float("nan"),
+        "interpolated_mpg": float(s["interpolated_mpg"]) if feasible else float("nan"),  # the thesis's Figs. 5.3-5.4 (charge = interpolate)
         "fuel_economy_mpg": float(s["fuel_economy_mpg"]),
         "fuel_g": float(s["fuel_g"]) if feasible else float("nan"),
         "soc_start": float(s["soc_start"]),
@@ -382,7 +391,7 @@ def merge(tasks: list[PointTask], run_dir: Path) -> pd.DataFrame:
         record.update({"design_name": task.point.design_name, "command": task.command})
         rows.append({c: record.get(c) for c in COLUMNS})
     table = pd.DataFrame(rows, columns=list(COLUMNS))
-    for column in ("mg1_kw", "mg2_kw", "k1", "k2", "soc_corrected_mpg", "fuel_economy_mpg", "fuel_g", "soc_start", "soc_end",
+    for column in ("mg1_kw", "mg2_kw", "k1", "k2", "soc_corrected_mpg", "interpolated_mpg", "fuel_economy_mpg", "fuel_g", "soc_start", "soc_end",
                    "engine_on_share", "solve_s", "mass_kg", "infeasible_time_s"):
         table[column] = pd.to_numeric(table[column], errors="coerce").astype(float)
     table["feasible"] = table["feasible"].astype(bool)
@@ -405,6 +414,7 @@ def run_sweep(config: SweepConfig | Path, run_dir: Path, jobs: int | None = None
     cfg = load_sweep_config(config) if not isinstance(config, SweepConfig) else config
     engine = engine or make_engine(jobs, scheduler)
     tasks = plan_sweep(cfg)
+    run_dir, new_dir = Path(run_dir), not Path(run_dir).exists()
     run_dir = report.prepare_run_dir(run_dir)
     points_dir = report.prepare_run_dir(run_dir / POINTS)
     pending, done = [], 0
@@ -428,8 +438,17 @@ def run_sweep(config: SweepConfig | Path, run_dir: Path, jobs: int | None = None
             progress(done, failed, total)
 
     if pending:
-        engine.run(batches_of(submission_order(pending), cfg.sweep.batch_size, engine.workers), functools.partial(run_batch, compute=compute),
-                   on_batch, lambda batch, why: on_batch(batch, [_lost(task, why) for task in batch]))
+        try:
+            engine.run(batches_of(submission_order(pending), cfg.sweep.batch_size, engine.workers), functools.partial(run_batch, compute=compute),
+                       on_batch, lambda batch, why: on_batch(batch, [_lost(task, why) for task in batch]))
+        except ConfigError:  # e.g. no scheduler at the address: a folder this call made and nothing put in is removed again
+            if new_dir:
+                for folder in (points_dir, run_dir):
+                    try:
+                        folder.rmdir()  # only if empty
+                    except OSError:
+                        pass
+            raise
     table = merge(tasks, run_dir)
     files = report.write_table(table, run_dir, "sweep")
     seconds = time.perf_counter() - start

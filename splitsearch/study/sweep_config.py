@@ -6,15 +6,39 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Literal, Optional, Union
 
-from pydantic import Field, model_validator
+from pydantic import Discriminator, Field, Tag, model_validator
+from typing_extensions import Annotated
 
 from splitsearch.config import Strict, load_model
+from splitsearch.errors import ConfigError
 from splitsearch.screen.criteria import Grid
 
-Values = Union[list[float], Grid]
+Number = Annotated[float, Field(strict=True)]  # a TOML number (an int is taken as a float; text is refused, not parsed)
 
 
-def grid_values(spec: Values) -> list[float]:
+class SweepGrid(Grid):
+    """An inclusive grid ``{start, stop, step}`` whose ``stop`` is one of its points (a step that
+    does not divide ``stop - start`` would drop ``stop`` silently: refused)."""
+
+    start: Number
+    stop: Number
+
+    @model_validator(mode="after")
+    def _reaches_stop(self):
+        last = float(self.values()[-1])
+        if abs(last - self.stop) > 1e-9 * max(1.0, abs(self.stop)):
+            raise ValueError(f"step {self.step:g} from {self.start:g} does not reach stop {self.stop:g} (the last point would be "
+                             f"{last:.12g}): give a step that divides stop - start, or a list")
+        return self
+
+
+# a list of numbers, or a {start, stop, step} table: the error is the one of the form given
+# (the tags are dropped from the error's location by splitsearch.config.format_validation_error)
+Values = Annotated[Union[Annotated[list[Number], Tag("(list)")], Annotated[SweepGrid, Tag("(grid)")]],
+                   Discriminator(lambda v: "(grid)" if isinstance(v, (dict, SweepGrid)) else "(list)")]
+
+
+def grid_values(spec) -> list[float]:
     """A list as given, or an inclusive grid; values rounded to 12 significant digits (1.6 + 0.2 is 1.8)."""
     raw = spec.values() if isinstance(spec, Grid) else spec
     return [float(f"{float(v):.12g}") for v in raw]
@@ -31,10 +55,10 @@ class RatingsSection(Strict):
     """MG ratings in kW: ``pairs = [[mg1, mg2], ...]``, or ``mg1_kw`` with ``total_kw``
     (MG2 = total - MG1, the thesis's MG1 + MG2 = 60 kW), or ``mg1_kw`` x ``mg2_kw`` (every pair)."""
 
-    pairs: Optional[list[tuple[float, float]]] = None
+    pairs: Optional[list[tuple[Number, Number]]] = None
     mg1_kw: Optional[Values] = None
     mg2_kw: Optional[Values] = None
-    total_kw: Optional[float] = Field(None, gt=0)
+    total_kw: Optional[Number] = Field(None, gt=0)
 
     @model_validator(mode="after")
     def _one_form(self):
@@ -43,6 +67,8 @@ class RatingsSection(Strict):
         if sum(forms) != 1 or (self.pairs is not None and (self.mg1_kw or self.mg2_kw or self.total_kw)):
             raise ValueError("give exactly one of: pairs; mg1_kw with total_kw; mg1_kw with mg2_kw")
         for mg1, mg2 in self.values():
+            if self.total_kw is not None and not mg2 > 0:
+                raise ValueError(f"total_kw {self.total_kw:g} - mg1_kw {mg1:g} leaves MG2 {mg2:g} kW: every mg1_kw must be < total_kw")
             if not (mg1 > 0 and mg2 > 0):
                 raise ValueError(f"MG ratings ({mg1:g}, {mg2:g}) kW: both must be > 0")
         return self
@@ -74,9 +100,9 @@ class RatiosSection(Strict):
 class SweepSection(Strict):
     vehicle: str = Field(description="vehicle file; its [ddp] section holds the DP grids")
     cycles: list[str] = Field(default_factory=lambda: ["FTP75"], min_length=1)
-    end_s: Optional[float] = Field(None, gt=1, description="stop every cycle at this time (short CI runs)")
+    end_s: Optional[Number] = Field(None, gt=1, description="stop every cycle at this time (s; short CI runs; more than one DP step of 1 s)")
     charge: Literal["interpolate", "hard", "penalty"] = "interpolate"
-    soc_target: Optional[float] = Field(None, gt=0, lt=1, description="default: [ddp] soc_final, else the battery's initial SOC")
+    soc_target: Optional[Number] = Field(None, gt=0, lt=1, description="default: [ddp] soc_final, else the battery's initial SOC")
     engine_off: Optional[bool] = Field(None, description="default: the vehicle file's [ddp] engine_off")
     mg1_control: Optional[Literal["torque_grid", "next_speed"]] = Field(None, description="default: the vehicle file's")
     battery: Literal["carry-mg-power", "fixed"] = Field("carry-mg-power", description="how the battery scales with the machines")
@@ -94,9 +120,19 @@ class SweepConfig(Strict):
         names = [d.name for d in self.designs]
         dup = next((n for n in names if names.count(n) > 1), None)
         if dup:
-            raise ValueError(f"design name {dup!r} is used twice; names must be unique")
+            raise ValueError(f"[designs] name {dup!r} is used twice; names must be unique")
         return self
 
 
 def load_sweep_config(path: Path) -> SweepConfig:
-    return load_model(Path(path), SweepConfig)
+    """The sweep config at ``path``; a relative vehicle path is taken from the config file's folder
+    (as in a main-job config) and stored absolute, so the rerun commands work from any folder."""
+    path = Path(path)
+    config = load_model(path, SweepConfig)
+    sweep = config.sweep
+    vehicle = Path(sweep.vehicle)
+    if not vehicle.is_absolute():
+        vehicle = path.parent / vehicle
+    if not vehicle.is_file():
+        raise ConfigError(f"{path}: [sweep.vehicle] {sweep.vehicle!r} not found (relative paths are taken from {str(path.parent)!r})")
+    return config.model_copy(update={"sweep": sweep.model_copy(update={"vehicle": str(vehicle)})})

@@ -23,6 +23,9 @@ OnBatch = Callable[[list, list], None]  # (batch, its results in order)
 OnFailed = Callable[[list, str], None]  # (batch, why it produced no results)
 
 
+CONNECT_TIMEOUT_S = 10  # a scheduler that does not answer within this is reported (a cluster's scheduler answers in well under a second)
+
+
 class SerialEngine:
     """In this process, in order (``--jobs 1``)."""
 
@@ -96,7 +99,7 @@ class DaskEngine:
                                    dashboard_address=":0", memory_limit=self.memory_limit, silence_logs=50)
             return Client(cluster), cluster
         try:
-            return Client(self.address, timeout=30), None
+            return Client(self.address, timeout=CONNECT_TIMEOUT_S), None
         except OSError as exc:
             raise ConfigError(f"--scheduler {self.address}: cannot connect: {exc}") from None
 

@@ -112,8 +112,10 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
         vmin, vmax = (float(values.min()), float(values.max())) if len(values) else (0.0, 1.0)
         if vmax - vmin < 1e-9:
             vmin, vmax = vmin - 0.5, vmax + 0.5
-        fig, axes = plt.subplots(1, len(splits), figsize=(3.6 * len(splits) + 1.2, 3.6), squeeze=False, constrained_layout=True)
+        fig, axes = plt.subplots(1, len(splits), figsize=(3.6 * len(splits) + 1.2, 4.1), squeeze=False, constrained_layout=True)
         mappable = None
+        feasible = group[group["status"] == "ok"]
+        best = feasible.loc[feasible["soc_corrected_mpg"].idxmax()] if len(feasible) else None
         for ax, (mg1, mg2) in zip(axes[0], splits):
             rows = group[(group["mg1_kw"] == mg1) & (group["mg2_kw"] == mg2)]
             k1s, k2s = sorted(set(rows["k1"])), sorted(set(rows["k2"]))
@@ -129,7 +131,17 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
             sc = ax.scatter(ok["k1"], ok["k2"], c=ok["soc_corrected_mpg"], vmin=vmin, vmax=vmax, cmap="viridis", edgecolors="k", s=22, zorder=3)
             mappable = mappable or sc
             bad = rows[rows["status"] != "ok"]
-            ax.scatter(bad["k1"], bad["k2"], marker="x", color="red", s=50, zorder=4)
+            physical = bad["binding_constraint"].fillna("").astype(str)
+            physical = (bad["status"] == "infeasible") & (physical != "") & ~physical.str.contains("not physics")
+            ax.scatter(bad.loc[physical, "k1"], bad.loc[physical, "k2"], marker="x", color="red", s=50, zorder=4)
+            effect = bad[(bad["status"] == "infeasible") & ~physical]
+            ax.scatter(effect["k1"], effect["k2"], marker="o", facecolors="none", edgecolors="darkorange", linewidths=1.4, s=46, zorder=4)
+            failed = bad[bad["status"] != "infeasible"]
+            ax.scatter(failed["k1"], failed["k2"], marker="s", facecolors="none", edgecolors="k", s=46, zorder=4)
+            if best is not None and best["mg1_kw"] == mg1 and best["mg2_kw"] == mg2:
+                ax.scatter([best["k1"]], [best["k2"]], marker="*", s=260, color="white", edgecolors="k", linewidths=1.0, zorder=5)
+                ax.annotate(f"{best['soc_corrected_mpg']:.2f}", (best["k1"], best["k2"]), textcoords="offset points", xytext=(7, 7),
+                            fontsize=8, fontweight="bold", zorder=6)
             for axis, ks in ((ax.set_xlim, k1s), (ax.set_ylim, k2s)):
                 pad = 0.06 * ((ks[-1] - ks[0]) or 1.0)
                 axis(ks[0] - pad, ks[-1] + pad)
@@ -138,7 +150,16 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
             ax.set_ylabel("K2 = R2/S2")
         fig.colorbar(mappable, ax=axes[0].tolist(), label="SOC-corrected fuel economy [mpg]", format="%.1f")
         first = group.iloc[0]
-        fig.suptitle(f"{name} ({first['design']}" + (f" / {first['mode2']}" if first["mode2"] else "") + f"), {cycle}: DDP fuel economy; red x: infeasible (N/A)", fontsize=10)
+        fig.suptitle(f"{name} ({first['design']}" + (f" / {first['mode2']}" if first["mode2"] else "") + f"), {cycle}: DDP fuel economy", fontsize=10)
+        from matplotlib.lines import Line2D
+
+        key = [Line2D([], [], marker="*", ls="", markersize=13, markerfacecolor="white", markeredgecolor="k", label="best point (mpg)"),
+               Line2D([], [], marker="x", ls="", color="red", markersize=8, label="infeasible: physics (a limit binds)"),
+               Line2D([], [], marker="o", ls="", markerfacecolor="none", markeredgecolor="darkorange", markersize=8,
+                      label="infeasible: DP grid/path effect, not physics")]
+        if (group["status"] == "error").any() or (group["status"] == "missing").any():
+            key.append(Line2D([], [], marker="s", ls="", markerfacecolor="none", markeredgecolor="k", markersize=8, label="error / not computed"))
+        fig.legend(handles=key, loc="outside lower center", ncol=len(key), fontsize=8, frameon=False)
         path = Path(run_dir) / f"contour_{_slug(name)}_{_slug(cycle)}.png"
         tmp = path.with_name(f".{path.name}.tmp.png")
         fig.savefig(tmp, dpi=110)

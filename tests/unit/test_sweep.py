@@ -143,7 +143,14 @@ def test_shipped_appendix_c_config_has_the_thesis_250_points():
     (("pairs = [[20, 40]]", "pairs = [[20, 40]]\ntotal_kw = 60"), "give exactly one of"),
     (("k1 = [1.6]", "k1 = [0.9]"), "k1 0.9: must be > 1"),
     (("pairs = [[20, 40]]", "pairs = [[20, 40], [20, 40]]"), "every point must be different"),
-    (('name = "PT2"', 'name = "PT1"'), "design name 'PT1' is used twice"),
+    (('name = "PT2"', 'name = "PT1"'), r"^[^\[]*: \[designs\] name 'PT1' is used twice"),
+    (("k1 = [1.6]", "k1 = {start = 1.8, stop = 2.4, step = 0}"), r"\[ratios.k1.step\] 0: must be > 0"),  # not the list form's error
+    (("k1 = [1.6]", "k1 = {start = 1.8, stop = 2.4, step = 0.25}"), "step 0.25 from 1.8 does not reach stop 2.4"),
+    (("k1 = [1.6]", 'k1 = ["1.6"]'), r"\[ratios.k1.0\] '1.6': Input should be a valid number"),  # text is not a number
+    (("pairs = [[20, 40]]", "mg1_kw = [15]\ntotal_kw = 10"), "total_kw 10 - mg1_kw 15 leaves MG2 -5 kW"),
+    (('mode2 = "C0 0C SR RS"', 'mode2 = "R0 CC SR 0S"'), r"\[designs.0\] 'PT1': mode2 'R0 CC SR 0S' must differ"),  # before any point runs
+    (('design = "C0 0C S0 RS"', 'design = "C0 0C RS SX"'), r"\[designs.0\] 'PT1': design code 'C0 0C RS SX'"),
+    (("k2 = [1.8]", "k2 = [1.8, 1.8]"), r"K1 1.6, K2 1.8 is the same DDP run as PT1 .* \(a value listed twice\?\)"),
     (("end_s = 30", "end_s = 30\nbattery = \"bigger\""), r"\[sweep.battery\]"),
     (("end_s = 30", "end_s = 30\nsoc_target = 0.9"), "must lie inside the SOC grid"),
     (('design = "C0 0C S0 RS"', 'design = "C0 0C"'), "design"),
@@ -156,6 +163,24 @@ def test_bad_sweep_config_is_one_line_error_before_any_file(tmp_path, edit, frag
         run_sweep(path, tmp_path / "run", jobs=1)
     assert "\n" not in str(info.value)
     assert not (tmp_path / "run").exists()
+
+
+def test_vehicle_path_is_taken_from_the_config_folder_and_stored_absolute(tmp_path, monkeypatch):
+    """As in a main-job config: a sweep config works from any folder, and so do its rerun commands."""
+    folder = tmp_path / "cfg"
+    folder.mkdir()
+    path = sweep_helpers.write_sweep(folder, pairs=((20, 40),), k1=(1.6,))
+    text = path.read_text()
+    vehicle = next(line for line in text.splitlines() if line.startswith("vehicle"))
+    path.write_text(text.replace(vehicle, 'vehicle = "hmmwv_coarse.toml"'))  # relative: next to the config
+    monkeypatch.chdir(tmp_path)
+    config = load_sweep_config(path)
+    assert Path(config.sweep.vehicle) == folder / "hmmwv_coarse.toml"
+    tasks = plan_sweep(config)
+    assert f"--vehicle {folder / 'hmmwv_coarse.toml'}" in tasks[0].command
+    path.write_text(text.replace(vehicle, 'vehicle = "nowhere.toml"'))
+    with pytest.raises(SplitsearchError, match=r"\[sweep.vehicle\] 'nowhere.toml' not found \(relative paths are taken from"):
+        load_sweep_config(path)
 
 
 def _counting(calls, vehicle, trace, charge, soc_target):
