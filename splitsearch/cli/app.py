@@ -18,6 +18,7 @@ from typer.core import TyperCommand, TyperGroup
 from splitsearch import __version__, memory
 from splitsearch.dp import CHARGE_METHODS
 from splitsearch.dp.infeasibility import describe as describe_infeasibility
+from splitsearch.design.codes import Design
 from splitsearch.errors import ConfigError
 from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import DPGridSection
@@ -137,8 +138,6 @@ def _overridden(vehicle: Path, k1, k2, mg1_kw, mg2_kw, battery_rule, k3=None, de
     config = load_vehicle_config(vehicle)
     code = design or config.design.code
     if code:
-        from splitsearch.design.codes import Design
-
         n_pgs = Design.parse(code).n_pgs
         for j, (name, value) in enumerate((("--k1", k1), ("--k2", k2), ("--k3", k3))):
             if value is not None and j >= n_pgs:

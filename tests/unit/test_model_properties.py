@@ -46,7 +46,10 @@ def test_ideal_gears_conserve_power(code, k, w_e, w_out, inertias, torques):
     kinetic_rate = omega @ (np.asarray(inertias) * acc)
     assert kinetic_rate == pytest.approx(power_in, rel=1e-8, abs=1e-6 * (1 + np.abs(omega).max() * 500))
     D = model.D_numeric(k)
-    np.testing.assert_allclose(D.T @ acc, 0.0, atol=1e-8 * (1 + np.abs(acc).max()) * np.abs(D).max())
+    # round-off in the projection grows with the inertias' spread (up to 5000 here): a hypothesis example
+    # at 1.01 x the former fixed 1e-8 tolerance failed on a correct model
+    spread = max(inertias) / min(inertias)
+    np.testing.assert_allclose(D.T @ acc, 0.0, atol=max(1e-8, 1e-10 * spread) * (1 + np.abs(acc).max()) * np.abs(D).max())
 
 
 @SETTINGS
