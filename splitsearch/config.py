@@ -133,7 +133,8 @@ def load_model(path: Path, model: type[M]) -> M:
         raise ConfigError(format_validation_error(str(path), exc, model)) from None
 
 
-GEAR_RATIO_RULE = "> 1 and finite (K = R/S: a simple PG's ring is larger than its sun)"
+MAX_GEAR_RATIO = 10.0  # beyond any practical simple PG (the thesis's designs use 1.6-2.6)
+GEAR_RATIO_RULE = f"> 1 and <= {MAX_GEAR_RATIO:g} (K = R/S: a simple PG's ring is larger than its sun, and no practical one is over {MAX_GEAR_RATIO:g} times)"
 
 
 def gear_ratio_ok(k) -> bool:
@@ -142,7 +143,7 @@ def gear_ratio_ok(k) -> bool:
         value = float(k)
     except (TypeError, ValueError):
         return False
-    return math.isfinite(value) and value > 1.0
+    return math.isfinite(value) and 1.0 < value <= MAX_GEAR_RATIO
 
 
 

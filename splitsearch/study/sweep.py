@@ -55,7 +55,7 @@ from splitsearch.design.codes import Design
 from splitsearch.dp import Grids, solve
 from splitsearch.dp.infeasibility import describe as describe_infeasibility
 from splitsearch.config import GEAR_RATIO_RULE, gear_ratio_ok, ratios_for
-from splitsearch.errors import ConfigError
+from splitsearch.errors import ConfigError, OutputError
 from splitsearch.powertrain import cycles as cycle_registry
 from splitsearch.powertrain.components import BATTERIES, ENGINES, MACHINES
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
@@ -64,6 +64,7 @@ from splitsearch.study import report
 from splitsearch.study.sweep_config import SweepConfig, SweepSection, grid_values, load_sweep_config
 from splitsearch.study.sweep_engines import make_engine
 from splitsearch.study.sweep_report import write_reports
+from splitsearch.study.sweep_store import POINTS, _is_report, _sweep_lock, read_point
 
 KEY_SCHEMA = 2  # 2: records carry interpolated_mpg. Bump when what goes into a key, or a point record's fields, change
 SOC_SPREAD = 0.03  # interpolate: initial SOCs soc_target ± SOC_SPREAD ...
@@ -349,7 +350,6 @@ def batches_of(tasks: list[PointTask], batch_size: int, workers: int) -> list[li
 
 
 # ----------------------------------------------------------------------------------- the driver
-POINTS = "points"
 Progress = Callable[[int, int, int], None]  # (done, failed, total)
 
 
@@ -366,16 +366,6 @@ class SweepResult:
 
     def to_pandas(self) -> pd.DataFrame:
         return self.table
-
-
-def read_point(run_dir: Path, key: str) -> dict | None:
-    path = Path(run_dir) / POINTS / f"{key}.json"
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
-        return None  # unreadable: computed again
 
 
 def merge(tasks: list[PointTask], run_dir: Path) -> pd.DataFrame:
@@ -417,6 +407,16 @@ def run_sweep(config: SweepConfig | Path, run_dir: Path, jobs: int | None = None
     run_dir, new_dir = Path(run_dir), not Path(run_dir).exists()
     run_dir = report.prepare_run_dir(run_dir)
     points_dir = report.prepare_run_dir(run_dir / POINTS)
+    with _sweep_lock(run_dir):
+        return _run_locked(cfg, tasks, run_dir, points_dir, new_dir, engine, force, progress, compute, reports, start)
+
+
+def _run_locked(cfg, tasks, run_dir, points_dir, new_dir, engine, force, progress, compute, reports, start) -> SweepResult:
+    """:func:`run_sweep` under the run folder's sweep lock."""
+    for task in tasks:
+        place = points_dir / f"{task.key}.json"
+        if place.exists() and not place.is_file():
+            raise OutputError(f"{str(place)!r} is not a file (the place of a point's record): remove it")
     pending, done = [], 0
     for task in tasks:
         record = None if force else read_point(run_dir, task.key)
@@ -443,6 +443,7 @@ def run_sweep(config: SweepConfig | Path, run_dir: Path, jobs: int | None = None
                        on_batch, lambda batch, why: on_batch(batch, [_lost(task, why) for task in batch]))
         except ConfigError:  # e.g. no scheduler at the address: a folder this call made and nothing put in is removed again
             if new_dir:
+                (run_dir / ".sweep.lock").unlink(missing_ok=True)
                 for folder in (points_dir, run_dir):
                     try:
                         folder.rmdir()  # only if empty
@@ -450,7 +451,6 @@ def run_sweep(config: SweepConfig | Path, run_dir: Path, jobs: int | None = None
                         pass
             raise
     table = merge(tasks, run_dir)
-    files = report.write_table(table, run_dir, "sweep")
     seconds = time.perf_counter() - start
     summary = {
         "points": total, "computed": total - skipped, "skipped_existing": skipped,
@@ -460,8 +460,13 @@ def run_sweep(config: SweepConfig | Path, run_dir: Path, jobs: int | None = None
         "vehicle": cfg.sweep.vehicle, "cycles": cfg.sweep.cycles, "charge": cfg.sweep.charge, "battery_rule": cfg.sweep.battery,
         "splitsearch": __version__,
     }
-    report.update_summary(run_dir, "sweep", summary)
-    result = SweepResult(table, run_dir, total - skipped, skipped, summary["errors"], seconds, engine.describe(), list(files))
-    if reports:
-        result.files += write_reports(table, run_dir)
-    return result
+    # the table, the reports and the summary as one generation: a kill leaves the old set or the new
+    # one, never a mix; files of an earlier sweep in this folder that this one does not write are removed
+    with report.Generation(run_dir) as gen:
+        gen.write_table(table, "sweep")
+        written = write_reports(table, gen.folder) if reports else []
+        gen.update_summary("sweep", summary)
+        mine = {p.name for p in gen.folder.iterdir()}
+        gen.remove([p.name for p in run_dir.iterdir() if p.name not in mine and p.is_file() and _is_report(p.name)])
+    files = [run_dir / n for n in ("sweep.parquet", "sweep.csv")] + [run_dir / Path(p).name for p in written]
+    return SweepResult(table, run_dir, total - skipped, skipped, summary["errors"], seconds, engine.describe(), files)

@@ -3,17 +3,20 @@ ratings, PG ratios, cycles and DDP options, validated (unknown keys rejected, on
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Literal, Optional, Union
 
-from pydantic import Discriminator, Field, Tag, model_validator
+from pydantic import Discriminator, Field, StrictBool, StrictInt, Tag, model_validator
 from typing_extensions import Annotated
 
-from splitsearch.config import Strict, load_model
+from splitsearch.config import GEAR_RATIO_RULE, Strict, gear_ratio_ok, load_model
 from splitsearch.errors import ConfigError
 from splitsearch.screen.criteria import Grid
 
 Number = Annotated[float, Field(strict=True)]  # a TOML number (an int is taken as a float; text is refused, not parsed)
+MG_KW_RANGE = (0.1, 10000.0)  # an MG rating in kW: from a starter-sized machine to far beyond any vehicle's
+MAX_POINTS = 100_000  # a sweep beyond this is refused before it is planned (about 10 days of one core at 10 s a point)
 
 
 class SweepGrid(Grid):
@@ -34,7 +37,7 @@ class SweepGrid(Grid):
 
 # a list of numbers, or a {start, stop, step} table: the error is the one of the form given
 # (the tags are dropped from the error's location by splitsearch.config.format_validation_error)
-Values = Annotated[Union[Annotated[list[Number], Tag("(list)")], Annotated[SweepGrid, Tag("(grid)")]],
+Values = Annotated[Union[Annotated[list[Number], Field(min_length=1), Tag("(list)")], Annotated[SweepGrid, Tag("(grid)")]],
                    Discriminator(lambda v: "(grid)" if isinstance(v, (dict, SweepGrid)) else "(list)")]
 
 
@@ -55,7 +58,7 @@ class RatingsSection(Strict):
     """MG ratings in kW: ``pairs = [[mg1, mg2], ...]``, or ``mg1_kw`` with ``total_kw``
     (MG2 = total - MG1, the thesis's MG1 + MG2 = 60 kW), or ``mg1_kw`` x ``mg2_kw`` (every pair)."""
 
-    pairs: Optional[list[tuple[Number, Number]]] = None
+    pairs: Optional[list[tuple[Number, Number]]] = Field(None, min_length=1)
     mg1_kw: Optional[Values] = None
     mg2_kw: Optional[Values] = None
     total_kw: Optional[Number] = Field(None, gt=0)
@@ -69,8 +72,9 @@ class RatingsSection(Strict):
         for mg1, mg2 in self.values():
             if self.total_kw is not None and not mg2 > 0:
                 raise ValueError(f"total_kw {self.total_kw:g} - mg1_kw {mg1:g} leaves MG2 {mg2:g} kW: every mg1_kw must be < total_kw")
-            if not (mg1 > 0 and mg2 > 0):
-                raise ValueError(f"MG ratings ({mg1:g}, {mg2:g}) kW: both must be > 0")
+            lo, hi = MG_KW_RANGE
+            if not (lo <= mg1 <= hi and lo <= mg2 <= hi):
+                raise ValueError(f"MG ratings ({mg1:g}, {mg2:g}) kW: both must be within {lo:g}-{hi:g} kW")
         return self
 
     def values(self) -> list[tuple[float, float]]:
@@ -91,22 +95,22 @@ class RatiosSection(Strict):
     @model_validator(mode="after")
     def _positive(self):
         for name in ("k1", "k2"):
-            bad = [v for v in grid_values(getattr(self, name)) if not v > 1]
+            bad = [v for v in grid_values(getattr(self, name)) if not gear_ratio_ok(v)]
             if bad:
-                raise ValueError(f"{name} {bad[0]:g}: must be > 1 (K = R/S, the ring is larger than the sun)")
+                raise ValueError(f"{name} {bad[0]:g}: must be {GEAR_RATIO_RULE}")
         return self
 
 
 class SweepSection(Strict):
     vehicle: str = Field(description="vehicle file; its [ddp] section holds the DP grids")
     cycles: list[str] = Field(default_factory=lambda: ["FTP75"], min_length=1)
-    end_s: Optional[Number] = Field(None, gt=1, description="stop every cycle at this time (s; short CI runs; more than one DP step of 1 s)")
+    end_s: Optional[Number] = Field(None, ge=2, description="stop every cycle at this time (s; short CI runs; more than one DP step of 1 s)")
     charge: Literal["interpolate", "hard", "penalty"] = "interpolate"
     soc_target: Optional[Number] = Field(None, gt=0, lt=1, description="default: [ddp] soc_final, else the battery's initial SOC")
-    engine_off: Optional[bool] = Field(None, description="default: the vehicle file's [ddp] engine_off")
+    engine_off: Optional[StrictBool] = Field(None, description="default: the vehicle file's [ddp] engine_off")
     mg1_control: Optional[Literal["torque_grid", "next_speed"]] = Field(None, description="default: the vehicle file's")
     battery: Literal["carry-mg-power", "fixed"] = Field("carry-mg-power", description="how the battery scales with the machines")
-    batch_size: int = Field(0, ge=0, description="points per task; 0: automatic (a few batches per worker)")
+    batch_size: StrictInt = Field(0, ge=0, description="points per task; 0: automatic (a few batches per worker)")
 
 
 class SweepConfig(Strict):
@@ -121,7 +125,26 @@ class SweepConfig(Strict):
         dup = next((n for n in names if names.count(n) > 1), None)
         if dup:
             raise ValueError(f"[designs] name {dup!r} is used twice; names must be unique")
+        slugs = [slug(n) for n in names]  # the names in the plots' file names
+        clash = next((n for n, s in zip(names, slugs) if slugs.count(s) > 1), None)
+        if clash:
+            other = next(n for n, s in zip(names, slugs) if s == slug(clash) and n != clash)
+            raise ValueError(f"[designs] names {clash!r} and {other!r} give the same file name {slug(clash)!r}: use names that differ in letters or digits")
+        r = self.ratings
+        n_ratings = len(r.pairs) if r.pairs is not None else _count(r.mg1_kw) * (1 if r.total_kw is not None else _count(r.mg2_kw))
+        n = len(self.designs) * len(self.sweep.cycles) * n_ratings * _count(self.ratios.k1) * _count(self.ratios.k2)
+        if n > MAX_POINTS:
+            raise ValueError(f"[ratings]/[ratios]: {n:,} points: at most {MAX_POINTS:,} per sweep (split it, or use coarser grids)")
         return self
+
+
+def slug(text: str) -> str:
+    """A name as it appears in the reports' file names (letters and digits; any other run is ``_``)."""
+    return re.sub(r"[^A-Za-z0-9]+", "_", str(text)).strip("_") or "x"
+
+
+def _count(spec) -> int:
+    return spec.count if isinstance(spec, Grid) else len(spec)
 
 
 def load_sweep_config(path: Path) -> SweepConfig:

@@ -13,6 +13,8 @@ results)`` and ``on_failed(batch, why)``, both called in the driver process:
 from __future__ import annotations
 
 import os
+import threading
+import time
 import uuid
 from typing import Callable
 
@@ -23,6 +25,7 @@ OnBatch = Callable[[list, list], None]  # (batch, its results in order)
 OnFailed = Callable[[list, str], None]  # (batch, why it produced no results)
 
 
+MAX_JOBS_PER_CORE = 4
 CONNECT_TIMEOUT_S = 10  # a scheduler that does not answer within this is reported (a cluster's scheduler answers in well under a second)
 
 
@@ -37,6 +40,18 @@ class SerialEngine:
 
     def describe(self) -> str:
         return "in process"
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """In a pool worker: exit when the process that started it is gone (a kill -9 of the sweep
+    would otherwise leave its workers running, orphaned, for as long as their batch takes)."""
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
 
 
 class PoolEngine:
@@ -59,7 +74,8 @@ class PoolEngine:
             if not pending:
                 return
             broken = []
-            with ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+            with ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"), initializer=_exit_with_parent,
+                                     initargs=(os.getpid(),)) as pool:
                 futures = {pool.submit(fn, batch): batch for batch in pending}
                 for future in as_completed(futures):
                     batch = futures[future]
@@ -98,10 +114,24 @@ class DaskEngine:
             cluster = LocalCluster(n_workers=self.local_workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                                    dashboard_address=":0", memory_limit=self.memory_limit, silence_logs=50)
             return Client(cluster), cluster
-        try:
-            return Client(self.address, timeout=CONNECT_TIMEOUT_S), None
-        except OSError as exc:
-            raise ConfigError(f"--scheduler {self.address}: cannot connect: {exc}") from None
+        # in a thread with a deadline of its own: a server that is not a dask scheduler can hold the
+        # handshake open (seen: an HTTP server) or answer garbage (an HTTP proxy: a 3 EiB message length)
+        got: dict = {}
+
+        def connect():
+            try:
+                got["client"] = Client(self.address, timeout=CONNECT_TIMEOUT_S)
+            except BaseException as exc:  # noqa: BLE001 (reported below, whatever it is)
+                got["error"] = exc
+
+        thread = threading.Thread(target=connect, daemon=True)
+        thread.start()
+        thread.join(CONNECT_TIMEOUT_S + 5)
+        if "client" in got:
+            return got["client"], None
+        why = got.get("error")
+        why = f"{type(why).__name__}: {why}" if why is not None else f"no dask scheduler answered within {CONNECT_TIMEOUT_S + 5} s"
+        raise ConfigError(f"--scheduler {self.address}: cannot connect: {why.splitlines()[0][:300]}")
 
     def run(self, batches, fn, on_batch: OnBatch, on_failed: OnFailed) -> None:
         from distributed import as_completed
@@ -141,10 +171,13 @@ def make_engine(jobs: int | None = None, scheduler: str | None = None, memory_li
             return DaskEngine(local_workers=int(n), memory_limit=memory_limit)
         protocol, _, rest = scheduler.partition("://")
         host, _, port = rest.rpartition(":")
-        if not (protocol and host and port.isdigit() and 1 <= int(port) <= 65535):
+        if not (protocol == "tcp" and host and port.isdigit() and 1 <= int(port) <= 65535):
             raise ConfigError(f"--scheduler {scheduler!r}: allowed: tcp://HOST:PORT (a running dask scheduler; PORT 1-65535) or local:N")
         return DaskEngine(address=scheduler, memory_limit=memory_limit)
-    jobs = (os.cpu_count() or 1) if jobs is None else jobs
+    cores = os.cpu_count() or 1
+    jobs = cores if jobs is None else jobs
     if not isinstance(jobs, int) or jobs < 1:
         raise ConfigError(f"--jobs {jobs!r}: must be >= 1")
+    if jobs > MAX_JOBS_PER_CORE * cores:
+        raise ConfigError(f"--jobs {jobs}: at most {MAX_JOBS_PER_CORE * cores} on this machine ({MAX_JOBS_PER_CORE} per core; each worker holds a DDP of ~1 GB)")
     return SerialEngine() if jobs == 1 else PoolEngine(jobs)

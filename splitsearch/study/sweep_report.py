@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
@@ -21,10 +20,10 @@ import pandas as pd
 
 from splitsearch.plotting import _pyplot
 from splitsearch.study import report
+from splitsearch.study.sweep_config import slug
 
 
-def _slug(text: str) -> str:
-    return re.sub(r"[^A-Za-z0-9]+", "_", str(text)).strip("_") or "x"
+_slug = slug  # the config refuses design names whose file names would clash
 
 
 def _cell(row) -> str:

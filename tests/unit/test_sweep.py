@@ -151,6 +151,18 @@ def test_shipped_appendix_c_config_has_the_thesis_250_points():
     (('mode2 = "C0 0C SR RS"', 'mode2 = "R0 CC SR 0S"'), r"\[designs.0\] 'PT1': mode2 'R0 CC SR 0S' must differ"),  # before any point runs
     (('design = "C0 0C S0 RS"', 'design = "C0 0C RS SX"'), r"\[designs.0\] 'PT1': design code 'C0 0C RS SX'"),
     (("k2 = [1.8]", "k2 = [1.8, 1.8]"), r"K1 1.6, K2 1.8 is the same DDP run as PT1 .* \(a value listed twice\?\)"),
+    # from the attacker probe: empty lists, text or booleans for numbers, extremes, too many points, clashing file names
+    (("k1 = [1.6]", "k1 = []"), r"\[ratios.k1\] \[\]: List should have at least 1 item"),
+    (("pairs = [[20, 40]]", "pairs = []"), r"\[ratings.pairs\] \[\]: List should have at least 1 item"),
+    (("pairs = [[20, 40]]", "pairs = [[true, 40]]"), r"\[ratings.pairs.0.0\] True: Input should be a valid number"),
+    (("end_s = 30", 'end_s = "60"'), r"\[sweep.end_s\] '60': Input should be a valid number"),
+    (("end_s = 30", "end_s = 1.5"), r"\[sweep.end_s\] 1.5: must be >= 2"),
+    (("end_s = 30", 'end_s = 30\nengine_off = "yes"'), r"\[sweep.engine_off\] 'yes': Input should be a valid boolean"),
+    (("end_s = 30", "end_s = 30\nbatch_size = true"), r"\[sweep.batch_size\] True: Input should be a valid integer"),
+    (("k1 = [1.6]", "k1 = [1.6, 1e300]"), r"k1 1e\+300: must be > 1 and <= 10"),
+    (("pairs = [[20, 40]]", "pairs = [[1e-300, 40]]"), r"both must be within 0.1-10000 kW"),
+    (("k1 = [1.6]", "k1 = {start = 1.1, stop = 10, step = 0.0001}"), r"178,002 points: at most 100,000"),
+    (('name = "PT2"', 'name = "PT1!"'), r"names 'PT1' and 'PT1!' give the same file name 'PT1'"),
     (("end_s = 30", "end_s = 30\nbattery = \"bigger\""), r"\[sweep.battery\]"),
     (("end_s = 30", "end_s = 30\nsoc_target = 0.9"), "must lie inside the SOC grid"),
     (('design = "C0 0C S0 RS"', 'design = "C0 0C"'), "design"),
@@ -181,6 +193,73 @@ def test_vehicle_path_is_taken_from_the_config_folder_and_stored_absolute(tmp_pa
     path.write_text(text.replace(vehicle, 'vehicle = "nowhere.toml"'))
     with pytest.raises(SplitsearchError, match=r"\[sweep.vehicle\] 'nowhere.toml' not found \(relative paths are taken from"):
         load_sweep_config(path)
+
+
+def _fake_point(vehicle, trace, charge, soc_target):
+    """A cheap stand-in for the DDP (the run-folder tests need records, not physics)."""
+    k1 = vehicle.design.gear_ratios[0]
+    return {"feasible": True, "soc_corrected_mpg": 10.0 * k1, "interpolated_mpg": 10.0 * k1, "fuel_economy_mpg": 10.0 * k1, "fuel_g": 1.0,
+            "soc_start": 0.55, "soc_end": 0.55, "engine_on_share": 0.5, "solve_s": 0.0, "reason": "", "mass_kg": 1.0,
+            "infeasible_step": None, "infeasible_time_s": None, "binding_constraint": ""}
+
+
+def test_damaged_or_foreign_point_files_are_recomputed_and_a_folder_in_a_points_place_refused(tmp_path):
+    """From the attacker probe: a point file holding another point's record, JSON that is no record,
+    bytes that are not UTF-8: each is computed again (not trusted, no traceback); a folder where a
+    point's file belongs is one clear error before any work."""
+    path = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6, 2.2, 2.4), k2=(1.8,), designs=("PT1",))
+    run = tmp_path / "run"
+    clean = run_sweep(path, run, jobs=1, compute=_fake_point, reports=False).table
+    keys = list(clean["key"])
+    points = run / "points"
+    (points / f"{keys[1]}.json").write_bytes((points / f"{keys[0]}.json").read_bytes())  # another point's record
+    (points / f"{keys[2]}.json").write_text("[]")
+    (points / f"{keys[0]}.json").write_bytes(b"\xff\xfe not utf-8")
+    calls = []
+    again = run_sweep(path, run, jobs=1, compute=functools.partial(_counting_fake, calls), reports=False)
+    assert sorted(calls) == [1.6, 2.2, 2.4] and again.computed == 3
+    pd.testing.assert_frame_equal(again.table.drop(columns="solve_s"), clean.drop(columns="solve_s"))
+    (points / f"{keys[1]}.json").unlink()
+    (points / f"{keys[1]}.json").mkdir()
+    with pytest.raises(SplitsearchError, match="is not a file \\(the place of a point's record\\): remove it"):
+        run_sweep(path, run, jobs=1, compute=_fake_point, reports=False)
+
+
+def _counting_fake(calls, vehicle, trace, charge, soc_target):
+    calls.append(vehicle.design.gear_ratios[0])
+    return _fake_point(vehicle, trace, charge, soc_target)
+
+
+def test_reports_of_an_earlier_sweep_in_the_folder_are_replaced_and_a_second_sweep_is_refused(tmp_path):
+    """The table, reports and summary are one generation: a smaller sweep into the folder of a larger
+    one leaves none of the larger one's plots; while one sweep holds the folder another is refused."""
+    big = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6, 2.2), k2=(1.8, 2.0))
+    run = tmp_path / "run"
+    run_sweep(big, run, jobs=1, compute=_fake_point)
+    assert (run / "contour_PT2_FTP75_0_30s.png").is_file() and (run / "contour_PT1_FTP75_0_30s.png").is_file()
+    small = tmp_path / "small"
+    small.mkdir()
+    small = sweep_helpers.write_sweep(small, pairs=((20, 40),), k1=(1.6, 2.2), k2=(1.8, 2.0), designs=("PT1",))
+    result = run_sweep(small, run, jobs=1, compute=_fake_point)
+    assert result.skipped == 4 and len(pd.read_csv(run / "sweep.csv")) == 4
+    assert (run / "contour_PT1_FTP75_0_30s.png").is_file() and not (run / "contour_PT2_FTP75_0_30s.png").exists()
+    from splitsearch.study.sweep_store import _sweep_lock
+
+    with _sweep_lock(run):
+        with pytest.raises(SplitsearchError, match="is in use by another sweep"):
+            run_sweep(small, run, jobs=1, compute=_fake_point)
+
+
+@pytest.mark.parametrize("kwargs, fragment", [
+    ({"jobs": 100000}, "--jobs 100000: at most"),
+    ({"scheduler": "tls://127.0.0.1:8786"}, "allowed: tcp://HOST:PORT"),
+    ({"scheduler": "foo://127.0.0.1:8786"}, "allowed: tcp://HOST:PORT"),
+])
+def test_engine_options_out_of_range_are_refused(kwargs, fragment):
+    from splitsearch.study.sweep_engines import make_engine
+
+    with pytest.raises(SplitsearchError, match=fragment):
+        make_engine(**kwargs)
 
 
 def _counting(calls, vehicle, trace, charge, soc_target):

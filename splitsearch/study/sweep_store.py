@@ -1,0 +1,52 @@
+"""A sweep's run folder: the point records (``RUN/points/KEY.json``), read back defensively, the
+folder's sweep lock, and which of its files are a sweep's reports (:mod:`splitsearch.study.sweep`)."""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import json
+import os
+from pathlib import Path
+
+from splitsearch.errors import OutputError
+
+POINTS = "points"
+
+
+def read_point(run_dir: Path, key: str) -> dict | None:
+    """The record of point ``key``; None (computed again) where its file is missing, unreadable, not
+    UTF-8 JSON, not a record, or a record of another point (a file copied over it)."""
+    path = Path(run_dir) / POINTS / f"{key}.json"
+    if not path.is_file():
+        return None
+    try:
+        record = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        return None
+    return record if isinstance(record, dict) and record.get("key") == key else None
+
+
+@contextlib.contextmanager
+def _sweep_lock(run_dir: Path):
+    """One sweep at a time in a run folder (an exclusive ``flock`` on ``RUN/.sweep.lock``): a second
+    one is refused at once rather than racing the first over the same points and reports."""
+    path = Path(run_dir) / ".sweep.lock"
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise OutputError(f"cannot write to run folder {str(run_dir)!r}: {exc.strerror or exc}") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputError(f"run folder {str(run_dir)!r} is in use by another sweep; wait for it or use another --run") from None
+        yield
+    finally:
+        os.close(fd)
+
+
+def _is_report(name: str) -> bool:
+    """A file a sweep writes into its run folder (so one left by an earlier sweep there is stale)."""
+    return (name.startswith("contour_") and name.endswith(".png")) or name in (
+        "appendix_c.csv", "appendix_c.parquet", "appendix_c.md", "best.csv", "infeasible.csv", "sweep_report.md")
