@@ -156,3 +156,41 @@ def test_a_dead_pool_worker_is_replaced_and_its_points_rerun(tmp_path):
     assert list(result.table["status"]) == ["ok", "ok"]
     reference = run_sweep(path, tmp_path / "reference", jobs=1, reports=False).table
     pd.testing.assert_frame_equal(_values(result.table), _values(reference), check_exact=True)
+
+
+POOL_CMD = """
+import sys
+from splitsearch.study.sweep import run_sweep
+if __name__ == "__main__":
+    run_sweep(sys.argv[1], sys.argv[2], jobs=2, reports=False)
+"""
+
+
+def test_pool_workers_exit_when_the_sweep_is_killed(tmp_path):
+    """From the attacker probe: a kill -9 of the sweep alone (not its process group) left its two
+    pool workers running, orphaned, for minutes; they now notice their parent is gone and exit."""
+    path = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40), (40, 20), (30, 30)), k1=(1.6, 2.2), k2=(1.8, 2.0),
+                                     designs=("PT1",), end_s=90, extra="batch_size = 1")
+    script = tmp_path / "pool_cmd.py"
+    script.write_text(POOL_CMD)
+    run = tmp_path / "run"
+    proc = _start(script, path, run)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and len(list((run / "points").glob("*.json"))) < 1 and proc.poll() is None:
+            time.sleep(0.05)
+        assert proc.poll() is None, "the sweep ended before the kill"
+        proc.send_signal(signal.SIGKILL)  # the driver only: its workers stay in the process group
+        proc.wait(timeout=30)
+        left = True
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and left:
+            try:
+                os.killpg(proc.pid, 0)  # any process of the group still alive?
+                time.sleep(0.2)
+            except ProcessLookupError:
+                left = False
+        assert not left, "pool workers outlived the killed sweep by 20 s"
+    finally:
+        _cleanup(proc)
+        proc.stderr.close()
