@@ -339,3 +339,26 @@ def test_submission_order_is_a_permutation_covering_every_group_first():
     assert {(t.point.design_name, t.point.mg1_kw) for t in first} == {(d, m) for d in ("PT1", "PT2") for m in (10, 20, 30, 40, 50)}
     coarse = {(k1, k2) for k1 in (1.6, 2.0, 2.4) for k2 in (1.6, 2.0, 2.4)}
     assert {(t.point.k1, t.point.k2) for t in order[:90]} == coarse  # the 3 x 3 coarse grid of every group first
+
+
+def test_a_server_that_is_not_a_dask_scheduler_is_reported_within_the_deadline():
+    """From the attacker probe: an HTTP server at the --scheduler address held the connection open
+    for minutes with no output; the connection now has a deadline of its own and a one-line error."""
+    import http.server
+    import threading
+    import time
+
+    from splitsearch.study.sweep_engines import CONNECT_TIMEOUT_S, make_engine
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.BaseHTTPRequestHandler)
+    server.daemon_threads = True  # a handler left waiting on the client does not hold the shutdown
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        engine = make_engine(scheduler=f"tcp://127.0.0.1:{server.server_address[1]}")
+        start = time.monotonic()
+        with pytest.raises(ConfigError, match=r"--scheduler tcp://127.0.0.1:\d+: cannot connect") as info:
+            engine._client()
+        assert time.monotonic() - start < CONNECT_TIMEOUT_S + 10 and "\n" not in str(info.value)
+    finally:
+        server.shutdown()
+        server.server_close()
