@@ -61,7 +61,7 @@ from splitsearch.powertrain.components import BATTERIES, ENGINES, MACHINES
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 from splitsearch.powertrain.sizing import BATTERY_RULES, with_mg_ratings
 from splitsearch.study import report
-from splitsearch.study.sweep_config import SweepConfig, SweepSection, grid_values, load_sweep_config
+from splitsearch.study.sweep_config import MG_KW_RANGE, SweepConfig, SweepSection, grid_values, load_sweep_config
 from splitsearch.study.sweep_engines import make_engine
 from splitsearch.study.sweep_report import write_reports
 from splitsearch.study.sweep_store import POINTS, _is_report, _sweep_lock, read_point
@@ -94,9 +94,10 @@ def apply_overrides(config, k1: float | None = None, k2: float | None = None, mg
     for name, value in (("--k1", k1), ("--k2", k2), ("--k3", k3)):
         if value is not None and not (isinstance(value, (int, float)) and gear_ratio_ok(value)):
             raise ConfigError(f"{name} {value!r}: must be {GEAR_RATIO_RULE}")
+    lo, hi = MG_KW_RANGE
     for name, value in (("--mg1-kw", mg1_kw), ("--mg2-kw", mg2_kw)):
-        if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise ConfigError(f"{name} {value!r}: must be > 0 kW")
+        if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
+            raise ConfigError(f"{name} {value!r}: must be within {lo:g}-{hi:g} kW")
     if battery not in BATTERY_RULES:
         raise ConfigError(f"--battery-rule {battery!r}: allowed: {', '.join(BATTERY_RULES)}")
     update = {}

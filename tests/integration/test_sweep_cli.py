@@ -49,7 +49,7 @@ def test_sweep_command_and_the_rerun_command_of_a_point(tmp_path, capsys, monkey
     (["ddp", "--vehicle", "configs/hmmwv.toml", "--cycle", "FTP75", "--design", "C0 0C S0 RS", "--k1", "0.5", "--run", "RUN"],
      "--k1 0.5: must be > 1"),
     (["simulate", "--vehicle", "configs/hmmwv.toml", "--cycle", "FTP75", "--design", "C0 0C S0 RS", "--mg2-kw", "-1", "--run", "RUN"],
-     "--mg2-kw -1.0: must be > 0 kW"),
+     "--mg2-kw -1.0: must be within 0.1-10000 kW"),
     (["ddp", "--vehicle", "configs/hmmwv.toml", "--cycle", "FTP75", "--design", "C0 0C S0 RS", "--mg1-kw", "20",
       "--battery-rule", "more", "--run", "RUN"], "--battery-rule 'more': allowed: carry-mg-power, fixed"),
 ])

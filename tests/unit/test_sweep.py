@@ -38,8 +38,10 @@ def test_apply_overrides_sets_ratios_and_ratings_and_is_pure():
 @pytest.mark.parametrize("kwargs, fragment", [
     ({"k1": 1.0}, "--k1 1.0: must be > 1"),
     ({"k2": float("nan")}, "--k2 nan: must be > 1"),
-    ({"mg1_kw": 0}, "--mg1-kw 0: must be > 0 kW"),
-    ({"mg2_kw": -5}, "--mg2-kw -5: must be > 0 kW"),
+    ({"mg1_kw": 0}, "--mg1-kw 0: must be within 0.1-10000 kW"),
+    ({"mg1_kw": 1e-300}, "--mg1-kw 1e-300: must be within 0.1-10000 kW"),  # the attacker probe: a LinAlgError deep in the DP
+    ({"mg2_kw": 1e12}, "--mg2-kw 1000000000000.0: must be within"),
+    ({"mg2_kw": -5}, "--mg2-kw -5: must be within 0.1-10000 kW"),
     ({"mg1_kw": 10, "battery": "huge"}, "--battery-rule 'huge': allowed: carry-mg-power, fixed"),
 ])
 def test_apply_overrides_rejects_bad_values(kwargs, fragment):
