@@ -134,7 +134,7 @@ def load_model(path: Path, model: type[M]) -> M:
 
 
 MAX_GEAR_RATIO = 10.0  # beyond any practical simple PG (the thesis's designs use 1.6-2.6)
-GEAR_RATIO_RULE = f"> 1 and <= {MAX_GEAR_RATIO:g} (K = R/S: a simple PG's ring is larger than its sun, and no practical one is over {MAX_GEAR_RATIO:g} times)"
+GEAR_RATIO_RULE = f"> 1, finite and <= {MAX_GEAR_RATIO:g} (K = R/S: a simple PG's ring is larger than its sun, and no practical one is over {MAX_GEAR_RATIO:g} times)"
 
 
 def gear_ratio_ok(k) -> bool:

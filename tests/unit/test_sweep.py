@@ -161,7 +161,7 @@ def test_shipped_appendix_c_config_has_the_thesis_250_points():
     (("end_s = 30", "end_s = 1.5"), r"\[sweep.end_s\] 1.5: must be >= 2"),
     (("end_s = 30", 'end_s = 30\nengine_off = "yes"'), r"\[sweep.engine_off\] 'yes': Input should be a valid boolean"),
     (("end_s = 30", "end_s = 30\nbatch_size = true"), r"\[sweep.batch_size\] True: Input should be a valid integer"),
-    (("k1 = [1.6]", "k1 = [1.6, 1e300]"), r"k1 1e\+300: must be > 1 and <= 10"),
+    (("k1 = [1.6]", "k1 = [1.6, 1e300]"), r"k1 1e\+300: must be > 1, finite and <= 10"),
     (("pairs = [[20, 40]]", "pairs = [[1e-300, 40]]"), r"both must be within 0.1-10000 kW"),
     (("k1 = [1.6]", "k1 = {start = 1.1, stop = 10, step = 0.0001}"), r"178,002 points: at most 100,000"),
     (('name = "PT2"', 'name = "PT1!"'), r"names 'PT1' and 'PT1!' give the same file name 'PT1'"),
