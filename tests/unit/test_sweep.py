@@ -352,7 +352,11 @@ def test_a_server_that_is_not_a_dask_scheduler_is_reported_within_the_deadline()
 
     from splitsearch.study.sweep_engines import CONNECT_TIMEOUT_S, make_engine
 
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), http.server.BaseHTTPRequestHandler)
+    class Quiet(http.server.BaseHTTPRequestHandler):
+        def log_message(self, *args):  # the dask handshake it rejects is no news
+            pass
+
+    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Quiet)
     server.daemon_threads = True  # a handler left waiting on the client does not hold the shutdown
     threading.Thread(target=server.serve_forever, daemon=True).start()
     try:
