@@ -64,7 +64,7 @@ from splitsearch.study import report
 from splitsearch.study.sweep_config import MG_KW_RANGE, SweepConfig, SweepSection, grid_values, load_sweep_config
 from splitsearch.study.sweep_engines import make_engine
 from splitsearch.study.sweep_report import write_reports
-from splitsearch.study.sweep_store import POINTS, _is_report, _sweep_lock, read_point
+from splitsearch.study.sweep_store import POINTS, is_report, sweep_lock, read_point
 
 KEY_SCHEMA = 2  # 2: records carry interpolated_mpg. Bump when what goes into a key, or a point record's fields, change
 SOC_SPREAD = 0.03  # interpolate: initial SOCs soc_target ± SOC_SPREAD ...
@@ -408,7 +408,7 @@ def run_sweep(config: SweepConfig | Path, run_dir: Path, jobs: int | None = None
     run_dir, new_dir = Path(run_dir), not Path(run_dir).exists()
     run_dir = report.prepare_run_dir(run_dir)
     points_dir = report.prepare_run_dir(run_dir / POINTS)
-    with _sweep_lock(run_dir):
+    with sweep_lock(run_dir):
         return _run_locked(cfg, tasks, run_dir, points_dir, new_dir, engine, force, progress, compute, reports, start)
 
 
@@ -468,6 +468,6 @@ def _run_locked(cfg, tasks, run_dir, points_dir, new_dir, engine, force, progres
         written = write_reports(table, gen.folder) if reports else []
         gen.update_summary("sweep", summary)
         mine = {p.name for p in gen.folder.iterdir()}
-        gen.remove([p.name for p in run_dir.iterdir() if p.name not in mine and p.is_file() and _is_report(p.name)])
+        gen.remove([p.name for p in run_dir.iterdir() if p.name not in mine and p.is_file() and is_report(p.name)])
     files = [run_dir / n for n in ("sweep.parquet", "sweep.csv")] + [run_dir / Path(p).name for p in written]
     return SweepResult(table, run_dir, total - skipped, skipped, summary["errors"], seconds, engine.describe(), files)

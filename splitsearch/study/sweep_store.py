@@ -28,7 +28,7 @@ def read_point(run_dir: Path, key: str) -> dict | None:
 
 
 @contextlib.contextmanager
-def _sweep_lock(run_dir: Path):
+def sweep_lock(run_dir: Path):
     """One sweep at a time in a run folder (an exclusive ``flock`` on ``RUN/.sweep.lock``): a second
     one is refused at once rather than racing the first over the same points and reports."""
     path = Path(run_dir) / ".sweep.lock"
@@ -46,7 +46,7 @@ def _sweep_lock(run_dir: Path):
         os.close(fd)
 
 
-def _is_report(name: str) -> bool:
+def is_report(name: str) -> bool:
     """A file a sweep writes into its run folder (so one left by an earlier sweep there is stale)."""
     return (name.startswith("contour_") and name.endswith(".png")) or name in (
         "appendix_c.csv", "appendix_c.parquet", "appendix_c.md", "best.csv", "infeasible.csv", "sweep_report.md")

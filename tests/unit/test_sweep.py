@@ -245,9 +245,9 @@ def test_reports_of_an_earlier_sweep_in_the_folder_are_replaced_and_a_second_swe
     result = run_sweep(small, run, jobs=1, compute=_fake_point)
     assert result.skipped == 4 and len(pd.read_csv(run / "sweep.csv")) == 4
     assert (run / "contour_PT1_FTP75_0_30s.png").is_file() and not (run / "contour_PT2_FTP75_0_30s.png").exists()
-    from splitsearch.study.sweep_store import _sweep_lock
+    from splitsearch.study.sweep_store import sweep_lock
 
-    with _sweep_lock(run):
+    with sweep_lock(run):
         with pytest.raises(SplitsearchError, match="is in use by another sweep"):
             run_sweep(small, run, jobs=1, compute=_fake_point)
 
