@@ -7,6 +7,8 @@ stage's table does not depend on the runner or on the number of jobs.
 from __future__ import annotations
 
 import os
+import threading
+import time
 from typing import Callable, Iterable, Protocol, Sequence, TypeVar
 
 from splitsearch.errors import ConfigError
@@ -49,6 +51,42 @@ class JoblibRunner:
         return out
 
 
+def exit_with_parent(parent_pid: int) -> None:
+    """In a pool worker: exit when the process that started it is gone (a kill -9 of the parent
+    would otherwise leave its workers running, orphaned, for as long as their task takes)."""
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+
+
+class PoolRunner:
+    """A process pool (spawned workers that exit with this process) with ``n_jobs`` workers kept
+    for the whole map; results and ``progress`` in input order, a task's exception raised here.
+    For the DDP: loky (:class:`JoblibRunner`) restarts a worker whose memory grew by 300 MB since
+    its first task, with a "worker stopped" warning, and a DDP worker grows by more than that."""
+
+    def __init__(self, n_jobs: int = 1):
+        self.n_jobs = n_jobs
+
+    def map(self, fn, items, progress=None):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        items = list(items)
+        out = []
+        with ProcessPoolExecutor(min(workers(self.n_jobs), max(1, len(items))), mp_context=multiprocessing.get_context("spawn"),
+                                 initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
+            for future in [pool.submit(fn, item) for item in items]:
+                out.append(future.result())
+                if progress is not None:
+                    progress(len(out), len(items))
+        return out
+
+
 def max_jobs() -> int:
     """The most workers allowed: four per core (more only adds processes and semaphores)."""
     return 4 * (os.cpu_count() or 1)
@@ -66,10 +104,11 @@ def workers(jobs: int) -> int:
     return (os.cpu_count() or 1) if jobs == -1 else max(1, jobs)
 
 
-def make_runner(jobs: int) -> Runner:
-    """``jobs == 1``: sequential; otherwise joblib with that many workers (-1: all cores)."""
+def make_runner(jobs: int, pool: bool = False) -> Runner:
+    """``jobs == 1``: sequential; otherwise that many workers (-1: all cores): joblib's, or with
+    ``pool`` a plain process pool (:class:`PoolRunner`, for the DDP)."""
     check_jobs(jobs)
-    return SequentialRunner() if jobs == 1 else JoblibRunner(jobs)
+    return SequentialRunner() if jobs == 1 else (PoolRunner(jobs) if pool else JoblibRunner(jobs))
 
 
 def chunked(items: Sequence[T], n_chunks: int) -> list[list[T]]:

@@ -69,7 +69,7 @@ def benchmark_finalists(finalists: pd.DataFrame, template: DDPJob, cycles: list[
                         run_dir: Path, progress=None) -> pd.DataFrame:
     """DDP of every finalist on every cycle at its rating; writes ``finalists.{parquet,csv}`` and, per
     finalist, ``finalists/<design_id>/`` (lever diagram, DDP plots and trajectories)."""
-    runner = make_runner(jobs)
+    runner = make_runner(jobs, pool=True)  # a DDP worker outgrows loky's memory-leak check
     config = load_vehicle_config(template.vehicle)
     ratios = list(config.design.gear_ratios)
     items, rows = [], []

@@ -38,7 +38,7 @@ def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
     for stage in cfg.search.stages:
         result = screen_run(run, stage, cfg.run.jobs, Path(cfg.search.criteria), previous)
         table, info = result.table, result.info
-        echo(f"{stage:<17} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)")
+        echo(f"{stage:<17} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)" + _sized_text(info))
         previous = stage
     plot_funnel(report.read_summary(run).get("funnel", []), run / "funnel.png")
     out = {"run_dir": str(run), "finalists": None}
@@ -74,6 +74,15 @@ def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
     echo(f"report            {path} ({time.perf_counter() - start:.0f} s in all)")
     out["finalists"] = frame
     return out
+
+
+def _sized_text(info: dict) -> str:
+    """The drivability line's sizing: how many designs pass once their machines are sized, and at what rating."""
+    if "sized" not in info:
+        return ""
+    lo, hi = info.get("sized_kw", (None, None))
+    at = f" at {lo:g} kW" if lo is not None and lo == hi else (f" at {lo:g}-{hi:g} kW" if lo is not None else "")
+    return f"; sized: {info['sized']} pass the launch with larger machines{at} (required_mg_kw)"
 
 
 def _vehicle_name(job: DDPJob) -> str:

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import get_args
 
+import numpy as np
 import pandas as pd
 import sympy as sp
 
@@ -163,6 +164,7 @@ def screen_run(
             info["passed_but_singular_at_some_ratios"] = int((table.loc[table["passed"], "singular_when"] != "").sum())
         if spec.name == "drivability":
             info["launch"] = launch_info(criteria)
+            info.update(sizing_info(table))
         if criteria is not None and spec.needs_criteria:
             info["criteria_hash"] = criteria.digest()
         done.append((spec.name, table, info))
@@ -185,6 +187,16 @@ def screen_run(
 def _n_pgs(table: pd.DataFrame) -> int:
     """The most PGs of a stage table's designs (a code's first group has one character per PG); 2 for an empty table."""
     return max((len(str(code).split()[0]) for code in table["design"] if str(code).split()), default=2)
+
+
+def sizing_info(table: pd.DataFrame) -> dict:
+    """A sized drivability table's count of designs that pass the launch once their machines are
+    sized (a finite ``required_mg_kw``) and the range of those ratings (kW); {} without sizing."""
+    if "required_mg_kw" not in table.columns:
+        return {}
+    need = table["required_mg_kw"].astype(float)
+    need = need[np.isfinite(need)]
+    return {"sized": int(len(need))} | ({"sized_kw": [float(need.min()), float(need.max())]} if len(need) else {})
 
 
 def _stage_info(table: pd.DataFrame, seconds: float, jobs: int, source: str) -> dict:
@@ -411,7 +423,7 @@ def ddp_row(bench: DDPResult) -> dict:
 def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1) -> pd.DataFrame:
     """DDP of every survivor of a screening run (``mode-shift`` survivors with their second
     modes), in parallel; writes ``job.run_dir/ddp.{parquet,csv}`` and one trajectory per design."""
-    runner = make_runner(jobs)
+    runner = make_runner(jobs, pool=True)  # a DDP worker outgrows loky's memory-leak check
     shift = report.read_table(screen_dir, "mode-shift", hint=f"run `splitsearch screen --stage all --run {screen_dir}` first",
                               columns=("design_id", "design", "mode2", "passed"))
     survivors = shift[shift["passed"]]

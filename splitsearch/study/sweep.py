@@ -63,8 +63,8 @@ from splitsearch.powertrain.sizing import BATTERY_RULES, with_mg_ratings
 from splitsearch.study import report
 from splitsearch.study.sweep_config import MG_KW_RANGE, SweepConfig, SweepSection, grid_values, load_sweep_config
 from splitsearch.study.sweep_engines import make_engine
-from splitsearch.study.sweep_report import write_reports
-from splitsearch.study.sweep_store import POINTS, is_report, sweep_lock, read_point
+from splitsearch.study.sweep_report import is_report, write_reports
+from splitsearch.study.sweep_store import POINTS, read_point, sweep_lock
 
 KEY_SCHEMA = 2  # 2: records carry interpolated_mpg. Bump when what goes into a key, or a point record's fields, change
 SOC_SPREAD = 0.03  # interpolate: initial SOCs soc_target ± SOC_SPREAD ...

@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import os
 import threading
-import time
 import uuid
 from typing import Callable
 
 from splitsearch.errors import ConfigError
+from splitsearch.parallel import exit_with_parent
 
 
 OnBatch = Callable[[list, list], None]  # (batch, its results in order)
@@ -42,18 +42,6 @@ class SerialEngine:
         return "in process"
 
 
-def _exit_with_parent(parent_pid: int) -> None:
-    """In a pool worker: exit when the process that started it is gone (a kill -9 of the sweep
-    would otherwise leave its workers running, orphaned, for as long as their batch takes)."""
-
-    def watch():
-        while os.getppid() == parent_pid:
-            time.sleep(1.0)
-        os._exit(1)
-
-    threading.Thread(target=watch, daemon=True).start()
-
-
 class PoolEngine:
     """A local process pool (``--jobs N``); a pool broken by a dead worker is replaced and the
     unfinished batches are run again (at most ``restarts`` times)."""
@@ -74,7 +62,7 @@ class PoolEngine:
             if not pending:
                 return
             broken = []
-            with ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"), initializer=_exit_with_parent,
+            with ProcessPoolExecutor(self.workers, mp_context=multiprocessing.get_context("spawn"), initializer=exit_with_parent,
                                      initargs=(os.getpid(),)) as pool:
                 futures = {pool.submit(fn, batch): batch for batch in pending}
                 for future in as_completed(futures):

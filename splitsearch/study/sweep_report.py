@@ -25,6 +25,16 @@ from splitsearch.study.sweep_config import slug
 
 _slug = slug  # the config refuses design names whose file names would clash
 
+# the files :func:`write_reports` writes (besides the contour plots, CONTOUR_PREFIX*.png): a run
+# folder reused by another sweep loses the ones this sweep does not write again
+REPORT_FILES = ("appendix_c.csv", "appendix_c.parquet", "appendix_c.md", "best.csv", "infeasible.csv", "sweep_report.md")
+CONTOUR_PREFIX = "contour_"
+
+
+def is_report(name: str) -> bool:
+    """A file name :func:`write_reports` may write (so one left by an earlier sweep is stale)."""
+    return (name.startswith(CONTOUR_PREFIX) and name.endswith(".png")) or name in REPORT_FILES
+
 
 def _cell(row) -> str:
     if row["status"] == "ok":
@@ -159,7 +169,7 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
         if (group["status"] == "error").any() or (group["status"] == "missing").any():
             key.append(Line2D([], [], marker="s", ls="", markerfacecolor="none", markeredgecolor="k", markersize=8, label="error / not computed"))
         fig.legend(handles=key, loc="outside lower center", ncol=len(key), fontsize=8, frameon=False)
-        path = Path(run_dir) / f"contour_{_slug(name)}_{_slug(cycle)}.png"
+        path = Path(run_dir) / f"{CONTOUR_PREFIX}{_slug(name)}_{_slug(cycle)}.png"
         tmp = path.with_name(f".{path.name}.tmp.png")
         fig.savefig(tmp, dpi=110)
         tmp.replace(path)

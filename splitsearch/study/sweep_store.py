@@ -45,8 +45,3 @@ def sweep_lock(run_dir: Path):
     finally:
         os.close(fd)
 
-
-def is_report(name: str) -> bool:
-    """A file a sweep writes into its run folder (so one left by an earlier sweep there is stale)."""
-    return (name.startswith("contour_") and name.endswith(".png")) or name in (
-        "appendix_c.csv", "appendix_c.parquet", "appendix_c.md", "best.csv", "infeasible.csv", "sweep_report.md")

@@ -296,6 +296,11 @@ def test_resume_skips_done_points_force_recomputes_and_errors_are_recorded_then_
     assert len(csv) == 2 and list(csv["key"]) == list(table["key"])
     for name in ("appendix_c.csv", "appendix_c.md", "best.csv", "infeasible.csv", "sweep_report.md", "contour_PT1_FTP75_0_40s.png"):
         assert (run / name).is_file(), name
+    # every report written is one a later sweep in this folder would know to replace (is_report)
+    from splitsearch.study.sweep_report import is_report, write_reports
+    written = write_reports(table, tmp_path / "again")
+    assert len(written) >= 7 and all(is_report(p.name) for p in written), [p.name for p in written if not is_report(p.name)]
+    assert not is_report("sweep.parquet") and not is_report("summary.json")
 
 
 def test_appendix_c_layout_and_best_point():

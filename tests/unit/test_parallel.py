@@ -1,0 +1,41 @@
+"""The parallel runners: input order kept, and the DDP's backend keeps its workers (loky would
+restart a worker that grew by 300 MB, with a warning, after every DDP)."""
+
+import time
+import warnings
+
+import numpy as np
+
+import pytest
+
+from splitsearch.parallel import make_runner
+
+_HELD = []
+
+
+def _grow(i: int) -> int:
+    """A task that keeps 320 MB in its worker (as a DDP's tables outlive it in the allocator) and
+    takes over a second (loky checks a worker's memory once a second)."""
+    _HELD.append(np.ones(40_000_000))
+    time.sleep(1.2)
+    return i * i
+
+
+def test_the_ddp_backend_keeps_order_and_its_workers_without_warnings():
+    done = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = make_runner(2, pool=True).map(_grow, list(range(6)), progress=lambda d, n: done.append((d, n)))
+    assert out == [0, 1, 4, 9, 16, 25] and done[-1] == (6, 6)
+    assert not [w for w in caught if "worker stopped" in str(w.message)], [str(w.message) for w in caught]
+
+
+def _fail(i: int) -> int:
+    if i == 2:
+        raise ValueError("item 2")
+    return i
+
+
+def test_a_task_error_is_raised_in_the_caller():
+    with pytest.raises(ValueError, match="item 2"):
+        make_runner(2, pool=True).map(_fail, [0, 1, 2, 3])
