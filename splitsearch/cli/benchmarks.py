@@ -175,6 +175,8 @@ def ddp_cli(
     typer.echo(f"fuel {s['fuel_g']:.1f} g, {s['fuel_economy_mpg']:.2f} mpg, SOC {s['soc_start']:.3f} -> {s['soc_end']:.3f}; "
                f"SOC-corrected {s['soc_corrected_mpg']:.2f} mpg" + (f" (thesis interpolation {s['interpolated_mpg']:.2f})" if s["charge_sustaining"] == "interpolate" else ""))
     typer.echo(f"SOC correction: {s['soc_correction']}")
+    if s.get("interpolation_note"):
+        typer.echo(f"warning: thesis interpolation {s['interpolation_note']}", err=True)
     a = s["audit"]
     typer.echo(f"energy audit: mechanical imbalance {a['mechanical_imbalance_relative']:.1e} (tolerance {a['tolerance_relative']:.0e})")
     typer.echo(f"wrote {run / 'ddp.parquet'}, ddp_trajectory.parquet, ddp.json ({s['solve_s']:.1f} s)")

@@ -20,6 +20,7 @@ from splitsearch.plotting import plot_ddp
 from splitsearch.units import fuel_economy_mpg
 
 CHARGE_METHODS = ("interpolate", "hard", "penalty")
+INTERPOLATION_GAP = 0.05  # the thesis interpolation further than this (relative) from the SOC-corrected figure is reported
 TABLE_COLUMNS = ("design", "mode2", "vehicle", "cycle", "mg1_kw", "mg2_kw", "gear_ratios_K", "grid", "engine_off", "charge_sustaining", "feasible",
                  "fuel_g", "fuel_economy_mpg", "soc_start", "soc_end", "soc_corrected_mpg", "solve_s")
 
@@ -90,17 +91,24 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
         return fuel_economy_mpg(distance_m, fuel_g, density)
 
     feasible = [t for t in traces if t.feasible]
-    interpolated = float("nan")
+    interpolated, note = float("nan"), ""
     if charge == "interpolate" and len(feasible) >= 2:  # the thesis's figure (Figs. 5.3-5.4), kept beside the correction
         dsoc = np.array([t.soc_end - t.soc_start for t in feasible])
         fuel = np.array([t.fuel_g for t in feasible])
         slope, intercept = np.polyfit(dsoc, fuel, 1)
         interpolated = mpg(float(intercept))
+        if not dsoc.min() <= 0.0 <= dsoc.max():
+            note = (f"is extrapolated: the traces' SOC changes ({dsoc.min():+.3f} to {dsoc.max():+.3f}) do not include 0; "
+                    "the SOC-corrected figure does not depend on the other traces")
     corrected, correction = float("nan"), "infeasible: no correction"
     corrections = [soc_corrected_fuel_g(powertrain, t, problem.dt_s) if t.feasible else (float("nan"), None) for t in traces]
     if main.feasible:
         corrected_fuel, figures = corrections[next(i for i, t in enumerate(traces) if t is main)]
         corrected, correction = mpg(corrected_fuel), describe_correction(figures)
+        gap = abs(interpolated - corrected) / corrected if corrected > 0 and np.isfinite(interpolated) else 0.0
+        if not note and gap > INTERPOLATION_GAP:  # e.g. a cycle too short for SOC changes of the traces' spread to even out
+            note = (f"{interpolated:.2f} mpg is {100 * gap:.0f} % from the SOC-corrected {corrected:.2f} mpg: the fuel is not linear "
+                    "in the SOC change over this cycle (too short for the traces' spread?); prefer the SOC-corrected figure")
     summary = {
         "design": powertrain.design.code,
         "mode2": powertrain.mode2.code if powertrain.mode2 else None,
@@ -129,6 +137,7 @@ def solve(powertrain, cycle, grids: Grids, charge: str = "interpolate", soc_targ
         "soc_corrected_mpg": corrected,
         "soc_correction": correction,
         "interpolated_mpg": interpolated,
+        "interpolation_note": note,
         "traces": [{"soc_start": t.soc_start, "soc_end": t.soc_end, "fuel_g": t.fuel_g, "feasible": t.feasible,
                     "fuel_economy_mpg": mpg(t.fuel_g) if t.feasible else float("nan"),
                     "soc_corrected_mpg": mpg(c[0]) if t.feasible else float("nan")} for t, c in zip(traces, corrections)],

@@ -214,6 +214,28 @@ def _base_vehicle(sweep: SweepSection):
     return config
 
 
+def _grid_text(grid) -> str:
+    return f"{grid.start:g}:{grid.step:g}:{grid.stop:g}"
+
+
+def sweep_setup(config: SweepConfig) -> list[str]:
+    """What a sweep's report states of its setup: vehicle, cycles, charge rule, battery rule, the
+    DP's control and grids, and the points' axes (one markdown bullet each)."""
+    sweep, base = config.sweep, _base_vehicle(config.sweep)
+    d = base.ddp
+    target = sweep.soc_target if sweep.soc_target is not None else (d.soc_final or base.battery.soc_initial)
+    charge = {"interpolate": f"interpolate (thesis Sec. 5.2, Figs. 5.3-5.4: {N_TRACES} traces from SOC {target:g} ± {SOC_SPREAD:g})",
+              "hard": f"hard (end SOC within one grid step of {target:g})", "penalty": f"penalty (end SOC {target:g}, weight {d.soc_weight:g})"}
+    grids = (f"engine speed {_grid_text(d.engine_speed_rpm)} rpm{' + engine off' if d.engine_off else ''}, SOC {_grid_text(d.soc)}, "
+             f"throttle {_grid_text(d.throttle)}" + (f", MG1 torque {_grid_text(d.mg1_torque_nm)} N·m" if d.mg1_control == "torque_grid" else ""))
+    ends = f" (first {sweep.end_s:g} s)" if sweep.end_s is not None else ""
+    return [f"- vehicle: {base.vehicle.name} (`{sweep.vehicle}`)", f"- cycles: {', '.join(sweep.cycles)}{ends}",
+            f"- charge: {charge[sweep.charge]}", f"- battery: {sweep.battery}",
+            f"- DP: mg1_control {d.mg1_control}; grid: {grids}",
+            f"- MG1/MG2 kW: {', '.join(f'{a:g}/{b:g}' for a, b in config.ratings.values())}",
+            f"- K1: {', '.join(f'{k:g}' for k in grid_values(config.ratios.k1))}; K2: {', '.join(f'{k:g}' for k in grid_values(config.ratios.k2))}"]
+
+
 def plan_sweep(config: SweepConfig) -> list[PointTask]:
     """Every point of the sweep in config order (design, cycle, rating, K1, K2), validated and keyed.
 
@@ -465,7 +487,7 @@ def _run_locked(cfg, tasks, run_dir, points_dir, new_dir, engine, force, progres
     # one, never a mix; files of an earlier sweep in this folder that this one does not write are removed
     with report.Generation(run_dir) as gen:
         gen.write_table(table, "sweep")
-        written = write_reports(table, gen.folder) if reports else []
+        written = write_reports(table, gen.folder, setup=sweep_setup(cfg)) if reports else []
         gen.update_summary("sweep", summary)
         mine = {p.name for p in gen.folder.iterdir()}
         gen.remove([p.name for p in run_dir.iterdir() if p.name not in mine and p.is_file() and is_report(p.name)])

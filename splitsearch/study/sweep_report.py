@@ -77,8 +77,10 @@ def _blocks(table: pd.DataFrame):
         yield name, cycle, group
 
 
-def markdown(table: pd.DataFrame) -> str:
-    lines = ["# Sweep report", ""]
+def markdown(table: pd.DataFrame, setup: list[str] | None = None) -> str:
+    """The sweep report: ``setup`` (bullets of what was swept and how, :func:`splitsearch.study.sweep.sweep_setup`),
+    the best point per design, the Appendix C tables and the infeasible points."""
+    lines = ["# Sweep report", ""] + (["## Setup", "", *setup, ""] if setup else [])
     best = best_points(table)
     lines += ["## Best point per design (SOC-corrected mpg)", "", "| design | cycle | MG1 kW | MG2 kW | K1 | K2 | mpg |", "|---|---|---|---|---|---|---|"]
     for _, b in best.iterrows():
@@ -86,6 +88,13 @@ def markdown(table: pd.DataFrame) -> str:
     if not len(best):
         lines.append("| (no feasible point) | | | | | | |")
     lines.append("")
+    ok = table[(table["status"] == "ok") & np.isfinite(table["interpolated_mpg"].astype(float))] if "interpolated_mpg" in table.columns else table.iloc[:0]
+    if len(ok):
+        gap = (ok["interpolated_mpg"] - ok["soc_corrected_mpg"]).abs()
+        share = float((gap / ok["soc_corrected_mpg"]).max())
+        lines += [f"The thesis's interpolation (`interpolated_mpg`, Figs. 5.3-5.4) differs from the SOC-corrected figure by at most "
+                  f"{gap.max():.2f} mpg ({100 * share:.1f} %) over the {len(ok)} feasible points"
+                  + ("; that much means the cycle is too short for the traces' SOC spread: prefer `soc_corrected_mpg`." if share > 0.05 else "."), ""]
     for name, cycle, group in _blocks(table):
         first = group.iloc[0]
         k1s = list(dict.fromkeys(group["k1"]))
@@ -178,14 +187,14 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
     return out
 
 
-def write_reports(table: pd.DataFrame, run_dir: Path, plots: bool = True) -> list[Path]:
-    """Write every report file of a sweep into ``run_dir``; return their paths."""
+def write_reports(table: pd.DataFrame, run_dir: Path, plots: bool = True, setup: list[str] | None = None) -> list[Path]:
+    """Write every report file of a sweep into ``run_dir`` (``setup``: see :func:`markdown`); return their paths."""
     run_dir = report.prepare_run_dir(run_dir)
     files = report.write_table(appendix_c(table), run_dir, "appendix_c")
     best, bad = best_points(table), infeasible_points(table)
     files.append(report.write_text(best.to_csv(index=False), run_dir / "best.csv"))
     files.append(report.write_text(bad.to_csv(index=False), run_dir / "infeasible.csv"))
-    text = markdown(table)
+    text = markdown(table, setup)
     files.append(report.write_text(text, run_dir / "sweep_report.md"))
     blocks = [line for line in text.splitlines()]
     start = next((i for i, line in enumerate(blocks) if "Appendix C layout" in line), None)

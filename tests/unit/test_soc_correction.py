@@ -52,6 +52,11 @@ def test_interpolate_traces_end_on_both_sides(case):
     signs = {np.sign(round(t["soc_end"] - t["soc_start"], 6)) for t in s["traces"] if t["feasible"]}
     assert {1.0, -1.0} <= signs  # the property above was checked for runs ending above and below their start
     assert np.isfinite(s["interpolated_mpg"])  # the thesis's interpolation is still reported
+    # on this 10 s cycle a spread of ±0.05 SOC is far from linear: the interpolation is 40 % off, and says so
+    gap = abs(s["interpolated_mpg"] - s["soc_corrected_mpg"]) / s["soc_corrected_mpg"]
+    assert gap > 0.2 and f"is {100 * gap:.0f} % from the SOC-corrected" in s["interpolation_note"], s["interpolation_note"]
+    near = solve(pt, cycle, grids, "interpolate", 0.6, soc_spread=0.003).summary
+    assert abs(near["interpolated_mpg"] - near["soc_corrected_mpg"]) < 0.05 * near["soc_corrected_mpg"] and near["interpolation_note"] == ""
 
 
 def test_ddp_engine_map_points_lie_under_the_max_torque_curve(case):

@@ -296,6 +296,14 @@ def test_resume_skips_done_points_force_recomputes_and_errors_are_recorded_then_
     assert len(csv) == 2 and list(csv["key"]) == list(table["key"])
     for name in ("appendix_c.csv", "appendix_c.md", "best.csv", "infeasible.csv", "sweep_report.md", "contour_PT1_FTP75_0_40s.png"):
         assert (run / name).is_file(), name
+    setup = (run / "sweep_report.md").read_text().split("## Best point")[0]  # what was swept, and how
+    for fragment in ("## Setup", "- vehicle: ", "- cycles: FTP75 (first 40 s)", "- charge: interpolate", "5 traces from SOC",
+                     "- battery: carry-mg-power", "engine speed 1000:100:3000 rpm + engine off", "SOC 0.4:0.01:0.7", "- MG1/MG2 kW: 20/40",
+                     "- K1: 1.6, 2.2; K2: 1.8"):
+        assert fragment in setup, (fragment, setup)
+    text = (run / "sweep_report.md").read_text()  # a 40 s cycle: the interpolation is far off, and the report says so
+    assert "The thesis's interpolation (`interpolated_mpg`, Figs. 5.3-5.4) differs from the SOC-corrected figure by at most " in text
+    assert "prefer `soc_corrected_mpg`" in text
     # every report written is one a later sweep in this folder would know to replace (is_report)
     from splitsearch.study.sweep_report import is_report, write_reports
     written = write_reports(table, tmp_path / "again")
