@@ -78,12 +78,19 @@ class PoolRunner:
 
         items = list(items)
         out = []
-        with ProcessPoolExecutor(min(workers(self.n_jobs), max(1, len(items))), mp_context=multiprocessing.get_context("spawn"),
-                                 initializer=exit_with_parent, initargs=(os.getpid(),)) as pool:
+        pool = ProcessPoolExecutor(min(workers(self.n_jobs), max(1, len(items))), mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=exit_with_parent, initargs=(os.getpid(),))
+        try:
             for future in [pool.submit(fn, item) for item in items]:
                 out.append(future.result())
                 if progress is not None:
                     progress(len(out), len(items))
+        except BaseException:  # a task's error or Ctrl-C: stop the others now rather than run every queued task first
+            for process in list((getattr(pool, "_processes", None) or {}).values()):
+                process.terminate()
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
         return out
 
 

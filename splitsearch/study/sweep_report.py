@@ -13,6 +13,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -120,6 +121,15 @@ def markdown(table: pd.DataFrame, setup: list[str] | None = None) -> str:
     return "\n".join(lines)
 
 
+MIN_SPAN_MPG = 0.1  # the contour plots' least colour-scale span
+LEGEND_ENTRY_IN = 2.9  # width of one legend entry (inches, at font size 8): entries per legend row
+
+
+def _decimals(span: float) -> int:
+    """Decimals that tell apart about five ticks over ``span`` (mpg): 1 for 1-10 mpg, 2 for 0.1-1, ..."""
+    return int(min(4, max(1, math.ceil(-math.log10(span / 5.0)) if span > 0 else 1)))
+
+
 def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
     """Fig. 5.6 style: per design and cycle one figure, one panel per MG split, mpg over (K1, K2)."""
     plt = _pyplot()
@@ -128,9 +138,11 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
         splits = list(dict.fromkeys(zip(group["mg1_kw"], group["mg2_kw"])))
         values = group.loc[group["status"] == "ok", "soc_corrected_mpg"]
         vmin, vmax = (float(values.min()), float(values.max())) if len(values) else (0.0, 1.0)
-        if vmax - vmin < 1e-9:
-            vmin, vmax = vmin - 0.5, vmax + 0.5
-        fig, axes = plt.subplots(1, len(splits), figsize=(3.6 * len(splits) + 1.2, 4.1), squeeze=False, constrained_layout=True)
+        if vmax - vmin < MIN_SPAN_MPG:  # a colour scale over less than this would show noise as contrast
+            vmin, vmax = 0.5 * (vmin + vmax) - 0.5 * MIN_SPAN_MPG, 0.5 * (vmin + vmax) + 0.5 * MIN_SPAN_MPG
+        fmt = f"%.{_decimals(vmax - vmin)}f"
+        width_in = 3.6 * len(splits) + 1.2
+        fig, axes = plt.subplots(1, len(splits), figsize=(width_in, 4.1), squeeze=False, constrained_layout=True)
         mappable = None
         feasible = group[group["status"] == "ok"]
         best = feasible.loc[feasible["soc_corrected_mpg"].idxmax()] if len(feasible) else None
@@ -144,7 +156,7 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
             if len(k1s) >= 2 and len(k2s) >= 2 and np.isfinite(grid).sum() >= 3:
                 mappable = ax.contourf(k1s, k2s, np.ma.masked_invalid(grid), levels=np.linspace(vmin, vmax, 12), cmap="viridis")
                 lines = ax.contour(k1s, k2s, np.ma.masked_invalid(grid), levels=np.linspace(vmin, vmax, 12)[1:-1:2], colors="k", linewidths=0.5)
-                ax.clabel(lines, fmt="%.1f", fontsize=7)
+                ax.clabel(lines, fmt=fmt, fontsize=7)
             ok = rows[rows["status"] == "ok"]
             sc = ax.scatter(ok["k1"], ok["k2"], c=ok["soc_corrected_mpg"], vmin=vmin, vmax=vmax, cmap="viridis", edgecolors="k", s=22, zorder=3)
             mappable = mappable or sc
@@ -166,7 +178,9 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
             ax.set_title(f"MG1 {mg1:g} kW, MG2 {mg2:g} kW", fontsize=9)
             ax.set_xlabel("K1 = R1/S1")
             ax.set_ylabel("K2 = R2/S2")
-        fig.colorbar(mappable, ax=axes[0].tolist(), label="SOC-corrected fuel economy [mpg]", format="%.1f")
+        from matplotlib.ticker import MaxNLocator
+
+        fig.colorbar(mappable, ax=axes[0].tolist(), label="SOC-corrected fuel economy [mpg]", format=fmt, ticks=MaxNLocator(6))
         first = group.iloc[0]
         fig.suptitle(f"{name} ({first['design']}" + (f" / {first['mode2']}" if first["mode2"] else "") + f"), {cycle}: DDP fuel economy", fontsize=10)
         from matplotlib.lines import Line2D
@@ -174,10 +188,10 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
         key = [Line2D([], [], marker="*", ls="", markersize=13, markerfacecolor="white", markeredgecolor="k", label="best point (mpg)"),
                Line2D([], [], marker="x", ls="", color="red", markersize=8, label="infeasible: physics (a limit binds)"),
                Line2D([], [], marker="o", ls="", markerfacecolor="none", markeredgecolor="darkorange", markersize=8,
-                      label="infeasible: DP grid/path effect, not physics")]
+                      label="infeasible: DP grid/path effect")]
         if (group["status"] == "error").any() or (group["status"] == "missing").any():
             key.append(Line2D([], [], marker="s", ls="", markerfacecolor="none", markeredgecolor="k", markersize=8, label="error / not computed"))
-        fig.legend(handles=key, loc="outside lower center", ncol=len(key), fontsize=8, frameon=False)
+        fig.legend(handles=key, loc="outside lower center", ncol=max(1, min(len(key), int(width_in // LEGEND_ENTRY_IN))), fontsize=8, frameon=False)
         path = Path(run_dir) / f"{CONTOUR_PREFIX}{_slug(name)}_{_slug(cycle)}.png"
         tmp = path.with_name(f".{path.name}.tmp.png")
         fig.savefig(tmp, dpi=110)

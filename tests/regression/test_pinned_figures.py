@@ -2,6 +2,12 @@
 so that a refactor that changes a result fails loudly. Deterministic code: tolerances are tight
 (rel 1e-9); a change of the physics, the grids or the tie-breaking moves them far more."""
 
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -16,22 +22,46 @@ def prius(repo_root):
     return build_powertrain(load_vehicle_config(repo_root / "configs/prius_ths.toml"))
 
 
-# fuel_g, fuel_economy_mpg, soc_end, soc_corrected_mpg of the rule-based simulation (full cycles)
+# fuel_g, fuel_economy_mpg, soc_end, soc_corrected_mpg of the rule-based simulation (full cycles), under
+# OpenBLAS's Haswell kernels. The rule-based controller's on/off decisions turn the last-bit differences
+# between BLAS kernels into different runs: on one machine FTP75 gave 515.688 g with the Haswell kernels,
+# 515.001 g with the Sandybridge ones, and 515.488 g was pinned on an earlier machine (its own kernels) —
+# so the simulation runs in a process with the kernel fixed (any CPU with AVX2 runs it).
 SIMULATION = {
-    "FTP75": (515.487713762332, 60.72674871438129, 0.5551352119518994, 58.156941115933726),
+    "FTP75": (515.6865621049698, 60.70333279600832, 0.5557443898304756, 58.16861965022971),
     "HWFET": (443.6523150205097, 65.54786387984898, 0.5798870525427362, 64.1120020132808),
 }
+BLAS_KERNEL = {"OPENBLAS_CORETYPE": "Haswell"}
+_SIMULATE = """
+import json, sys
+from pathlib import Path
+from splitsearch.powertrain import cycles
+from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
+from splitsearch.sim import simulate
+result = simulate(build_powertrain(load_vehicle_config(Path(sys.argv[1]))), cycles.load(sys.argv[2]))
+s = result.summary
+print(json.dumps([float(s["fuel_g"]), float(s["fuel_economy_mpg"]), float(s["soc_end"]), float(s["soc_corrected_mpg"]),
+                  bool(result.audit["balanced"]), float(result.audit["imbalance_relative"])]))
+"""
+
+
+def _has_avx2() -> bool:
+    try:
+        return " avx2" in Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return True  # not Linux: let OpenBLAS try
 
 
 @pytest.mark.parametrize("cycle", sorted(SIMULATION))
-def test_prius_rule_based_simulation_is_pinned(prius, cycle):
-    from splitsearch.sim import simulate
-
-    result = simulate(prius, cycles.load(cycle))
-    s = result.summary
-    got = (s["fuel_g"], s["fuel_economy_mpg"], s["soc_end"], s["soc_corrected_mpg"])
+def test_prius_rule_based_simulation_is_pinned(repo_root, cycle):
+    if not _has_avx2():
+        pytest.skip("the pinned figures are OpenBLAS's Haswell kernels', which need AVX2")
+    run = subprocess.run([sys.executable, "-c", _SIMULATE, str(repo_root / "configs/prius_ths.toml"), cycle], capture_output=True,
+                         text=True, env={**os.environ, **BLAS_KERNEL}, timeout=600)
+    assert run.returncode == 0, run.stderr
+    *got, balanced, imbalance = json.loads(run.stdout.strip().splitlines()[-1])
     np.testing.assert_allclose(got, SIMULATION[cycle], rtol=REL, atol=0)
-    assert result.audit["balanced"] and abs(result.audit["imbalance_relative"]) < 1e-12
+    assert balanced and abs(imbalance) < 1e-12
 
 
 def prius_ddp_grids(config):

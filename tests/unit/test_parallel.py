@@ -39,3 +39,18 @@ def _fail(i: int) -> int:
 def test_a_task_error_is_raised_in_the_caller():
     with pytest.raises(ValueError, match="item 2"):
         make_runner(2, pool=True).map(_fail, [0, 1, 2, 3])
+
+
+def _fail_first(i: int) -> int:
+    if i == 0:
+        raise ValueError("item 0")
+    time.sleep(10)
+    return i
+
+
+def test_a_failed_task_stops_the_others_at_once():
+    """The error comes back without waiting for the running task (10 s) or the queued ones (40 s more)."""
+    start = time.perf_counter()
+    with pytest.raises(ValueError, match="item 0"):
+        make_runner(2, pool=True).map(_fail_first, list(range(10)))
+    assert time.perf_counter() - start < 7.0
