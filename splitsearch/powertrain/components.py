@@ -57,6 +57,8 @@ def _read_json(name_or_path: str, kind: str, choices: tuple[str, ...]) -> tuple[
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{kind} file {str(path)!r} is not valid JSON: {exc}") from None
+        except RecursionError:
+            raise ConfigError(f"{kind} file {str(path)!r}: JSON nested too deeply (a component map is a flat object of arrays)") from None
         if not isinstance(data, dict):
             raise ConfigError(f"{kind} file {str(path)!r} must hold a JSON object, got {type(data).__name__} {text.strip()[:20]!r}")
         return data, str(path)
@@ -140,6 +142,8 @@ class Engine:
         tmax = _array(data, "max_torque_nm_vs_speed", where)
         tct = _array(data, "closed_throttle_torque_nm_vs_speed", where)
         _shape(tmax, speed.shape, "max_torque_nm_vs_speed", where)
+        if not (speed * tmax).max() > 0:
+            raise ConfigError(f"{where}: [max_torque_nm_vs_speed] must be > 0 at some speed above 0 (the engine's rated power is its peak)")
         _shape(tct, speed.shape, "closed_throttle_torque_nm_vs_speed", where)
         return cls(
             name=str(data.get("name", name)),
@@ -282,6 +286,8 @@ class MotorGenerator:
             raise ConfigError(f"{where}: [efficiency] must be in (0, 1]")
         tmax = np.abs(_array(data, "max_torque_nm_vs_speed", where))
         _shape(tmax, speed.shape, "max_torque_nm_vs_speed", where)
+        if not (np.abs(speed) * tmax).max() > 0:
+            raise ConfigError(f"{where}: [max_torque_nm_vs_speed] must be > 0 at some speed other than 0 (the machine's rated power is its peak)")
         if "max_gen_torque_nm_vs_speed" in data:
             tgen = np.abs(_array(data, "max_gen_torque_nm_vs_speed", where))
             _shape(tgen, speed.shape, "max_gen_torque_nm_vs_speed", where)
@@ -413,6 +419,8 @@ class Battery:
             tables[key] = np.array([np.interp(temperature_c, temps, a[:, j]) for j in range(len(soc))])
         cap = _array(data, "capacity_ah_vs_temperature", where)
         _shape(cap, temps.shape, "capacity_ah_vs_temperature", where)
+        if (cap <= 0).any():
+            raise ConfigError(f"{where}: [capacity_ah_vs_temperature] must be > 0")
         return cls(
             name=str(data.get("name", name)),
             soc=soc,

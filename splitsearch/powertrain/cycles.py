@@ -19,6 +19,8 @@ from splitsearch.errors import ConfigError
 
 
 MIN_DURATION_S = 1.0  # a shorter trace is not a drive cycle (ADVISOR's are sampled at 1 s)
+MAX_DURATION_S = 100_000.0  # nor is one of over 27 hours (the simulation and the DP hold every step: 1e9 s asked for 149 GiB)
+MAX_SPEED_MPS = 150.0  # 540 km/h: beyond any road vehicle (1e300 m/s overflowed the road load)
 
 REGISTRY = {
     "FTP75": ("ftp75.csv", "EPA FTP-75 built from ADVISOR CYC_UDDS (bags 1-2 + bag 1), no soak"),
@@ -89,9 +91,14 @@ def validate_trace(time_s, speed_mps, name: str = "cycle") -> None:
         raise ConfigError(
             f"{name}: lasts {t[-1] - t[0]:g} s, too short to judge fuel or cycle following (at least {MIN_DURATION_S:g} s)"
         )
+    if t[-1] - t[0] > MAX_DURATION_S:
+        raise ConfigError(f"{name}: lasts {t[-1] - t[0]:g} s: at most {MAX_DURATION_S:g} s")
     if (v < 0).any():
         i = int(np.argmax(v < 0))
         raise ConfigError(f"{name}: speed_mps must be >= 0; row {i + 1} has {v[i]}")
+    if (v > MAX_SPEED_MPS).any():
+        i = int(np.argmax(v > MAX_SPEED_MPS))
+        raise ConfigError(f"{name}: speed_mps must be <= {MAX_SPEED_MPS:g} (540 km/h); row {i + 1} has {v[i]:g}")
 
 
 def names() -> list[str]:

@@ -41,19 +41,23 @@ class VehicleSection(Strict):
     max_brake_force_n: Optional[float] = Field(None, gt=0, description="friction brakes; default 1 g")
 
 
+POWER_KW_MAX = 10000.0  # a component rating in kW: far beyond any vehicle's (1e300 used to end in overflow warnings and a traceback)
+SPEED_RPM_MAX = 100000.0  # a shaft speed limit in rpm: far beyond any engine's or machine's
+
+
 class EngineSection(Strict):
     map: str
-    rated_power_kw: Optional[float] = Field(None, gt=0, description="torque-scale the map to this power")
-    idle_speed_rpm: Optional[float] = Field(None, gt=0, description="lowest fuelled speed; default map minimum")
-    max_speed_rpm: Optional[float] = Field(None, gt=0, description="default map maximum")
+    rated_power_kw: Optional[float] = Field(None, gt=0, le=POWER_KW_MAX, description="torque-scale the map to this power")
+    idle_speed_rpm: Optional[float] = Field(None, gt=0, le=SPEED_RPM_MAX, description="lowest fuelled speed; default map minimum")
+    max_speed_rpm: Optional[float] = Field(None, gt=0, le=SPEED_RPM_MAX, description="default map maximum")
 
 
 class MachineSection(Strict):
     map: str
-    rated_power_kw: Optional[float] = Field(None, gt=0, description="torque-scale the map to this power")
-    max_speed_rpm: Optional[float] = Field(None, gt=0, description="speed limit; default: the (scaled) map's top speed")
+    rated_power_kw: Optional[float] = Field(None, gt=0, le=POWER_KW_MAX, description="torque-scale the map to this power")
+    max_speed_rpm: Optional[float] = Field(None, gt=0, le=SPEED_RPM_MAX, description="speed limit; default: the (scaled) map's top speed")
     scaled_max_speed_rpm: Optional[float] = Field(
-        None, gt=0, description="stretch the map's speed axis to this top speed (ADVISOR mc_spd_scale), before rated_power_kw's torque scaling"
+        None, gt=0, le=SPEED_RPM_MAX, description="stretch the map's speed axis to this top speed (ADVISOR mc_spd_scale), before rated_power_kw's torque scaling"
     )
     time_constant_s: float = Field(0.05, gt=0, lt=5, description="first-order torque lag (simulation)")
 
@@ -118,7 +122,7 @@ class DriverSection(Strict):
 
 
 class SimulationSection(Strict):
-    step_s: float = Field(0.05, gt=0, le=1.0, description="fixed integration step (resolve the MG torque lag)")
+    step_s: float = Field(0.05, ge=0.001, le=1.0, description="fixed integration step (resolve the MG torque lag; at least 1 ms)")
 
 
 class DPGridSection(Strict):

@@ -54,7 +54,7 @@ class BenchmarkSection(Strict):
     enabled: bool = True
     vehicle: str = Field("configs/hmmwv.toml", description="vehicle file; its [ddp] section holds the grids")
     cycles: list[str] = Field(default_factory=lambda: ["FTP75", "HWFET"], min_length=1, description="every finalist on each")
-    rating_step_kw: float = Field(5.0, gt=0, description="a finalist's MGs: its required rating rounded up to this step")
+    rating_step_kw: float = Field(5.0, gt=0, le=100, description="a finalist's MGs: its required rating rounded up to this step (at most 100 kW)")
     mg1_control: Optional[Literal["torque_grid", "next_speed"]] = Field(None, description="the DDP's engine-on control; default the vehicle file's")
     end_s: Optional[float] = Field(None, gt=1, description="stop the cycle early (short CI runs)")
     charge: Literal[CHARGE_METHODS] = "interpolate"

@@ -393,9 +393,9 @@ def _check_ddp_memory(section, n_modes: int, trace, n_workers: int) -> None:
     n_states = n_on + (1 if section.engine_off else 0)
     candidates = n_modes * n_states * n_thr * (n_on if section.mg1_control == "next_speed" else n_mg1)
     n_steps = int(trace.duration_s)
-    check_memory(ddp_bytes(n_steps, n_modes, n_states, n_soc, candidates, n_workers),
+    check_memory(ddp_bytes(n_steps, n_modes, n_states, n_soc, candidates, n_workers, grid_points=n_on + n_soc + n_thr + n_mg1),
                  f"the DDP ({n_steps} steps, {n_modes} mode(s) x {n_states} engine states x {n_soc} SOC points, "
-                 f"{candidates} candidates per step, {n_workers} worker(s))")
+                 f"{candidates} candidates per step, {n_on + n_soc + n_thr + n_mg1:,} grid points in all, {n_workers} worker(s))")
 
 
 def _ddp_one(job: DDPJob) -> dict:
