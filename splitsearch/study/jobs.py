@@ -8,7 +8,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal, Optional
 
-from pydantic import Field, ValidationError, field_validator
+from pydantic import Field, StrictBool, StrictInt, ValidationError, field_validator
+from typing_extensions import Annotated
 
 from splitsearch.config import Grid, Strict, load_model
 from splitsearch.dp import CHARGE_METHODS
@@ -20,9 +21,12 @@ from splitsearch.screen.criteria import load_criteria
 from splitsearch.screen.registry import STAGE_NAMES, StageName, get_stage
 
 
+Number = Annotated[float, Field(strict=True)]  # a TOML number (an int is taken as a float; text is refused, not parsed)
+
+
 class RunSection(Strict):
     dir: str = Field("results/default", description="run folder for all outputs")
-    jobs: int = Field(2, ge=-1, description="parallel workers (1: sequential, -1: all cores)")
+    jobs: StrictInt = Field(2, ge=-1, description="parallel workers (1: sequential, -1: all cores)")
 
     @field_validator("jobs")
     @classmethod
@@ -40,6 +44,13 @@ class SearchSection(Strict):
     )
     criteria: str = Field("configs/screening.toml", description="screening criteria file")
 
+    @field_validator("pgs", mode="before")
+    @classmethod
+    def _integer(cls, value):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError("must be the integer 2")
+        return value
+
     @field_validator("stages")
     @classmethod
     def _unique(cls, value: list[str]) -> list[str]:
@@ -51,17 +62,28 @@ class SearchSection(Strict):
 class BenchmarkSection(Strict):
     """The DDP benchmark of the screening survivors (section 5.1)."""
 
-    enabled: bool = True
+    enabled: StrictBool = True
     vehicle: str = Field("configs/hmmwv.toml", description="vehicle file; its [ddp] section holds the grids")
     cycles: list[str] = Field(default_factory=lambda: ["FTP75", "HWFET"], min_length=1, description="every finalist on each")
-    rating_step_kw: float = Field(5.0, gt=0, le=100, description="a finalist's MGs: its required rating rounded up to this step (at most 100 kW)")
+    rating_step_kw: Number = Field(5.0, gt=0, le=100, description="a finalist's MGs: its required rating rounded up to this step (at most 100 kW)")
     mg1_control: Optional[Literal["torque_grid", "next_speed"]] = Field(None, description="the DDP's engine-on control; default the vehicle file's")
-    end_s: Optional[float] = Field(None, gt=1, description="stop the cycle early (short CI runs)")
+    end_s: Optional[Number] = Field(None, gt=1, description="stop the cycle early (short CI runs)")
     charge: Literal[CHARGE_METHODS] = "interpolate"
-    engine_off: bool = True
-    grid_steps: dict[Literal["engine_speed_rpm", "soc", "throttle", "mg1_torque_nm"], float] = Field(
+    engine_off: StrictBool = True
+    grid_steps: dict[Literal["engine_speed_rpm", "soc", "throttle", "mg1_torque_nm"], Number] = Field(
         default_factory=dict, description="coarser grid steps than the vehicle file's (e.g. for CI)"
     )
+
+
+    @field_validator("cycles")
+    @classmethod
+    def _distinct_cycles(cls, value: list[str]) -> list[str]:
+        seen = {}
+        for name in value:
+            if name.upper() in seen:
+                raise ValueError(f"cycle {name!r} is listed twice (as {seen[name.upper()]!r}): each at most once")
+            seen[name.upper()] = name
+        return value
 
 
 class MainConfig(Strict):

@@ -135,6 +135,11 @@ FILES = {
     "cyc_1e9_s.csv": _csv([(0, 0), (1e9, 0)]),
     "cyc_1e300_mps.csv": _csv([(0, 0), (1, 1e300), (2, 0)]),
     "main_rating_step_huge.toml": '[run]\ndir = "out_main"\n[ddp]\nrating_step_kw = 1e300\n',
+    "main_jobs_true.toml": '[run]\ndir = "out_main"\njobs = true\n',
+    "main_jobs_text.toml": '[run]\ndir = "out_main"\njobs = "2"\n',
+    "main_pgs_float.toml": '[run]\ndir = "out_main"\n[search]\npgs = 2.0\n',
+    "main_engine_off_text.toml": '[run]\ndir = "out_main"\n[ddp]\nengine_off = "yes"\n',
+    "main_cycles_twice.toml": '[run]\ndir = "out_main"\n[ddp]\ncycles = ["FTP75", "ftp75"]\n',
     "a_file": "not a folder",
 }
 
@@ -277,6 +282,11 @@ CASES = {
     "simulation step 1e-7 s": (sim("{ws}/veh_sim_step_tiny.toml"), "[simulation.step_s] 1e-07: must be >= 0.001"),
     "unused MG1 torque grid of 600 M points": (ddp("{ws}/veh_ddp_mg1_fine.toml"), "600,000,184 grid points in all"),
     "main config rating step 1e300 kW": (["run", "--config", "{ws}/main_rating_step_huge.toml"], "[ddp.rating_step_kw] 1e+300: must be <= 100"),
+    "main config jobs = true": (["run", "--config", "{ws}/main_jobs_true.toml"], "[run.jobs] True: Input should be a valid integer"),
+    "main config jobs as text": (["run", "--config", "{ws}/main_jobs_text.toml"], "[run.jobs] '2': Input should be a valid integer"),
+    "main config pgs = 2.0": (["run", "--config", "{ws}/main_pgs_float.toml"], "[search.pgs] 2.0: must be the integer 2"),
+    "main config engine_off as text": (["run", "--config", "{ws}/main_engine_off_text.toml"], "[ddp.engine_off] 'yes'"),
+    "main config a cycle twice": (["run", "--config", "{ws}/main_cycles_twice.toml"], "listed twice"),
     # design codes
     "design code garbage": (["show", "XX"], "error"),
     "design code bad digit": (["show", "C0 0C SO RS"], "digit 0"),
