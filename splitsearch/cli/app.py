@@ -74,7 +74,7 @@ app = typer.Typer(
 # choices from the stage registry (splitsearch.screen.registry); "clutches" (the clutch-placement
 # search, issue 15) runs on its own, it is not part of "all"
 Stage = Enum("Stage", {name.replace("-", "_"): name for name in (*STAGE_NAMES, "all", "clutches")}, type=str)
-FromStep = Enum("FromStep", {name.replace("-", "_"): name for name in STEPS[:-1]}, type=str)
+FromStep = Enum("FromStep", {name.replace("-", "_"): name for name in STEPS}, type=str)  # any stage's table (the main job runs drivability after mode-shift)
 # choices of the [ddp] section's Literal fields and of the charge-sustaining methods
 ModeRule = Enum("ModeRule", {v: v for v in get_args(DPGridSection.model_fields["mode_rule"].annotation)}, type=str)
 MG1Control = Enum("MG1Control", {v: v for v in get_args(DPGridSection.model_fields["mg1_control"].annotation)}, type=str)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Optional
@@ -22,6 +23,12 @@ from splitsearch.study.sweep import run_sweep
 from splitsearch.study.sweep_report import best_points
 
 
+
+
+def _written(run: Path, since: float) -> str:
+    """The files this command wrote into ``run`` (changed since ``since``), named once: "RUN/: a, b, c"."""
+    names = sorted(p.name for p in Path(run).iterdir() if p.is_file() and not p.name.startswith(".") and p.stat().st_mtime >= since - 1.0)
+    return f"{run}/: {', '.join(names)}" if names else f"nothing new in {run}"
 
 
 @app.command("simulate", cls=Command)
@@ -52,6 +59,7 @@ def simulate_cli(
     SOC-corrected mpg, cycle following, limits, energy audit) and RUN/simulate_{speed,soc,engine_map}.png.
     """
 
+    started = time.time()
     vehicle = _overridden(vehicle, k1, k2, mg1_kw, mg2_kw, battery_rule, design=design)
     info = _with_progress(
         "simulating",
@@ -78,7 +86,7 @@ def simulate_cli(
         f"energy audit: imbalance {a['imbalance_relative']:.2e} of throughput (tolerance {a['tolerance_relative']:.0e}) "
         + ("ok" if a["balanced"] else "NOT BALANCED")
     )
-    typer.echo(f"wrote {run / 'simulate.parquet'}, simulate.json and plots ({info['seconds']:.1f} s)")
+    typer.echo(f"wrote {_written(run, started)} ({info['seconds']:.1f} s)")
 
 
 @app.command("compare", cls=Command)
@@ -102,6 +110,7 @@ def compare_cli(
     (Table 6.1 layout), RUN/compare.json, RUN/compare_mpg.png and RUN/compare_engine_power.png (Fig. 6.13 style).
     Every SOC-corrected figure uses one energy-equivalent correction (stated in compare.json).
     """
+    started = time.time()
     names = [c.strip() for c in cycles.split(",") if c.strip()]
     info = _with_progress(
         "comparing controllers",
@@ -112,7 +121,7 @@ def compare_cli(
     tuned = f", tuned on {e['tuning']['cycle']} in {len(e['tuning']['iterations'])} simulations" if e["tuning"] else ""
     typer.echo(f"SDP: {info['sdp']['iterations']} policy iterations, {info['sdp_solve_s']:.1f} s; ECMS factor {e['equivalence_factor']:.4f}{tuned}")
     typer.echo(f"SOC correction: {info['soc_correction']}")
-    typer.echo(f"wrote {run / 'compare.csv'}, compare.parquet, compare.md, compare.json and plots")
+    typer.echo(f"wrote {_written(run, started)}")
 
 
 @app.command("ddp", cls=Command)
@@ -147,6 +156,7 @@ def ddp_cli(
     RUN/ddp_trajectory.parquet, RUN/ddp.json (with the energy audit) and Fig. 5.2-style plots.
     """
 
+    started = time.time()
     job = DDPJob(vehicle, cycle, run, design, mode2, charge.value, False if no_engine_off else None, soc_target, end, not no_plots,
                  mode_rule.value if mode_rule else None, mg1_control.value if mg1_control else None)
     if from_screen is not None:
@@ -158,7 +168,7 @@ def ddp_cli(
         for _, r in table.iterrows():
             verdict = f"{r['soc_corrected_mpg']:.2f} mpg SOC-corrected" if r["feasible"] else _infeasible_text(r["infeasibility"])
             typer.echo(f"{r['design']:<12} {str(r['mode2'] or ''):<12} {verdict}")
-        typer.echo(f"wrote {run / 'ddp.parquet'} and .csv")
+        typer.echo(f"wrote {_written(run, started)}")
         if not len(table) or not table["feasible"].any():
             why = f"no survivors in {from_screen / 'mode-shift.parquet'}" if not len(table) else f"all {len(table)} survivors are infeasible"
             typer.echo(f"error: nothing benchmarked: {why} (exit code {EXIT_NOTHING_BENCHMARKED})", err=True)
@@ -179,7 +189,7 @@ def ddp_cli(
         typer.echo(f"warning: thesis interpolation {s['interpolation_note']}", err=True)
     a = s["audit"]
     typer.echo(f"energy audit: mechanical imbalance {a['mechanical_imbalance_relative']:.1e} (tolerance {a['tolerance_relative']:.0e})")
-    typer.echo(f"wrote {run / 'ddp.parquet'}, ddp_trajectory.parquet, ddp.json ({s['solve_s']:.1f} s)")
+    typer.echo(f"wrote {_written(run, started)} ({s['solve_s']:.1f} s)")
 
 
 @app.command("sweep", cls=Command)

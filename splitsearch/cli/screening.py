@@ -11,6 +11,7 @@ import typer
 
 from splitsearch.cli.app import Command, DEFAULT_RUN, FromStep, JobsOption, RunOption, Stage, _counted, _previous, _status, app
 from splitsearch.design.codes import Design
+from splitsearch.study.main_job import sized_text
 from splitsearch.design.clutch import Topology
 from splitsearch.config import GEAR_RATIO_RULE, gear_ratio_ok, ratios_for
 from splitsearch.errors import ConfigError
@@ -88,10 +89,12 @@ def screen_cli(
 
         table, info = screen_run(run, stage.value, jobs, config, from_step.value if from_step else None, progress)
 
-    rows = read_summary(run).get("funnel", [])
+    summary = read_summary(run)
+    rows = summary.get("funnel", [])
     typer.echo(f"{'step':<18}{'in':>6}{'passed':>8}")
     for row in rows:
-        typer.echo(f"{row['stage']:<18}{row['in']:>6}{row['passed']:>8}" + (f"   (from {row['from']})" if row.get("from") and row["stage"] != "rank" and row["from"] != _previous(row["stage"]) else ""))
+        typer.echo(f"{row['stage']:<18}{row['in']:>6}{row['passed']:>8}" + (f"   (from {row['from']})" if row.get("from") and row["stage"] != "rank" and row["from"] != _previous(row["stage"]) else "")
+                   + (sized_text(summary.get(row["stage"], {})) if row["stage"] == "drivability" else ""))
     last = stage.value if stage.value != "all" else "mode-shift"
     survivors = table[table["passed"]]
     if last == "mode-shift" and len(survivors):

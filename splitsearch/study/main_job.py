@@ -38,7 +38,7 @@ def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
     for stage in cfg.search.stages:
         result = screen_run(run, stage, cfg.run.jobs, Path(cfg.search.criteria), previous)
         table, info = result.table, result.info
-        echo(f"{stage:<17} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)" + _sized_text(info))
+        echo(f"{stage:<17} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)" + sized_text(info))
         previous = stage
     plot_funnel(report.read_summary(run).get("funnel", []), run / "funnel.png")
     out = {"run_dir": str(run), "finalists": None}
@@ -76,7 +76,7 @@ def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
     return out
 
 
-def _sized_text(info: dict) -> str:
+def sized_text(info: dict) -> str:
     """The drivability line's sizing: how many designs pass once their machines are sized, and at what rating."""
     if "sized" not in info:
         return ""

@@ -237,3 +237,11 @@ def test_show_plot_writes_a_png(tmp_path, capsys):
     code, out, err = run_cli(capsys, "show", "C0 0C S0 RS", "--mode2", "C0 0C SR RS", "--plot", "--out", str(out_png))
     assert code == 0, err
     assert out_png.stat().st_size > 20_000 and "plot:" in out
+
+
+def test_screen_from_mode_shift_is_accepted(tmp_path, capsys):
+    """The main job runs drivability on the mode-shift survivors; `screen --from mode-shift` does the same
+    (it used to refuse the choice): here the table is missing, so the error names it."""
+    code, _, err = run_cli(capsys, "screen", "--stage", "drivability", "--from", "mode-shift", "--run", str(tmp_path / "run"))
+    _one_line_error(code, err)
+    assert "mode-shift.parquet" in err and "Invalid value" not in err

@@ -216,3 +216,18 @@ def test_the_three_pg_funnel_title_gives_three_ratios(tmp_path, monkeypatch):
 def test_show_repeats_the_last_ratio_for_a_third_pg(capsys):
     assert main(["show", GM3, "--k2", "3", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["gear_ratios_K"] == [2.0, 3.0, 3.0]
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--no-plots"],  # used to say "... and plots" with none written
+    ["simulate"],
+    ["ddp"],  # used to leave out ddp.csv and the plots
+])
+def test_the_wrote_line_names_the_files_written(repo_root, tmp_path, capsys, argv):
+    run = tmp_path / "run"
+    code = main([argv[0], "--vehicle", str(repo_root / "configs/prius_ths.toml"), "--cycle", "UDDS", "--end", "30", "--run", str(run), *argv[1:]])
+    assert code == 0
+    line = next(line for line in capsys.readouterr().out.splitlines() if line.startswith("wrote "))
+    names = line[len(f"wrote {run}/: "):].rsplit(" (", 1)[0].split(", ")
+    assert sorted(names) == sorted(p.name for p in run.iterdir() if p.is_file() and not p.name.startswith("."))
+    assert any(n.endswith(".png") for n in names) == ("--no-plots" not in argv)

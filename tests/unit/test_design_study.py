@@ -62,13 +62,13 @@ def test_finalists_are_the_sized_designs_or_else_the_survivors():
 
 
 def test_the_drivability_line_counts_the_designs_that_pass_once_sized():
-    from splitsearch.study.main_job import _sized_text
+    from splitsearch.study.main_job import sized_text
     from splitsearch.study.pipeline import sizing_info
 
     sized = pd.DataFrame({"passed": [False, False, False], "required_mg_kw": [49.0, np.inf, 68.0]})
     info = sizing_info(sized)
     assert info == {"sized": 2, "sized_kw": [49.0, 68.0]}
-    assert _sized_text({"passed": 0, **info}) == "; sized: 2 pass the launch with larger machines at 49-68 kW (required_mg_kw)"
-    assert "at 50 kW" in _sized_text(sizing_info(pd.DataFrame({"required_mg_kw": [50.0]})))
+    assert sized_text({"passed": 0, **info}) == "; sized: 2 pass the launch with larger machines at 49-68 kW (required_mg_kw)"
+    assert "at 50 kW" in sized_text(sizing_info(pd.DataFrame({"required_mg_kw": [50.0]})))
     assert sizing_info(pd.DataFrame({"required_mg_kw": [np.inf]})) == {"sized": 0}
-    assert sizing_info(sized.drop(columns="required_mg_kw")) == {} and _sized_text({}) == ""
+    assert sizing_info(sized.drop(columns="required_mg_kw")) == {} and sized_text({}) == ""
