@@ -21,6 +21,9 @@ DEFAULT_SHARE = 0.5
 GB = 1e9
 LAUNCH_BYTES_PER_INPUT = 100
 DDP_BYTES_PER_CANDIDATE = 320
+DDP_STEP_CACHE_ENTRIES = 16  # steps whose transitions the backward pass holds (splitsearch.dp.backward.StepCache)
+DDP_CACHE_BYTES_PER_CANDIDATE = 100  # one held step: ~140 B per feasible transition, about 60 % of the candidates feasible, rounded up
+PROCESS_BYTES = 0.3e9  # the interpreter, numpy, pandas, numba and the DP's compiled kernels: 208 MB after the imports, measured
 GRID_BYTES_PER_POINT = 64  # a grid's values and what is derived from them (magnitudes, sort order, temporaries), float64/int64
 ESTIMATE_BYTES_PER_OPTION = 64  # measured peak 25-36 B per (distinct step, option) of the estimator (HMMWV FTP75), rounded up
 
@@ -64,13 +67,16 @@ def launch_bytes(n_engine_speeds: int, n_throttles: int, n_mg1_torques: int, wor
 
 
 def ddp_bytes(n_steps: int, n_modes: int, n_states: int, n_soc: int, n_candidates: int, workers: int = 1, grid_points: int = 0) -> float:
-    """DDP: J and V ((N + 1) × states × SOC, float64), the policy (N × states × SOC × 4, int16), one
-    step's per-(state, SOC) results, one step's transition candidates, and the grids themselves
+    """DDP, per worker process: the process itself, J and V ((N + 1) × states × SOC, float64), the
+    policy (N × states × SOC × 4, int16), one step's per-(state, SOC) results, one step's transition
+    candidates, the steps held for reuse (Prius HWFET: 0.71 GB estimated, 0.68 GB peak RSS measured;
+    HMMWV two-mode FTP75: 0.96 GB against 0.88-0.92 GB), and the grids themselves
     (``grid_points`` over every axis, the unused MG1 torque grid of ``next_speed`` included: a step
     of 1e-6 N·m asked for 600 M points); per worker."""
     cells = float(n_modes) * n_states * n_soc
     tables = 2 * (n_steps + 1) * cells * 8 + n_steps * cells * 4 * 2 + 8 * cells * 8
-    return (tables + float(n_candidates) * DDP_BYTES_PER_CANDIDATE + float(grid_points) * GRID_BYTES_PER_POINT) * max(1, workers)
+    held = float(min(n_steps, DDP_STEP_CACHE_ENTRIES)) * n_candidates * DDP_CACHE_BYTES_PER_CANDIDATE
+    return (PROCESS_BYTES + tables + float(n_candidates) * DDP_BYTES_PER_CANDIDATE + held + float(grid_points) * GRID_BYTES_PER_POINT) * max(1, workers)
 
 
 def estimate_bytes(n_distinct_steps: int, n_options: int, workers: int = 1) -> float:

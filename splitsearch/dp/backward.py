@@ -16,6 +16,7 @@ from splitsearch.dp.problem import DPProblem, Grids
 from splitsearch.dp.prune import grouped_step, prune_groups
 from splitsearch.dp.transitions import StepTransitions, TransitionKind, all_transitions, backward_transitions
 from splitsearch.errors import ConfigError
+from splitsearch.memory import DDP_STEP_CACHE_ENTRIES
 from splitsearch.jit import njit_cached
 
 BIG = 1e9  # cost-to-go of a state with no transition at all (g); finite so that interpolation stays finite
@@ -177,7 +178,7 @@ class StepCache:
     the HMMWV two-mode holds about 84 k transitions, 7 MB with the kernel's inputs, so 16 entries keep
     the solve under 1 GB. ``evaluations`` counts the steps evaluated."""
 
-    def __init__(self, problem: DPProblem, limit: int = 16):
+    def __init__(self, problem: DPProblem, limit: int = DDP_STEP_CACHE_ENTRIES):
         v, rule = problem.speeds_mps, problem.rule_modes
         self.problem, self.limit, self.entries = problem, limit, {}
         self.n_states = problem.grids.n_states * problem.n_modes

@@ -139,7 +139,8 @@ def write_study_report(run_dir: Path, finalists: pd.DataFrame, cycles: list[str]
         lines += ["", f"## The launch at the configured ratings ({context['rating_text']})", ""]
         lines += [f"{drv.get('passed', 0)} of {drv.get('in', 0)} designs pass the launch at {context['rating_text']}. "
                   f"Limit binding most often: {context['most_binding'] or 'none'}. "
-                  "Sizing finds, for every design, the smallest common MG rating that passes (`required_mg_kw` in drivability.csv)."]
+                  + ("Sizing finds, for every design, the smallest common MG rating that passes (`required_mg_kw` in drivability.csv)."
+                     if context.get("sized", True) else "Sizing is off in the criteria (`[sizing] enabled = false`): the finalists keep the vehicle file's machines.")]
     lines += ["", "## Finalists", ""]
     if not len(finalists):
         lines += ["No design reached the benchmark."]

@@ -60,12 +60,14 @@ def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
     for _, r in frame.iterrows():
         cells = [f"{c}: " + (f"{r[f'{c.lower()}_mpg']:.2f} mpg" if r[f"{c.lower()}_feasible"] else "cannot follow") for c in b.cycles]
         echo(f"finalist          {r['design']} / {r['mode2']} at {r['mg_kw_used']:g} kW: " + ", ".join(cells))
-    drv = table if "required_mg_kw" in table.columns else None
+    # the drivability table (sized or not; not always the last stage: configs/thesis.toml runs it second)
+    drv = report.read_table(run, "drivability", columns=("binding_constraint", "passed")) if "drivability" in cfg.search.stages else None
     context = {
         "vehicle": _vehicle_name(template),
         "criteria": _criteria_lines(criteria, cfg),
         "rating_text": f"MG1 {criteria.mg1_power_kw:g} kW, MG2 {criteria.mg2_power_kw:g} kW",
         "most_binding": _most_binding(drv),
+        "sized": drv is not None and "required_mg_kw" in drv.columns,
     }
     path = write_study_report(run, frame, list(b.cycles), context)
     report.update_summary(run, "finalists", {"designs": int(len(frame)), "cycles": list(b.cycles),

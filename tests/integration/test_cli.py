@@ -245,3 +245,20 @@ def test_screen_from_mode_shift_is_accepted(tmp_path, capsys):
     code, _, err = run_cli(capsys, "screen", "--stage", "drivability", "--from", "mode-shift", "--run", str(tmp_path / "run"))
     _one_line_error(code, err)
     assert "mode-shift.parquet" in err and "Invalid value" not in err
+
+
+def test_the_thesis_config_report_names_the_binding_limits_and_says_sizing_is_off(tmp_path, capsys, repo_root):
+    """configs/thesis.toml runs drivability second and sizes nothing: the report used to say the
+    binding limit was "none" (it read the last stage's table) and that sizing found ratings."""
+    text = (repo_root / "configs/thesis.toml").read_text().replace('dir = "../results/thesis"', f'dir = "{tmp_path / "out"}"')
+    text = text.replace('criteria = "screening_thesis.toml"', f'criteria = "{repo_root / "configs/screening_thesis.toml"}"')
+    text = text.replace('vehicle = "hmmwv.toml"', f'vehicle = "{repo_root / "configs/hmmwv.toml"}"')
+    config = tmp_path / "thesis.toml"
+    config.write_text(text)
+    code, out, err = run_cli(capsys, "run", "--config", str(config))
+    assert code == 0, err
+    report_text = (tmp_path / "out" / "report.md").read_text()
+    drivability = pd.read_parquet(tmp_path / "out" / "drivability.parquet")
+    top = drivability.loc[~drivability["passed"], "binding_constraint"].value_counts().index[0]
+    assert f"Limit binding most often: {top} (" in report_text
+    assert "Sizing is off in the criteria" in report_text and "Sizing finds" not in report_text

@@ -156,9 +156,13 @@ def test_memory_guard_refuses_oversized_grids_fast_with_estimate_and_limit(tmp_p
 
 
 def test_memory_estimate_matches_the_arrays_the_dp_allocates():
-    from splitsearch.memory import ddp_bytes
+    from splitsearch.memory import DDP_CACHE_BYTES_PER_CANDIDATE, DDP_STEP_CACHE_ENTRIES, PROCESS_BYTES, ddp_bytes
 
     # J, V ((N + 1) x states x SOC float64) and the int16 policy (N x states x SOC x 4) dominate at fine SOC grids
     n, modes, states, soc = 1874, 1, 62, 101
     exact = 2 * (n + 1) * modes * states * soc * 8 + n * modes * states * soc * 4 * 2
-    assert exact <= ddp_bytes(n, modes, states, soc, 0) <= 1.01 * exact
+    assert exact + PROCESS_BYTES <= ddp_bytes(n, modes, states, soc, 0) <= 1.01 * exact + PROCESS_BYTES
+    # the steps held for reuse: at most DDP_STEP_CACHE_ENTRIES of them, never more than the cycle has
+    more = ddp_bytes(n, modes, states, soc, 1000) - ddp_bytes(n, modes, states, soc, 0)
+    short = ddp_bytes(5, modes, states, soc, 1000) - ddp_bytes(5, modes, states, soc, 0)
+    assert more - short == (DDP_STEP_CACHE_ENTRIES - 5) * 1000 * DDP_CACHE_BYTES_PER_CANDIDATE
