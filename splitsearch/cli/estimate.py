@@ -50,7 +50,8 @@ def estimate_cli(
     where a synchronous shift is possible); one
     equivalence factor for the whole cycle, found by bisection so that the battery ends where it
     started; fuel, mpg and SOC-corrected mpg as the DDP reports them. Milliseconds per design and
-    cycle (the DDP takes minutes); optimistic, so use it to rank and `splitsearch ddp` for the answer.
+    cycle (the DDP takes minutes); not a bound: against the DDP it is typically within 1-2 % of the
+    SOC-corrected mpg, on either side (README: Fuel estimate), so use it to rank and `splitsearch ddp` for the answer.
 
     Writes RUN/estimate.parquet and .csv (one row per design and cycle; the design under its canonical code
     and id, as the enumerate table's, with design_as_given where the code given differs), RUN/estimate.json

@@ -403,3 +403,13 @@ def grouped_step(groups, src, fuel_g, power_w, i0, i1, f, soc, cols, dt_per_capa
                                     J_next, V_next, d_dis, d_chg, kept, ub, ub_v, False)
     finish_step(best_cost, best_row, least_v, least_v_cost, dead_violation, violation_cost)
     return best_cost, best_row, best_next, least_v
+
+
+def kernels_cached() -> bool:
+    """Whether this kernel (the package's heaviest, compiled with the others) has a copy in numba's
+    on-disk cache that is current for its source; else the first DDP compiles every kernel, a minute
+    or two before its first step, worth saying as nothing else moves meanwhile. True where it cannot tell."""
+    try:
+        return bool(grouped_step._cache._cache_file._load_index())  # numba's index: empty when stale or absent
+    except Exception:  # a numba without these internals, or no cache (a read-only install): say nothing
+        return True

@@ -48,6 +48,7 @@ class LaunchProfile:
     accel_mps2: np.ndarray
     reached_final_speed: bool
     time_to_final_speed_s: float
+    end_speed_mps: float = float("nan")  # the launch's speed where it ends (the last sample can lie a little before it)
 
 
 def launch_profile(criteria: ScreeningCriteria, powertrain) -> LaunchProfile:
@@ -96,7 +97,7 @@ def launch_profile(criteria: ScreeningCriteria, powertrain) -> LaunchProfile:
     samples = np.arange(c.step_s, end + 1e-9, c.step_s)
     speed = np.interp(samples, ts, vs)
     acc = np.array([accel(x) for x in speed])
-    return LaunchProfile(samples, speed, acc, reached is not None, float(reached if reached is not None else end))
+    return LaunchProfile(samples, speed, acc, reached is not None, float(reached if reached is not None else end), float(vs[-1]))
 
 
 @functools.lru_cache(maxsize=1024)
@@ -295,5 +296,6 @@ def launch_info(criteria: ScreeningCriteria) -> dict:
         "samples": int(len(profile.time_s)),
         "reached_final_speed": bool(profile.reached_final_speed),
         "time_to_final_speed_s": round(profile.time_to_final_speed_s, 2),
-        "final_speed_mph": round(float(profile.speed_mps[-1]) / MPS_PER_MPH, 2),
+        "final_speed_mph": round(float(profile.end_speed_mps) / MPS_PER_MPH, 2),  # where the launch ends (>= the target when reached)
+        "last_sample_speed_mph": round(float(profile.speed_mps[-1]) / MPS_PER_MPH, 2),
     }

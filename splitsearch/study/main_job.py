@@ -12,6 +12,7 @@ from typing import Callable
 from splitsearch.powertrain.vehicle import load_vehicle_config
 from splitsearch.screen.criteria import load_criteria
 from splitsearch.study import report
+from splitsearch.dp.prune import kernels_cached
 from splitsearch.study.finalists import benchmark_finalists, select_finalists, write_study_report
 from splitsearch.study.jobs import DDPJob, MainConfig, load_main_config
 from splitsearch.study.pipeline import _ddp_solve, enumerate_run, screen_run
@@ -52,6 +53,8 @@ def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
         finalists["required_mg_kw"] = float("nan")
     n = len(finalists) * len(b.cycles)
     echo(f"finalists         {len(finalists)} designs x {len(b.cycles)} cycles: DDP at each design's own rating")
+    if n and not kernels_cached():
+        echo("ddp               compiling the DP's kernels first (once after an install: a minute or two; cached afterwards)")
 
     def progress(done: int, total: int) -> None:
         echo(f"ddp               {done}/{total} done ({time.perf_counter() - start:.0f} s)")

@@ -72,6 +72,9 @@ def test_split_ratio_designs_only_have_second_modes():
 def test_launch_profile_reaches_50_mph_in_15_s():
     info = drivability.launch_info(CRITERIA)
     assert info["reached_final_speed"] and info["time_to_final_speed_s"] <= 15.0
+    # the speed where the launch ends is the target's (the last 0.5 s sample lies before it: 49.55 mph used to be reported)
+    assert CRITERIA.drivability.final_speed_mph <= info["final_speed_mph"] < CRITERIA.drivability.final_speed_mph + 0.1
+    assert info["last_sample_speed_mph"] <= info["final_speed_mph"]
 
 
 def test_mg_tied_to_the_engine_must_fail_drivability():
