@@ -19,7 +19,8 @@ from splitsearch.study.compare import compare_run
 from splitsearch.study.main_job import main_run
 from splitsearch.study.three_pg import three_pg_run
 from splitsearch.study.three_pg_config import config_pgs
-from splitsearch.study.sweep import run_sweep
+from splitsearch.powertrain.vehicle import load_vehicle_config
+from splitsearch.study.sweep import apply_overrides, run_sweep
 from splitsearch.study.sweep_report import best_points
 
 
@@ -134,7 +135,7 @@ def ddp_cli(
     no_engine_off: Annotated[bool, typer.Option("--no-engine-off", metavar="", help="Drop the engine-off state (the thesis's grid exactly).")] = False,
     soc_target: Annotated[Optional[float], typer.Option("--soc-target", help="Target/initial SOC (default: the vehicle's initial SOC).")] = None,
     end: EndOption = None,
-    from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Benchmark every survivor of this screening run folder.")] = None,
+    from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Benchmark every survivor (mode-shift table) of this screening run folder, at the vehicle file's machines or at --mg1-kw/--mg2-kw.")] = None,
     mode_rule: Annotated[Optional[ModeRule], typer.Option("--mode-rule", help="Dual mode: optimal (a DP decision, synchronous shifts) or thesis (from speed and power).")] = None,
     mg1_control: Annotated[Optional[MG1Control], typer.Option("--mg1-control", help=(
         "Engine-on control (default: the vehicle file's \\[ddp] mg1_control, next_speed in the shipped files): next_speed "
@@ -162,8 +163,12 @@ def ddp_cli(
     if from_screen is not None:
         if design or mode2:
             raise typer.BadParameter("give either --from-screen or --design/--mode2", param_hint="--from-screen")
-        if any(v is not None for v in (k1, k2, mg1_kw, mg2_kw)):
-            raise typer.BadParameter("--k1/--k2/--mg1-kw/--mg2-kw apply to one design: not with --from-screen", param_hint="--from-screen")
+        if k1 is not None or k2 is not None:
+            raise typer.BadParameter("--k1/--k2 apply to one design: not with --from-screen (--mg1-kw/--mg2-kw rate every survivor)",
+                                     param_hint="--from-screen")
+        if mg1_kw is not None or mg2_kw is not None:  # every survivor at these ratings (the sweep's rule and range)
+            apply_overrides(load_vehicle_config(vehicle), mg1_kw=mg1_kw, mg2_kw=mg2_kw, battery=battery_rule)
+            job = replace(job, mg1_kw=mg1_kw, mg2_kw=mg2_kw, battery_rule=battery_rule)
         table = ddp_screen_run(job, from_screen, jobs)
         for _, r in table.iterrows():
             verdict = f"{r['soc_corrected_mpg']:.2f} mpg SOC-corrected" if r["feasible"] else _infeasible_text(r["infeasibility"])

@@ -308,6 +308,10 @@ CASES = {
                                         "--run", "{ws}/out_ddp"], "mode2"),
     "mode-shift table duplicated": ([*DDP[:1], "--vehicle", OK_VEH, "--cycle", "UDDS", "--end", "5", "--from-screen", "{ws}/run_shift_duplicated",
                                      "--run", "{ws}/out_ddp"], "duplicated"),
+    "--k1 with --from-screen": ([*DDP[:1], "--vehicle", OK_VEH, "--cycle", "UDDS", "--end", "5", "--from-screen", "{ws}/run_ok", "--k1", "2.2",
+                                 "--run", "{ws}/out_ddp"], "--k1/--k2 apply to one design"),
+    "--mg1-kw 1e300 with --from-screen": ([*DDP[:1], "--vehicle", OK_VEH, "--cycle", "UDDS", "--end", "5", "--from-screen", "{ws}/run_ok",
+                                           "--mg1-kw", "1e300", "--run", "{ws}/out_ddp"], "--mg1-kw 1e+300: must be within 0.1-10000 kW"),
     # options
     "jobs 1e20": (screen("{ws}/run_ok", "--stage", "rank", "--jobs", "99999999999999999999"), "--jobs"),
     "jobs 1000": (screen("{ws}/run_ok", "--stage", "rank", "--jobs", "1000"), "--jobs 1000"),
