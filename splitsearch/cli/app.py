@@ -151,10 +151,25 @@ def _previous(stage: str) -> str:
     return PREVIOUS.get(stage, "")
 
 
-def _with_sweep_progress(work):
-    """A bar with points done, failed and the ETA on a terminal; silent otherwise."""
+def _with_sweep_progress(work, interval_s: float = 10.0):
+    """A bar with points done, failed and the ETA on a terminal; else one line on stderr every
+    ``interval_s`` (and when the last point is done), so a log or a CI job sees the sweep move."""
     if not sys.stderr.isatty():
-        return work(None)
+        start = time.monotonic()
+        state = {"last": start, "first": None}
+
+        def line(done, failed, total):
+            now = time.monotonic()
+            if state["first"] is None:
+                state["first"] = done  # points found done on resume say nothing of the speed
+            if now - state["last"] < interval_s and done < total:
+                return
+            state["last"] = now
+            rate = (done - state["first"]) / max(now - start, 1e-9)
+            eta = f", ETA {_duration((total - done) / rate)}" if 0 < done < total and rate > 0 else ""
+            print(f"sweep: {done}/{total} points, {failed} failed, elapsed {_duration(now - start)}{eta}", file=sys.stderr, flush=True)
+
+        return work(line)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     columns = (TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("failed {task.fields[failed]}"),
@@ -188,10 +203,20 @@ def _status(label: str):
     return Console(stderr=True).status(label)
 
 
-def _with_progress(label: str, work):
-    """Run ``work(progress)`` with a progress bar on a terminal, silently otherwise."""
+def _with_progress(label: str, work, interval_s: float = 30.0):
+    """Run ``work(progress)`` with a progress bar on a terminal; else one line on stderr every
+    ``interval_s`` ("label: 40 %, elapsed 1:05"), so a long DDP or comparison in a log is not silent."""
     if not sys.stderr.isatty():
-        return work(None)
+        start = time.monotonic()
+        state = {"last": start}
+
+        def line(fraction):
+            now = time.monotonic()
+            if now - state["last"] >= interval_s:
+                state["last"] = now
+                print(f"{label}: {100 * fraction:.0f} %, elapsed {_duration(now - start)}", file=sys.stderr, flush=True)
+
+        return work(line)
     from rich.progress import Progress
 
     with Progress(transient=True) as bar:

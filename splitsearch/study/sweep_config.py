@@ -159,4 +159,4 @@ def load_sweep_config(path: Path) -> SweepConfig:
         vehicle = path.parent / vehicle
     if not vehicle.is_file():
         raise ConfigError(f"{path}: [sweep.vehicle] {sweep.vehicle!r} not found (relative paths are taken from {str(path.parent)!r})")
-    return config.model_copy(update={"sweep": sweep.model_copy(update={"vehicle": str(vehicle)})})
+    return config.model_copy(update={"sweep": sweep.model_copy(update={"vehicle": str(vehicle.resolve())})})  # absolute: the rerun commands work from any folder

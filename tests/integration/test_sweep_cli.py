@@ -16,8 +16,10 @@ def test_sweep_command_and_the_rerun_command_of_a_point(tmp_path, capsys, monkey
     path = sweep_helpers.write_sweep(tmp_path, pairs=((40, 20),), k1=(1.6, 2.2), k2=(1.8,), designs=("PT2",), end_s=25)
     run = tmp_path / "run"
     assert main(["sweep", "--config", str(path), "--run", str(run), "--jobs", "1"]) == 0
-    out = capsys.readouterr().out
+    captured = capsys.readouterr()
+    out = captured.out
     assert "2 points (2 computed, 0 already done)" in out and "best PT2 on FTP75[0:25s]" in out
+    assert "sweep: 2/2 points, 0 failed, elapsed " in captured.err  # off a terminal, progress as lines (the last one always)
     assert main(["sweep", "--config", str(path), "--run", str(run), "--jobs", "1"]) == 0
     assert "2 points (0 computed, 2 already done)" in capsys.readouterr().out
     table = pd.read_parquet(run / "sweep.parquet")
