@@ -27,3 +27,7 @@ class SingularDesignError(SplitsearchError, ValueError):
 
 class MemoryLimitError(SplitsearchError, ValueError):
     """A run whose grids would need more memory than the limit (:mod:`splitsearch.memory`)."""
+
+
+class WorkerDiedError(SplitsearchError, RuntimeError):
+    """A worker process of a parallel map died (killed, or out of memory); exit code 1, not 2: not bad input."""

@@ -11,7 +11,7 @@ import threading
 import time
 from typing import Callable, Iterable, Protocol, Sequence, TypeVar
 
-from splitsearch.errors import ConfigError
+from splitsearch.errors import ConfigError, WorkerDiedError
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -75,6 +75,7 @@ class PoolRunner:
     def map(self, fn, items, progress=None):
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
+        from concurrent.futures.process import BrokenProcessPool
 
         items = list(items)
         out = []
@@ -85,10 +86,13 @@ class PoolRunner:
                 out.append(future.result())
                 if progress is not None:
                     progress(len(out), len(items))
-        except BaseException:  # a task's error or Ctrl-C: stop the others now rather than run every queued task first
+        except BaseException as exc:  # a task's error or Ctrl-C: stop the others now rather than run every queued task first
             for process in list((getattr(pool, "_processes", None) or {}).values()):
                 process.terminate()
             pool.shutdown(wait=True, cancel_futures=True)
+            if isinstance(exc, BrokenProcessPool):
+                raise WorkerDiedError(f"a worker process died (killed, or out of memory) after {len(out)} of {len(items)} tasks; "
+                                      "nothing of this run was committed: run it again") from None
             raise
         pool.shutdown(wait=True)
         return out

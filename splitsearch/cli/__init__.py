@@ -17,7 +17,7 @@ from splitsearch.cli import screening  # noqa: F401, I001  (the commands registe
 from splitsearch.cli import benchmarks  # noqa: F401
 from splitsearch.cli import estimate  # noqa: F401
 from splitsearch.cli.app import app
-from splitsearch.errors import SplitsearchError
+from splitsearch.errors import SplitsearchError, WorkerDiedError
 
 __all__ = ["app", "main"]
 
@@ -29,6 +29,9 @@ def main(argv: list[str] | None = None) -> int:
     """
     try:
         result = app(args=argv, prog_name="splitsearch", standalone_mode=False)
+    except WorkerDiedError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        return 1
     except SplitsearchError as exc:
         typer.echo(f"error: {exc}", err=True)
         return 2

@@ -92,10 +92,9 @@ def _axis(data: dict, key: str, where: str) -> np.ndarray:
 def _scalar(data: dict, key: str, where: str, minimum: float | None = 0.0, strict: bool = True) -> float:
     if key not in data:
         raise ConfigError(f"{where}: missing key {key!r}")
-    try:
-        value = float(data[key])
-    except (TypeError, ValueError):
-        raise ConfigError(f"{where}: [{key}] {data[key]!r} must be a number") from None
+    if isinstance(data[key], bool) or not isinstance(data[key], (int, float)):  # true read as 1 kg·m², "0.1" parsed: refused
+        raise ConfigError(f"{where}: [{key}] {data[key]!r} must be a number")
+    value = float(data[key])
     if not np.isfinite(value):
         raise ConfigError(f"{where}: [{key}] {value}: must be a finite number")
     if minimum is not None and (value <= minimum if strict else value < minimum):
@@ -142,8 +141,8 @@ class Engine:
         tmax = _array(data, "max_torque_nm_vs_speed", where)
         tct = _array(data, "closed_throttle_torque_nm_vs_speed", where)
         _shape(tmax, speed.shape, "max_torque_nm_vs_speed", where)
-        if not (speed * tmax).max() > 0:
-            raise ConfigError(f"{where}: [max_torque_nm_vs_speed] must be > 0 at some speed above 0 (the engine's rated power is its peak)")
+        if not (speed * tmax).max() > 0 or (tmax < 0).any():
+            raise ConfigError(f"{where}: [max_torque_nm_vs_speed] must be >= 0, and > 0 at some speed above 0 (the engine's rated power is its peak)")
         _shape(tct, speed.shape, "closed_throttle_torque_nm_vs_speed", where)
         return cls(
             name=str(data.get("name", name)),

@@ -14,7 +14,8 @@ from pathlib import Path
 from typing import Literal, Optional
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, StrictBool, StrictInt, model_validator
+from typing_extensions import Annotated
 
 from splitsearch.powertrain.components import Battery, Engine, MotorGenerator
 from splitsearch.config import GEAR_RATIO_RULE, Grid, Strict, gear_ratio_ok, load_model, ratios_for
@@ -27,49 +28,50 @@ from splitsearch.design.rank import check_design
 
 class VehicleSection(Strict):
     name: str = "vehicle"
-    mass_kg: float = Field(gt=0, description="test mass; see mass_includes_components")
-    mass_includes_components: bool = Field(True, description="false: add the MG and battery masses (Table 4.1's mass excludes them)")
-    drag_coefficient: float = Field(gt=0, lt=3)
-    frontal_area_m2: float = Field(gt=0, lt=50)
-    rolling_resistance_coefficient: float = Field(ge=0, lt=0.5)
-    wheel_radius_m: float = Field(gt=0, lt=3)
-    final_drive_ratio: float = Field(gt=0, lt=50)
-    wheel_inertia_kgm2: float = Field(0.0, ge=0)
-    air_density_kgpm3: float = Field(1.2, gt=0, lt=5)
-    gravity_mps2: float = Field(9.81, gt=0, lt=30)
-    accessory_power_w: float = Field(0.0, ge=0)
-    max_brake_force_n: Optional[float] = Field(None, gt=0, description="friction brakes; default 1 g")
+    mass_kg: Number = Field(gt=0, description="test mass; see mass_includes_components")
+    mass_includes_components: StrictBool = Field(True, description="false: add the MG and battery masses (Table 4.1's mass excludes them)")
+    drag_coefficient: Number = Field(gt=0, lt=3)
+    frontal_area_m2: Number = Field(gt=0, lt=50)
+    rolling_resistance_coefficient: Number = Field(ge=0, lt=0.5)
+    wheel_radius_m: Number = Field(gt=0, lt=3)
+    final_drive_ratio: Number = Field(gt=0, lt=50)
+    wheel_inertia_kgm2: Number = Field(0.0, ge=0)
+    air_density_kgpm3: Number = Field(1.2, gt=0, lt=5)
+    gravity_mps2: Number = Field(9.81, gt=0, lt=30)
+    accessory_power_w: Number = Field(0.0, ge=0)
+    max_brake_force_n: Optional[Number] = Field(None, gt=0, description="friction brakes; default 1 g")
 
 
+Number = Annotated[float, Field(strict=True)]  # a TOML number (an int is taken as a float; text and booleans are refused, not read)
 POWER_KW_MAX = 10000.0  # a component rating in kW: far beyond any vehicle's (1e300 used to end in overflow warnings and a traceback)
 SPEED_RPM_MAX = 100000.0  # a shaft speed limit in rpm: far beyond any engine's or machine's
 
 
 class EngineSection(Strict):
     map: str
-    rated_power_kw: Optional[float] = Field(None, gt=0, le=POWER_KW_MAX, description="torque-scale the map to this power")
-    idle_speed_rpm: Optional[float] = Field(None, gt=0, le=SPEED_RPM_MAX, description="lowest fuelled speed; default map minimum")
-    max_speed_rpm: Optional[float] = Field(None, gt=0, le=SPEED_RPM_MAX, description="default map maximum")
+    rated_power_kw: Optional[Number] = Field(None, gt=0, le=POWER_KW_MAX, description="torque-scale the map to this power")
+    idle_speed_rpm: Optional[Number] = Field(None, gt=0, le=SPEED_RPM_MAX, description="lowest fuelled speed; default map minimum")
+    max_speed_rpm: Optional[Number] = Field(None, gt=0, le=SPEED_RPM_MAX, description="default map maximum")
 
 
 class MachineSection(Strict):
     map: str
-    rated_power_kw: Optional[float] = Field(None, gt=0, le=POWER_KW_MAX, description="torque-scale the map to this power")
-    max_speed_rpm: Optional[float] = Field(None, gt=0, le=SPEED_RPM_MAX, description="speed limit; default: the (scaled) map's top speed")
-    scaled_max_speed_rpm: Optional[float] = Field(
+    rated_power_kw: Optional[Number] = Field(None, gt=0, le=POWER_KW_MAX, description="torque-scale the map to this power")
+    max_speed_rpm: Optional[Number] = Field(None, gt=0, le=SPEED_RPM_MAX, description="speed limit; default: the (scaled) map's top speed")
+    scaled_max_speed_rpm: Optional[Number] = Field(
         None, gt=0, le=SPEED_RPM_MAX, description="stretch the map's speed axis to this top speed (ADVISOR mc_spd_scale), before rated_power_kw's torque scaling"
     )
-    time_constant_s: float = Field(0.05, gt=0, lt=5, description="first-order torque lag (simulation)")
+    time_constant_s: Number = Field(0.05, gt=0, lt=5, description="first-order torque lag (simulation)")
 
 
 class BatterySection(Strict):
     map: str
-    modules: int = Field(ge=1, description="modules in series")
-    strings: int = Field(1, ge=1, description="parallel strings")
-    temperature_c: float = Field(25.0, ge=-40, le=80)
-    soc_min: float = Field(0.4, ge=0, le=1)
-    soc_max: float = Field(0.8, ge=0, le=1)
-    soc_initial: float = Field(0.6, ge=0, le=1)
+    modules: StrictInt = Field(ge=1, description="modules in series")
+    strings: StrictInt = Field(1, ge=1, description="parallel strings")
+    temperature_c: Number = Field(25.0, ge=-40, le=80)
+    soc_min: Number = Field(0.4, ge=0, le=1)
+    soc_max: Number = Field(0.8, ge=0, le=1)
+    soc_initial: Number = Field(0.6, ge=0, le=1)
 
     @model_validator(mode="after")
     def _window(self):
@@ -83,7 +85,7 @@ class BatterySection(Strict):
 class DesignSection(Strict):
     code: Optional[str] = Field(None, description="design code; omit to choose the design at run time")
     mode2: Optional[str] = Field(None, description="second-mode code of a dual-mode design")
-    gear_ratios: list[float] = Field(default_factory=lambda: [2.0, 2.0], min_length=1,
+    gear_ratios: list[Number] = Field(default_factory=lambda: [2.0, 2.0], min_length=1,
                                      description="K = R/S per PG; a design with more PGs than entries uses the last entry for the rest")
 
     @model_validator(mode="after")
@@ -95,34 +97,34 @@ class DesignSection(Strict):
 
 class ControllerSection(Strict):
     type: Literal["rule-based", "ecms", "sdp"] = Field("rule-based", description="system controller (simulate --controller overrides)")
-    ev_power_kw: float = Field(12.0, ge=0, description="P_ev of Table 2.1: electric drive below it")
-    ev_off_power_fraction: float = Field(0.5, gt=0, le=1, description="hysteresis: a running engine stops below this fraction of P_ev")
-    ev_speed_limit_mps: float = Field(12.5, ge=0, description="engine on above this speed")
+    ev_power_kw: Number = Field(12.0, ge=0, description="P_ev of Table 2.1: electric drive below it")
+    ev_off_power_fraction: Number = Field(0.5, gt=0, le=1, description="hysteresis: a running engine stops below this fraction of P_ev")
+    ev_speed_limit_mps: Number = Field(12.5, ge=0, description="engine on above this speed")
     braking_engine: Literal["off", "idle"] = Field(
         "off", description="Table 2.1 engine power 0 when braking: 'off' stops it, 'idle' keeps it idling above ev_speed_limit_mps"
     )
-    engine_max_power_kw: float = Field(40.0, gt=0, description="P_emax of Table 2.1")
-    engine_min_power_kw: float = Field(4.0, ge=0, description="least power once the engine runs")
-    soc_target: float = Field(0.6, ge=0, le=1)
-    engine_on_below_soc: float = Field(0.5, ge=0, le=1, description="charging demand switches the engine on")
-    charge_power_kw: float = Field(8.0, ge=0, description="P_ch at soc_min; falls linearly to 0 at soc_target")
-    min_on_off_time_s: float = Field(3.0, ge=0)
-    engine_speed_bandwidth_radps: float = Field(4.0, gt=0, description="engine-speed PI (Eq. 6.4) bandwidth")
-    shift_speed_tolerance_radps: float = Field(10.0, gt=0, description="synchronous-shift tolerance")
-    shift_up_speed_mps: float = Field(10.0, ge=0, description="dual-mode: seek the shift to mode 2 above this speed")
-    shift_down_speed_mps: float = Field(8.0, ge=0, description="dual-mode: seek the shift back to mode 1 below this speed")
+    engine_max_power_kw: Number = Field(40.0, gt=0, description="P_emax of Table 2.1")
+    engine_min_power_kw: Number = Field(4.0, ge=0, description="least power once the engine runs")
+    soc_target: Number = Field(0.6, ge=0, le=1)
+    engine_on_below_soc: Number = Field(0.5, ge=0, le=1, description="charging demand switches the engine on")
+    charge_power_kw: Number = Field(8.0, ge=0, description="P_ch at soc_min; falls linearly to 0 at soc_target")
+    min_on_off_time_s: Number = Field(3.0, ge=0)
+    engine_speed_bandwidth_radps: Number = Field(4.0, gt=0, description="engine-speed PI (Eq. 6.4) bandwidth")
+    shift_speed_tolerance_radps: Number = Field(10.0, gt=0, description="synchronous-shift tolerance")
+    shift_up_speed_mps: Number = Field(10.0, ge=0, description="dual-mode: seek the shift to mode 2 above this speed")
+    shift_down_speed_mps: Number = Field(8.0, ge=0, description="dual-mode: seek the shift back to mode 1 below this speed")
 
 
 class DriverSection(Strict):
-    kp: float = Field(2.0, ge=0, description="PI gain on the normalised speed error")
-    ki: float = Field(0.5, ge=0)
-    speed_norm_mps: float = Field(1.0, gt=0, description="speed error that gives full pedal from kp")
-    max_accel_mps2: float = Field(4.0, gt=0, description="acceleration at full pedal (normalisation)")
-    feedforward: bool = Field(True, description="add the cycle's acceleration and road load to the pedal")
+    kp: Number = Field(2.0, ge=0, description="PI gain on the normalised speed error")
+    ki: Number = Field(0.5, ge=0)
+    speed_norm_mps: Number = Field(1.0, gt=0, description="speed error that gives full pedal from kp")
+    max_accel_mps2: Number = Field(4.0, gt=0, description="acceleration at full pedal (normalisation)")
+    feedforward: StrictBool = Field(True, description="add the cycle's acceleration and road load to the pedal")
 
 
 class SimulationSection(Strict):
-    step_s: float = Field(0.05, ge=0.001, le=1.0, description="fixed integration step (resolve the MG torque lag; at least 1 ms)")
+    step_s: Number = Field(0.05, ge=0.001, le=1.0, description="fixed integration step (resolve the MG torque lag; at least 1 ms)")
 
 
 class DPGridSection(Strict):
@@ -132,20 +134,20 @@ class DPGridSection(Strict):
     soc: Grid = Field(default_factory=lambda: Grid(start=0.4, stop=0.7, step=0.003))
     throttle: Grid = Field(default_factory=lambda: Grid(start=0.0, stop=1.0, step=0.025))
     mg1_torque_nm: Grid = Field(default_factory=lambda: Grid(start=-300, stop=300, step=15))
-    engine_off: bool = Field(True, description="engine off as a state (ω_e = 0, no fuel)")
+    engine_off: StrictBool = Field(True, description="engine off as a state (ω_e = 0, no fuel)")
     mg1_control: Literal["next_speed", "torque_grid"] = Field(
         "next_speed",
         description="engine on: the next grid engine speed as the decision, MG1's torque solved to land on it (default), or MG1's "
                     "torque from its grid (Table 5.2, the thesis's control)",
     )
-    engine_accel_limit_rpm_per_s: float = Field(3000.0, gt=0, description="|dω_e/dt| bound of Eq. (5.12)")
-    soc_final: Optional[float] = Field(None, ge=0, le=1, description="SOC_f of Eq. (5.11); default: the initial SOC")
-    soc_weight: float = Field(1e6, ge=0, description="α of Eq. (5.11), g per unit SOC²")
+    engine_accel_limit_rpm_per_s: Number = Field(3000.0, gt=0, description="|dω_e/dt| bound of Eq. (5.12)")
+    soc_final: Optional[Number] = Field(None, ge=0, le=1, description="SOC_f of Eq. (5.11); default: the initial SOC")
+    soc_weight: Number = Field(1e6, ge=0, description="α of Eq. (5.11), g per unit SOC²")
     mode_rule: Literal["optimal", "thesis"] = Field(
         "optimal", description="dual mode: the mode as a DP decision (synchronous shifts), or the thesis's rule from speed and power"
     )
-    mode_rule_speed_mps: float = Field(10.0, ge=0, description="thesis rule: mode 2 at or above this speed ...")
-    mode_rule_power_kw: float = Field(60.0, ge=0, description="... unless the wheel power demand exceeds this")
+    mode_rule_speed_mps: Number = Field(10.0, ge=0, description="thesis rule: mode 2 at or above this speed ...")
+    mode_rule_power_kw: Number = Field(60.0, ge=0, description="... unless the wheel power demand exceeds this")
 
 
 class SDPSection(Strict):
@@ -155,35 +157,35 @@ class SDPSection(Strict):
                                        description="cycles the Markov chain of P_d is estimated from (Eq. 6.5)")
     speed_mps: Grid = Field(default_factory=lambda: Grid(start=0.0, stop=32.0, step=2.0), description="vehicle-speed states")
     power_demand_kw: Optional[Grid] = Field(None, description="P_d states; default: power_demand_points over the training demand's range")
-    power_demand_points: int = Field(31, ge=3, le=200)
-    soc_step: float = Field(0.01, gt=0, le=0.1, description="SOC states from [battery] soc_min to soc_max")
-    engine_power_points: int = Field(42, ge=4, le=400, description="controls: engine off, idling, and this many − 2 powers up to the rated power")
-    soc_target: Optional[float] = Field(None, ge=0, le=1, description="SOC_d of Eq. (6.6); default [battery] soc_initial")
-    soc_weight: float = Field(1000.0, ge=0, description="α of Eq. (6.6), g per unit SOC² per step")
-    discount: float = Field(0.99, gt=0, lt=1, description="γ of Eq. (6.6)")
-    penalty_g: float = Field(1000.0, gt=0, description="cost of a control that violates Eq. (6.7) or the battery window")
-    tolerance_g: float = Field(1e-3, gt=0, description="policy evaluation converged when no cost changes by more than this")
-    max_iterations: int = Field(50, ge=1, description="policy-improvement iterations at most")
-    smoothing_cells: float = Field(1.5, gt=0, description="width (grid cells) of the smoothing of unvisited Markov rows")
-    step_s: float = Field(1.0, gt=0, le=5, description="time step of the Markov chain and the SDP model")
+    power_demand_points: StrictInt = Field(31, ge=3, le=200)
+    soc_step: Number = Field(0.01, gt=0, le=0.1, description="SOC states from [battery] soc_min to soc_max")
+    engine_power_points: StrictInt = Field(42, ge=4, le=400, description="controls: engine off, idling, and this many − 2 powers up to the rated power")
+    soc_target: Optional[Number] = Field(None, ge=0, le=1, description="SOC_d of Eq. (6.6); default [battery] soc_initial")
+    soc_weight: Number = Field(1000.0, ge=0, description="α of Eq. (6.6), g per unit SOC² per step")
+    discount: Number = Field(0.99, gt=0, lt=1, description="γ of Eq. (6.6)")
+    penalty_g: Number = Field(1000.0, gt=0, description="cost of a control that violates Eq. (6.7) or the battery window")
+    tolerance_g: Number = Field(1e-3, gt=0, description="policy evaluation converged when no cost changes by more than this")
+    max_iterations: StrictInt = Field(50, ge=1, description="policy-improvement iterations at most")
+    smoothing_cells: Number = Field(1.5, gt=0, description="width (grid cells) of the smoothing of unvisited Markov rows")
+    step_s: Number = Field(1.0, gt=0, le=5, description="time step of the Markov chain and the SDP model")
 
 
 class ECMSSection(Strict):
     """ECMS controller (section 6.3, Eqs. 6.10-6.13)."""
 
-    equivalence_factor: float = Field(1.0, gt=0, description="s: multiplies the average conversion factor FC/η_trans (1 = the thesis's average factor)")
-    fuel_factor_g_per_kwh: Optional[float] = Field(None, gt=0, description="FC of Eq. (6.11); default: mean BSFC of the optimal line from 20 % to 100 % of rated power")
-    battery_efficiency: float = Field(0.95, gt=0, le=1, description="η_batt of Eq. (6.11)")
-    inverter_efficiency: float = Field(1.0, gt=0, le=1, description="η_i (1: the ADVISOR MG maps include the inverter)")
-    mg_efficiency: float = Field(0.9, gt=0, le=1, description="η_MG of Eq. (6.11)")
-    soc_target: Optional[float] = Field(None, ge=0, le=1, description="centre of f(SOC) (Fig. 6.8); default [battery] soc_initial")
+    equivalence_factor: Number = Field(1.0, gt=0, description="s: multiplies the average conversion factor FC/η_trans (1 = the thesis's average factor)")
+    fuel_factor_g_per_kwh: Optional[Number] = Field(None, gt=0, description="FC of Eq. (6.11); default: mean BSFC of the optimal line from 20 % to 100 % of rated power")
+    battery_efficiency: Number = Field(0.95, gt=0, le=1, description="η_batt of Eq. (6.11)")
+    inverter_efficiency: Number = Field(1.0, gt=0, le=1, description="η_i (1: the ADVISOR MG maps include the inverter)")
+    mg_efficiency: Number = Field(0.9, gt=0, le=1, description="η_MG of Eq. (6.11)")
+    soc_target: Optional[Number] = Field(None, ge=0, le=1, description="centre of f(SOC) (Fig. 6.8); default [battery] soc_initial")
     speed_mps: Grid = Field(default_factory=lambda: Grid(start=0.0, stop=40.0, step=1.0))
-    power_demand_points: int = Field(61, ge=3, le=400, description="P_d axis from −(MG2 rated) to engine + MG2 rated power")
-    soc_points: int = Field(21, ge=3, le=400, description="SOC axis over [battery] soc_min..soc_max")
-    engine_power_points: int = Field(82, ge=4, le=1000, description="candidates: engine off, idling, and this many − 2 powers up to rated")
-    tune_tolerance: float = Field(0.003, gt=0, description="bisection stops when |SOC_end − SOC_start| is below this")
-    tune_max_iterations: int = Field(10, ge=1, description="bisection steps after the two bracket ends")
-    tune_bracket: list[float] = Field(default_factory=lambda: [0.5, 2.0], min_length=2, max_length=2,
+    power_demand_points: StrictInt = Field(61, ge=3, le=400, description="P_d axis from −(MG2 rated) to engine + MG2 rated power")
+    soc_points: StrictInt = Field(21, ge=3, le=400, description="SOC axis over [battery] soc_min..soc_max")
+    engine_power_points: StrictInt = Field(82, ge=4, le=1000, description="candidates: engine off, idling, and this many − 2 powers up to rated")
+    tune_tolerance: Number = Field(0.003, gt=0, description="bisection stops when |SOC_end − SOC_start| is below this")
+    tune_max_iterations: StrictInt = Field(10, ge=1, description="bisection steps after the two bracket ends")
+    tune_bracket: list[Number] = Field(default_factory=lambda: [0.5, 2.0], min_length=2, max_length=2,
                                       description="equivalence factors the bisection starts between")
 
 

@@ -25,7 +25,7 @@ Number = Annotated[float, Field(strict=True)]  # a TOML number (an int is taken 
 
 
 class RunSection(Strict):
-    dir: str = Field("results/default", description="run folder for all outputs")
+    dir: str = Field("results/default", min_length=1, description="run folder for all outputs")
     jobs: StrictInt = Field(2, ge=-1, description="parallel workers (1: sequential, -1: all cores)")
 
     @field_validator("jobs")

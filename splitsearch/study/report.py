@@ -87,6 +87,7 @@ def _recover_locked(run_dir: Path) -> None:
         except (OSError, ValueError, KeyError, TypeError):
             names = None  # a journal is written atomically: unreadable means not ours
         if names is not None:
+            names = _plain_names(names)
             _move_into_place(run_dir / f".gen-{journal.name[len('.commit-'):-len('.json')]}", run_dir, names, _removals(journal))
         journal.unlink(missing_ok=True)
     for path in run_dir.iterdir():
@@ -95,12 +96,20 @@ def _recover_locked(run_dir: Path) -> None:
             shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
 
 
+def _plain_names(names) -> list[str]:
+    """The entries of a journal's list that are plain file names in the run folder (a tampered
+    journal naming '../../victim.txt' used to move that file out of the folder)."""
+    if not isinstance(names, list):
+        return []
+    return [n for n in names if isinstance(n, str) and "/" not in n and "\\" not in n and "\0" not in n and n not in ("", ".", "..")]
+
+
 def _removals(journal: Path) -> list[str]:
     try:
         names = json.loads(journal.read_text()).get("remove", [])
     except (OSError, ValueError, AttributeError):
         return []
-    return [n for n in names if isinstance(n, str) and "/" not in n and n not in ("", ".", "..")]
+    return _plain_names(names)
 
 
 def _move_into_place(folder: Path, run_dir: Path, names: list[str], remove: list[str] = ()) -> None:

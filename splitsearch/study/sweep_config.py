@@ -29,7 +29,9 @@ class SweepGrid(Grid):
 
     @model_validator(mode="after")
     def _reaches_stop(self):
-        last = float(self.values()[-1])
+        if self.count > MAX_POINTS:  # before any value is made (a step of 1e-9 over 1.5..2.5 grew to 9 GB)
+            raise ValueError(f"step {self.step:g} makes {self.count:,} points over {self.start:g}..{self.stop:g}: at most {MAX_POINTS:,}")
+        last = float(self.start + self.step * (self.count - 1))  # the last of values(), without making them
         if abs(last - self.stop) > 1e-9 * max(1.0, abs(self.stop)):
             raise ValueError(f"step {self.step:g} from {self.start:g} does not reach stop {self.stop:g} (the last point would be "
                              f"{last:.12g}): give a step that divides stop - start, or a list")
@@ -50,7 +52,7 @@ def grid_values(spec) -> list[float]:
 
 # ----------------------------------------------------------------------------------- config
 class SweepDesign(Strict):
-    name: str = Field(min_length=1, description="short name used in tables and plots, e.g. PT1")
+    name: str = Field(min_length=1, max_length=64, description="short name used in tables, plots and file names, e.g. PT1")
     design: str = Field(description="mode-1 design code")
     mode2: Optional[str] = Field(None, description="second-mode code of a dual-mode design")
 

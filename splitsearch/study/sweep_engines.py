@@ -154,8 +154,10 @@ def make_engine(jobs: int | None = None, scheduler: str | None = None, memory_li
     if scheduler is not None:
         if scheduler.startswith("local:"):
             n = scheduler.split(":", 1)[1]
-            if not (n.isdigit() and int(n) >= 1):
-                raise ConfigError(f"--scheduler {scheduler!r}: local:N needs a worker count N >= 1")
+            cores = os.cpu_count() or 1
+            if not (n.isdigit() and 1 <= int(n) <= MAX_JOBS_PER_CORE * cores):  # local:100000 used to start spawning for minutes
+                raise ConfigError(f"--scheduler {scheduler!r}: local:N needs a worker count N of 1 to {MAX_JOBS_PER_CORE * cores} on this machine "
+                                  f"({MAX_JOBS_PER_CORE} per core, as --jobs)")
             return DaskEngine(local_workers=int(n), memory_limit=memory_limit)
         protocol, _, rest = scheduler.partition("://")
         host, _, port = rest.rpartition(":")

@@ -157,6 +157,18 @@ def test_an_interrupted_commit_rolls_forward_to_the_new_set(tmp_path):
     assert sorted(p.name for p in run.iterdir()) == ["kept.parquet"] and (run / "kept.parquet").read_text() == "new"
 
 
+def test_a_tampered_journal_cannot_move_files_out_of_the_run_folder(tmp_path):
+    """Attacker probe: a journal naming ../../victim.txt moved that file next to the folder's parent."""
+    run = tmp_path / "a" / "run"
+    (run / ".gen-abc").mkdir(parents=True)
+    outside = tmp_path / "a" / "victim.txt"  # .gen-abc/../../victim.txt: the journal's "new file"
+    outside.write_text("keep me here")
+    (run / ".commit-abc.json").write_text(json.dumps({"files": ["../../victim.txt", "/etc/passwd", "ok.csv"], "remove": ["../../victim.txt"]}))
+    report.recover(run)
+    assert outside.read_text() == "keep me here" and not (tmp_path / "victim.txt").exists()
+    assert not (run / ".commit-abc.json").exists() and not (run / ".gen-abc").exists()
+
+
 def test_enumerate_over_a_run_drops_the_earlier_screening(tmp_path):
     run = tmp_path / "run"
     table = pd.DataFrame({"design_id": ["a"], "design": ["C0 0C S0 RS"], "kind": ["k"], "passed": [True]})

@@ -40,7 +40,8 @@ def test_sweep_command_and_the_rerun_command_of_a_point(tmp_path, capsys, monkey
 
 @pytest.mark.parametrize("argv, fragment", [
     (["sweep", "--config", "CFG", "--run", "RUN", "--scheduler", "somewhere"], "--scheduler 'somewhere': allowed: tcp://HOST:PORT"),
-    (["sweep", "--config", "CFG", "--run", "RUN", "--scheduler", "local:0"], "local:N needs a worker count N >= 1"),
+    (["sweep", "--config", "CFG", "--run", "RUN", "--scheduler", "local:0"], "local:N needs a worker count N of 1 to"),
+    (["sweep", "--config", "CFG", "--run", "RUN", "--scheduler", "local:100000"], "local:N needs a worker count N of 1 to"),
     (["sweep", "--config", "CFG", "--run", "RUN", "--jobs", "2", "--scheduler", "local:2"], "either --jobs or --scheduler"),
     (["sweep", "--config", "CFG", "--run", "RUN", "--jobs", "0"], "--jobs"),
     (["sweep", "--config", "CFG", "--run", "RUN", "--jobs", "-2"], "must be >= 1, or -1 for all cores"),

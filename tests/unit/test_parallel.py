@@ -1,6 +1,7 @@
 """The parallel runners: input order kept, and the DDP's backend keeps its workers (loky would
 restart a worker that grew by 300 MB, with a warning, after every DDP)."""
 
+import os
 import time
 import warnings
 
@@ -54,3 +55,18 @@ def test_a_failed_task_stops_the_others_at_once():
     with pytest.raises(ValueError, match="item 0"):
         make_runner(2, pool=True).map(_fail_first, list(range(10)))
     assert time.perf_counter() - start < 7.0
+
+
+def _die(i: int) -> int:
+    if i == 1:
+        os._exit(9)  # as a worker killed by the OOM killer or kill -9
+    time.sleep(0.2)
+    return i
+
+
+def test_a_dead_worker_is_one_clear_error():
+    """A killed DDP pool worker used to end the command in a raw BrokenProcessPool traceback."""
+    from splitsearch.errors import WorkerDiedError
+
+    with pytest.raises(WorkerDiedError, match="a worker process died"):
+        make_runner(2, pool=True).map(_die, [0, 1, 2, 3])

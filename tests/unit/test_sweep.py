@@ -169,6 +169,9 @@ def test_shipped_appendix_c_config_has_the_thesis_250_points():
     (("end_s = 30", "end_s = 30\nsoc_target = 0.9"), "must lie inside the SOC grid"),
     (('design = "C0 0C S0 RS"', 'design = "C0 0C"'), "design"),
     (("cycles = [\"FTP75\"]", "cycles = [\"FTP76\"]"), "unknown cycle 'FTP76'"),
+    # second attacker probe: a 1e-9 step grew to 9 GB before the count was checked; a 300-character name failed after 2 points
+    (("k1 = [1.6]", "k1 = {start = 1.5, stop = 2.5, step = 1e-9}"), r"step 1e-09 makes 1,000,000,000 points over 1.5..2.5: at most 100,000"),
+    (('name = "PT2"', 'name = "' + "P" * 300 + '"'), r"String should have at most 64 characters"),
 ])
 def test_bad_sweep_config_is_one_line_error_before_any_file(tmp_path, edit, fragment):
     path = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6,))
