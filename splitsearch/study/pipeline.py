@@ -23,7 +23,7 @@ from splitsearch.design.space_table import design_tables
 from splitsearch.dp import TABLE_COLUMNS as DDP_COLUMNS
 from splitsearch.dp import CHARGE_METHODS, DDPResult, Grids, solve
 from splitsearch.dp.infeasibility import describe as describe_infeasibility
-from splitsearch.errors import ConfigError, SingularDesignError
+from splitsearch.errors import ConfigError, SingularDesignError, SplitsearchError
 from splitsearch.memory import check_memory, ddp_bytes, launch_bytes
 from splitsearch.parallel import WithProgress, make_runner, workers
 from splitsearch.powertrain.sizing import with_mg_ratings
@@ -427,11 +427,16 @@ def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1) -> pd.DataFrame
     shift = report.read_table(screen_dir, "mode-shift", hint=f"run `splitsearch screen --stage all --run {screen_dir}` first",
                               columns=("design_id", "design", "mode2", "passed"))
     survivors = shift[shift["passed"]]
-    first = survivors.iloc[0] if len(survivors) else None
-    _ddp_solve(job.for_design(first["design"], first["mode2"] or None) if first is not None else job.for_design("C0 0C S0 RS", None), validate_only=True,
-               n_workers=min(workers(jobs), max(1, len(survivors))))
-    run_dir = report.prepare_run_dir(job.run_dir)
     items = [job.for_design(r["design"], r["mode2"] or None) for _, r in survivors.iterrows()]
+    n_workers = min(workers(jobs), max(1, len(survivors)))
+    for i, item in enumerate(items or [job.for_design("C0 0C S0 RS", None)]):  # every survivor's codes, before any DDP (a bad row 2 used to fail after 6 s)
+        try:
+            _ddp_solve(item, validate_only=True, n_workers=n_workers)
+        except SplitsearchError as exc:
+            if not items:
+                raise
+            raise type(exc)(f"{str(screen_dir / 'mode-shift.parquet')!r} row {survivors.index[i]} ({item.design} / {item.mode2}): {exc}") from None
+    run_dir = report.prepare_run_dir(job.run_dir)
     results = runner.map(_ddp_one, items)
     table = pd.DataFrame([r["row"] for r in results], columns=list(DDP_TABLE_COLUMNS))
     with report.Generation(run_dir) as gen:

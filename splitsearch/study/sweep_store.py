@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import fcntl
 import json
+import math
 import os
 from pathlib import Path
 
@@ -16,7 +17,8 @@ POINTS = "points"
 
 def read_point(run_dir: Path, key: str) -> dict | None:
     """The record of point ``key``; None (computed again) where its file is missing, unreadable, not
-    UTF-8 JSON, not a record, or a record of another point (a file copied over it)."""
+    UTF-8 JSON, not a record, a record of another point (a file copied over it), or a feasible
+    record whose mpg or fuel is not a positive finite number."""
     path = Path(run_dir) / POINTS / f"{key}.json"
     if not path.is_file():
         return None
@@ -24,7 +26,15 @@ def read_point(run_dir: Path, key: str) -> dict | None:
         record = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError):  # JSONDecodeError and UnicodeDecodeError are ValueErrors
         return None
-    return record if isinstance(record, dict) and record.get("key") == key else None
+    if not (isinstance(record, dict) and record.get("key") == key):
+        return None
+    if record.get("status") == "ok" and not all(_positive_number(record.get(k)) for k in ("soc_corrected_mpg", "fuel_economy_mpg", "fuel_g")):
+        return None  # a feasible record must carry its figures as positive finite numbers (NaN, "fast" or -5 mpg used to be reused)
+    return record
+
+
+def _positive_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
 
 
 @contextlib.contextmanager

@@ -165,6 +165,9 @@ def _tables(ws: Path, rank: pd.DataFrame) -> None:
     shift = pd.DataFrame({"design_id": ["d1"], "design": [DESIGN], "kind": ["split+split"], "passed": [True]})
     report.write_table(shift, ws / "run_shift_no_mode2", "mode-shift")
     report.write_table(pd.concat([shift.assign(mode2="C0 0C SR RS")] * 2), ws / "run_shift_duplicated", "mode-shift")
+    second_bad = pd.DataFrame({"design_id": ["d1", "d2"], "design": [DESIGN, "ZZ ZZ ZZ ZZ"], "mode2": ["C0 0C SR RS", "C0 0C SR RS"],
+                               "kind": ["split+split"] * 2, "passed": [True, True]})
+    report.write_table(second_bad, ws / "run_shift_second_bad", "mode-shift")
 
 
 @pytest.fixture(scope="module")
@@ -320,6 +323,8 @@ CASES = {
                                         "--run", "{ws}/out_ddp"], "mode2"),
     "mode-shift table duplicated": ([*DDP[:1], "--vehicle", OK_VEH, "--cycle", "UDDS", "--end", "5", "--from-screen", "{ws}/run_shift_duplicated",
                                      "--run", "{ws}/out_ddp"], "duplicated"),
+    "a bad code in the second survivor": ([*DDP[:1], "--vehicle", OK_VEH, "--cycle", "UDDS", "--end", "5", "--from-screen", "{ws}/run_shift_second_bad",
+                                           "--run", "{ws}/out_ddp"], "row 1 (ZZ ZZ ZZ ZZ / C0 0C SR RS): design code 'ZZ ZZ ZZ ZZ'"),
     "--k1 with --from-screen": ([*DDP[:1], "--vehicle", OK_VEH, "--cycle", "UDDS", "--end", "5", "--from-screen", "{ws}/run_ok", "--k1", "2.2",
                                  "--run", "{ws}/out_ddp"], "--k1/--k2 apply to one design"),
     "--mg1-kw 1e300 with --from-screen": ([*DDP[:1], "--vehicle", OK_VEH, "--cycle", "UDDS", "--end", "5", "--from-screen", "{ws}/run_ok",

@@ -230,6 +230,22 @@ def test_damaged_or_foreign_point_files_are_recomputed_and_a_folder_in_a_points_
         run_sweep(path, run, jobs=1, compute=_fake_point, reports=False)
 
 
+def test_a_feasible_point_record_with_bad_figures_is_recomputed(tmp_path):
+    """Second attacker probe: records whose soc_corrected_mpg was NaN, "fast" or -5 were reused as they were."""
+    path = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6, 2.2, 2.4), k2=(1.8,), designs=("PT1",))
+    run = tmp_path / "run"
+    clean = run_sweep(path, run, jobs=1, compute=_fake_point, reports=False).table
+    points = run / "points"
+    for key, bad in zip(clean["key"], (float("nan"), "fast", -5.0)):
+        record = json.loads((points / f"{key}.json").read_text())
+        record["soc_corrected_mpg"] = bad
+        (points / f"{key}.json").write_text(json.dumps(record))
+    calls = []
+    again = run_sweep(path, run, jobs=1, compute=functools.partial(_counting_fake, calls), reports=False)
+    assert sorted(calls) == [1.6, 2.2, 2.4]
+    pd.testing.assert_frame_equal(again.table.drop(columns="solve_s"), clean.drop(columns="solve_s"))
+
+
 def _counting_fake(calls, vehicle, trace, charge, soc_target):
     calls.append(vehicle.design.gear_ratios[0])
     return _fake_point(vehicle, trace, charge, soc_target)
