@@ -18,7 +18,7 @@ POINTS = "points"
 def read_point(run_dir: Path, key: str) -> dict | None:
     """The record of point ``key``; None (computed again) where its file is missing, unreadable, not
     UTF-8 JSON, not a record, a record of another point (a file copied over it), or a feasible
-    record whose mpg or fuel is not a positive finite number."""
+    record whose mpg or fuel is not a number >= 0 (or null)."""
     path = Path(run_dir) / POINTS / f"{key}.json"
     if not path.is_file():
         return None
@@ -28,13 +28,15 @@ def read_point(run_dir: Path, key: str) -> dict | None:
         return None
     if not (isinstance(record, dict) and record.get("key") == key):
         return None
-    if record.get("status") == "ok" and not all(_positive_number(record.get(k)) for k in ("soc_corrected_mpg", "fuel_economy_mpg", "fuel_g")):
-        return None  # a feasible record must carry its figures as positive finite numbers (NaN, "fast" or -5 mpg used to be reused)
+    if record.get("status") == "ok" and not all(_figure(record.get(k)) for k in ("soc_corrected_mpg", "fuel_economy_mpg", "fuel_g")):
+        return None  # a feasible record carries its figures as numbers >= 0 (NaN, "fast" or -5 mpg used to be reused)
     return record
 
 
-def _positive_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+def _figure(value) -> bool:
+    """A record's figure as the sweep writes it: a finite number >= 0, or null (a non-finite one: strict JSON,
+    e.g. the mpg of a cut cycle that drives no distance)."""
+    return value is None or (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0)
 
 
 @contextlib.contextmanager
