@@ -214,6 +214,11 @@ def _base_vehicle(sweep: SweepSection):
     return config
 
 
+def _soc_target(sweep: SweepSection, base) -> float:
+    """The sweep's SOC target: its own, else the vehicle file's [ddp] soc_final, else the battery's initial SOC."""
+    return sweep.soc_target if sweep.soc_target is not None else (base.ddp.soc_final or base.battery.soc_initial)
+
+
 def _grid_text(grid) -> str:
     return f"{grid.start:g}:{grid.step:g}:{grid.stop:g}"
 
@@ -223,7 +228,7 @@ def sweep_setup(config: SweepConfig) -> list[str]:
     DP's control and grids, and the points' axes (one markdown bullet each)."""
     sweep, base = config.sweep, _base_vehicle(config.sweep)
     d = base.ddp
-    target = sweep.soc_target if sweep.soc_target is not None else (d.soc_final or base.battery.soc_initial)
+    target = _soc_target(sweep, base)
     charge = {"interpolate": f"interpolate (thesis Sec. 5.2, Figs. 5.3-5.4: {N_TRACES} traces from SOC {target:g} ± {SOC_SPREAD:g})",
               "hard": f"hard (end SOC within one grid step of {target:g})", "penalty": f"penalty (end SOC {target:g}, weight {d.soc_weight:g})"}
     grids = (f"engine speed {_grid_text(d.engine_speed_rpm)} rpm{' + engine off' if d.engine_off else ''}, SOC {_grid_text(d.soc)}, "
@@ -245,7 +250,7 @@ def plan_sweep(config: SweepConfig) -> list[PointTask]:
     sweep = config.sweep
     base = _base_vehicle(sweep)
     soc_grid = base.ddp.soc.values()
-    target = sweep.soc_target if sweep.soc_target is not None else (base.ddp.soc_final or base.battery.soc_initial)
+    target = _soc_target(sweep, base)
     if not soc_grid[0] < target < soc_grid[-1]:
         raise ConfigError(f"[sweep.soc_target] {target:g}: must lie inside the SOC grid ({soc_grid[0]:g}, {soc_grid[-1]:g})")
     traces = {}
