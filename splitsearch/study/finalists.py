@@ -28,6 +28,7 @@ from splitsearch.study.jobs import DDPJob
 from splitsearch.study.pipeline import _ddp_solve
 from splitsearch.study.plots import plot_design
 
+FINALIST_OUTPUTS = ("finalists", "finalists.parquet", "finalists.csv", "report.md")  # the step's outputs in the run folder
 CARRIED = ("design_id", "design", "mode2", "published", "mp_mode1", "mp_mode2", "required_mg_kw", "required_binding")
 
 
@@ -66,9 +67,12 @@ def _bench_one(item) -> dict:
 
 
 def benchmark_finalists(finalists: pd.DataFrame, template: DDPJob, cycles: list[str], rating_step_kw: float, jobs: int,
-                        run_dir: Path, progress=None) -> pd.DataFrame:
+                        gen: report.Generation, progress=None) -> pd.DataFrame:
     """DDP of every finalist on every cycle at its rating; writes ``finalists.{parquet,csv}`` and, per
-    finalist, ``finalists/<design_id>/`` (lever diagram, DDP plots and trajectories)."""
+    finalist, ``finalists/<design_id>/`` (lever diagram, DDP plots and trajectories) into the
+    generation ``gen`` (paths in the table relative to the run folder), which replaces the earlier
+    ``finalists/`` whole at its commit."""
+    run_dir = gen.folder
     runner = make_runner(jobs, pool=True)  # a DDP worker outgrows loky's memory-leak check
     config = load_vehicle_config(template.vehicle)
     ratios = list(config.design.gear_ratios)
@@ -76,7 +80,7 @@ def benchmark_finalists(finalists: pd.DataFrame, template: DDPJob, cycles: list[
     for _, f in finalists.iterrows():
         required = float(f["required_mg_kw"])
         used = rating_used_kw(required, rating_step_kw) if np.isfinite(required) else None
-        folder = Path(run_dir) / "finalists" / str(f["design_id"])
+        folder = run_dir / "finalists" / str(f["design_id"])
         folder.mkdir(parents=True, exist_ok=True)
         for cycle in cycles:
             job = replace(template, cycle=cycle, design=f["design"], mode2=_mode2(f["mode2"]), mg1_kw=used, mg2_kw=used,
@@ -87,7 +91,7 @@ def benchmark_finalists(finalists: pd.DataFrame, template: DDPJob, cycles: list[
     results = runner.map(_bench_one, items, progress=progress) if items else []
     table, k = [], 0
     for f, used, folder in rows:
-        row = {c: f[c] for c in ("design", "published", "mp_mode1", "mp_mode2", "required_mg_kw")}
+        row = {c: f[c] for c in ("design_id", "design", "published", "mp_mode1", "mp_mode2", "required_mg_kw")}
         row["mode2"] = _mode2(f["mode2"]) or ""
         row["mg_kw_used"] = used if used is not None else float("nan")
         row["required_binding"] = f["required_binding"]
@@ -107,11 +111,11 @@ def benchmark_finalists(finalists: pd.DataFrame, template: DDPJob, cycles: list[
             row[f"{key}_plots"] = ";".join(str(Path(p).relative_to(run_dir)) for p in r["plots"])
             solve_s += float(s["solve_s"])
             if len(r["trajectory"]):
-                report.write_frame(r["trajectory"], folder, f"ddp_trajectory_{key}")
+                r["trajectory"].to_parquet(folder / f"ddp_trajectory_{key}.parquet", index=False)  # in the generation: no one sees it before the commit
         row["solve_s"] = round(solve_s, 2)
         table.append(row)
     frame = pd.DataFrame(table)
-    report.write_table(frame, run_dir, "finalists")
+    gen.write_table(frame, "finalists")
     return frame
 
 
@@ -121,11 +125,10 @@ def _reason(summary: dict) -> str:
 
 
 # ----------------------------------------------------------------------------------- the report
-def write_study_report(run_dir: Path, finalists: pd.DataFrame, cycles: list[str], context: dict) -> Path:
-    """``report.md``: the study in one page (vehicle, criteria, funnel, the verdict at the
-    configured ratings, the finalists and their figures)."""
-    run_dir = Path(run_dir)
-    summary = report.read_summary(run_dir)
+def write_study_report(gen: report.Generation, finalists: pd.DataFrame, cycles: list[str], context: dict) -> Path:
+    """``report.md`` in the generation ``gen``: the study in one page (vehicle, criteria, funnel, the
+    verdict at the configured ratings, the finalists and their figures); returns its final path."""
+    summary = gen.summary()
     drv = summary.get("drivability", {})
     lines = [f"# Design study: {context['vehicle']}", ""]
     lines += [f"Two-PG power-split designs (thesis ch. 4), screened for the {context['vehicle']} and benchmarked by DDP "
@@ -164,9 +167,8 @@ def write_study_report(run_dir: Path, finalists: pd.DataFrame, cycles: list[str]
                     lines += [f"{c}: cannot follow ({r[f'{key}_reason']})", ""]
                 for p in [p for p in str(r[f"{key}_plots"]).split(";") if p]:
                     lines += [f"![{c} {Path(p).stem}]({p})", ""]
-    path = run_dir / "report.md"
-    report.write_text("\n".join(lines) + "\n", path)
-    return path
+    (gen.folder / "report.md").write_text("\n".join(lines) + "\n")
+    return gen.path("report.md")
 
 
 def _num(x, digits: int = 0) -> str:

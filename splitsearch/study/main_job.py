@@ -9,11 +9,13 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from splitsearch.powertrain.vehicle import load_vehicle_config
 from splitsearch.screen.criteria import load_criteria
 from splitsearch.study import report
 from splitsearch.dp.prune import kernels_cached
-from splitsearch.study.finalists import benchmark_finalists, select_finalists, write_study_report
+from splitsearch.study.finalists import FINALIST_OUTPUTS, benchmark_finalists, select_finalists, write_study_report
 from splitsearch.study.jobs import DDPJob, MainConfig, load_main_config
 from splitsearch.study.pipeline import _ddp_solve, enumerate_run, screen_run
 from splitsearch.study.plots import plot_funnel
@@ -21,17 +23,25 @@ from splitsearch.study.plots import plot_funnel
 
 def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
     """Run the main job of ``config_path``; ``echo`` gets one progress line per stage and per DDP.
-    Every input (the config, the criteria, the vehicle, the cycles) is checked before the first stage."""
+    Every input (the config, the criteria, the vehicle, the cycles) is checked before the first stage.
+    A second main job on the same run folder is refused while one runs (:func:`report.sole_writer`).
+    The finalists step (its table, ``finalists/``, ``report.md`` and summary entry) is one
+    generation (:class:`report.Generation`): a kill leaves the earlier step's outputs whole."""
     start = time.perf_counter()
     cfg = load_main_config(Path(config_path))  # paths from the config's folder, every input checked
-    run = Path(cfg.run.dir)
     criteria = load_criteria(Path(cfg.search.criteria))
     b = cfg.ddp
-    template = DDPJob(Path(b.vehicle), b.cycles[0], run, charge=b.charge, engine_off=b.engine_off, end_s=b.end_s,
+    template = DDPJob(Path(b.vehicle), b.cycles[0], Path(cfg.run.dir), charge=b.charge, engine_off=b.engine_off, end_s=b.end_s,
                       grid_steps=dict(b.grid_steps), mg1_control=b.mg1_control)
     if b.enabled:
         for cycle in b.cycles:  # the vehicle, grids and cycles are checked before any work
             _ddp_solve(replace(template, cycle=cycle, design="C0 0C S0 RS"), validate_only=True)
+    with report.sole_writer(Path(cfg.run.dir), "main job"):
+        return _main_run(cfg, criteria, template, start, echo)
+
+
+def _main_run(cfg: MainConfig, criteria, template: DDPJob, start: float, echo: Callable[[str], None]) -> dict:
+    run, b = Path(cfg.run.dir), cfg.ddp
     _, summary = enumerate_run(run, cfg.search.pgs)
     echo(f"enumerate         {summary['total_found']:>5} designs (thesis Eq. 4.5: {summary['thesis_total']})")
     previous = "enumerate"
@@ -43,10 +53,11 @@ def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
         previous = stage
     plot_funnel(report.read_summary(run).get("funnel", []), run / "funnel.png")
     out = {"run_dir": str(run), "finalists": None}
-    if not b.enabled or table is None:
-        return out
-    if not {"mode-shift", "drivability"} & set(cfg.search.stages):
-        echo("ddp               skipped: the finalists come from the mode-shift or drivability stage, and neither ran")
+    if not b.enabled or table is None or not {"mode-shift", "drivability"} & set(cfg.search.stages):
+        if b.enabled and table is not None:
+            echo("ddp               skipped: the finalists come from the mode-shift or drivability stage, and neither ran")
+        with report.Generation(run) as gen:  # an earlier job's finalists are not of this screening
+            gen.remove(FINALIST_OUTPUTS, ["finalists"])
         return out
     finalists = select_finalists(table)
     if "required_mg_kw" not in table.columns:  # no sizing: the vehicle file's machines
@@ -59,10 +70,23 @@ def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
     def progress(done: int, total: int) -> None:
         echo(f"ddp               {done}/{total} done ({time.perf_counter() - start:.0f} s)")
 
-    frame = benchmark_finalists(finalists, template, list(b.cycles), b.rating_step_kw, cfg.run.jobs, run, progress if n else None)
+    with report.Generation(run) as gen:  # the step's files, all or none (module docstring)
+        gen.remove(FINALIST_OUTPUTS)  # those this generation writes are kept
+        frame = benchmark_finalists(finalists, template, list(b.cycles), b.rating_step_kw, cfg.run.jobs, gen, progress if n else None)
+        out["report"] = _finish(gen, frame, cfg, template, criteria, start, echo)
+    echo(f"report            {out['report']} ({time.perf_counter() - start:.0f} s in all)")
+    out["finalists"] = frame
+    return out
+
+
+def _finish(gen: report.Generation, frame, cfg: MainConfig, template: DDPJob, criteria, start: float, echo) -> Path:
+    """The finalists' lines, ``report.md`` and the summary entry, into the finalists' generation."""
+    run, b = Path(cfg.run.dir), cfg.ddp
     for _, r in frame.iterrows():
         cells = [f"{c}: " + (f"{r[f'{c.lower()}_mpg']:.2f} mpg" if r[f"{c.lower()}_feasible"] else "cannot follow") for c in b.cycles]
-        echo(f"finalist          {r['design']} / {r['mode2']} at {r['mg_kw_used']:g} kW: " + ", ".join(cells))
+        name = f"{r['design']} / {r['mode2']}" if r["mode2"] else r["design"]
+        rating = f"{r['mg_kw_used']:g} kW" if np.isfinite(r["mg_kw_used"]) else "the vehicle file's ratings"
+        echo(f"finalist          {name} at {rating}: " + ", ".join(cells))
     # the drivability table (sized or not; not always the last stage: configs/thesis.toml runs it second)
     drv = report.read_table(run, "drivability", columns=("binding_constraint", "passed")) if "drivability" in cfg.search.stages else None
     context = {
@@ -72,13 +96,11 @@ def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
         "most_binding": _most_binding(drv),
         "sized": drv is not None and "required_mg_kw" in drv.columns,
     }
-    path = write_study_report(run, frame, list(b.cycles), context)
-    report.update_summary(run, "finalists", {"designs": int(len(frame)), "cycles": list(b.cycles),
-                                             "feasible_on_every_cycle": int(frame[[f"{c.lower()}_feasible" for c in b.cycles]].all(axis=1).sum()) if len(frame) else 0,
-                                             "seconds": round(time.perf_counter() - start, 1)})
-    echo(f"report            {path} ({time.perf_counter() - start:.0f} s in all)")
-    out["finalists"] = frame
-    return out
+    path = write_study_report(gen, frame, list(b.cycles), context)
+    gen.update_summary("finalists", {"designs": int(len(frame)), "cycles": list(b.cycles),
+                                     "feasible_on_every_cycle": int(frame[[f"{c.lower()}_feasible" for c in b.cycles]].all(axis=1).sum()) if len(frame) else 0,
+                                     "seconds": round(time.perf_counter() - start, 1)})
+    return path
 
 
 def sized_text(info: dict) -> str:

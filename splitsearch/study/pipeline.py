@@ -345,12 +345,21 @@ def ddp_run(job: DDPJob, progress=None) -> DDPResult:
     run_dir = Path(job.run_dir)
     summary = bench.summary
     with report.Generation(run_dir) as gen:
+        gen.remove(_ddp_outputs(run_dir), ["ddp"])  # a `ddp --from-screen` run's files here go (those written now stay)
         if job.plots and len(bench.trajectory.frame):
             summary["plots"] = [str(gen.path(p.name)) for p in bench.plot(gen.folder)]
         gen.write_table(pd.DataFrame([ddp_row(bench)], columns=list(DDP_TABLE_COLUMNS)), "ddp")
         gen.write_frame(bench.to_pandas(), "ddp_trajectory")
         gen.write_json(summary, "ddp")
     return bench
+
+
+def _ddp_outputs(run_dir: Path) -> list[str]:
+    """The files of the run folder a DDP run writes, one design's (``ddp.*``, ``ddp_trajectory.parquet``,
+    ``ddp_*.png``) or a screening run's (``ddp.*``, ``ddp_trajectory_<design_id>.parquet``): the next
+    DDP run into the folder replaces them all, so a reader never mixes two runs."""
+    names = ["ddp.parquet", "ddp.csv", "ddp.json", "ddp_trajectory.parquet", "ddp_fig52.png", "ddp_engine_map.png"]
+    return names + sorted(p.name for p in Path(run_dir).glob("ddp_trajectory_*.parquet"))
 
 
 def _ddp_solve(job: DDPJob, progress=None, validate_only: bool = False, before_writing=None, n_workers: int = 1):
@@ -440,6 +449,7 @@ def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1) -> pd.DataFrame
     results = runner.map(_ddp_one, items)
     table = pd.DataFrame([r["row"] for r in results], columns=list(DDP_TABLE_COLUMNS))
     with report.Generation(run_dir) as gen:
+        gen.remove(_ddp_outputs(run_dir))  # an earlier run's (one design's, or other survivors') files go
         for (_, survivor), result in zip(survivors.iterrows(), results):
             if len(result["trajectory"]):
                 gen.write_frame(result["trajectory"], f"ddp_trajectory_{survivor['design_id']}")

@@ -10,7 +10,10 @@ place. :func:`recover`, called before a run folder is read or written, finishes 
 generation a kill interrupted (roll forward) and removes the debris of an uncommitted one (``.gen-*``,
 ``.*.tmp``, ``.probe-*``), so a reader sees the old generation or the new one, never a mix. Writers
 hold an exclusive lock on the run folder (``flock`` on the folder itself; released by the kernel
-if the process dies) while they commit or recover.
+if the process dies) while they commit or recover, and a generation being written holds one on
+its own ``.gen-ID`` folder for its whole life, so that recovery leaves a live generation alone
+(a long one, such as the main job's finalists, is written while its DDPs run). A generation may
+hold a folder (``finalists/``): it replaces the folder of that name whole.
 """
 
 from __future__ import annotations
@@ -66,6 +69,31 @@ def _locked(run_dir: Path, wait: bool = True):
         os.close(fd)  # releases the lock
 
 
+LOCK_FILE = ".lock"  # the sole writer's lock (sole_writer); kept between runs, never debris
+
+
+@contextlib.contextmanager
+def sole_writer(run_dir: Path, what: str):
+    """Refuse a second ``what`` (a main job) on ``run_dir`` while one runs, with an
+    :class:`OutputError`: an exclusive, non-blocking ``flock`` on ``RUN/.lock``, released by the
+    kernel when the process ends however it ends. The file stays (unlinking a lock file races with
+    its next user). Yields the prepared run folder."""
+    run_dir = prepare_run_dir(run_dir)
+    try:
+        fd = os.open(run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
+    except OSError as exc:
+        raise OutputError(f"cannot write to run folder {str(run_dir)!r}: {exc.strerror or exc}") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise OutputError(f"run folder {str(run_dir)!r} is in use by another {what}: wait for it to end, "
+                              "or give this one another folder ([run] dir)") from None
+        yield run_dir
+    finally:
+        os.close(fd)
+
+
 def recover(run_dir: Path) -> None:
     """Finish every committed generation a kill interrupted and remove the debris of uncommitted
     ones; best effort on a folder that cannot be written (a reader of a read-only copy)."""
@@ -78,6 +106,28 @@ def recover(run_dir: Path) -> None:
                 _recover_locked(run_dir)
     except OSError:
         pass
+
+
+def _hold(folder: Path) -> int:
+    """An open descriptor holding an exclusive ``flock`` on ``folder`` (a live generation's mark)."""
+    fd = os.open(folder, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    return fd
+
+
+def _in_use(folder: Path) -> bool:
+    """Whether a live generation (of this process or another) holds ``folder``."""
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        return False
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)
 
 
 def _recover_locked(run_dir: Path) -> None:
@@ -93,7 +143,11 @@ def _recover_locked(run_dir: Path) -> None:
     for path in run_dir.iterdir():
         name = path.name
         if name.startswith(DEBRIS_PREFIXES) or (name.startswith(".") and ".tmp" in name):
-            shutil.rmtree(path, ignore_errors=True) if path.is_dir() else path.unlink(missing_ok=True)
+            if path.is_dir() and not path.is_symlink():
+                if not _in_use(path):
+                    shutil.rmtree(path, ignore_errors=True)
+            else:
+                path.unlink(missing_ok=True)
 
 
 def _plain_names(names) -> list[str]:
@@ -115,12 +169,35 @@ def _removals(journal: Path) -> list[str]:
 def _move_into_place(folder: Path, run_dir: Path, names: list[str], remove: list[str] = ()) -> None:
     for name in names:
         source = folder / name
-        if source.exists():
+        if source.is_dir() and not source.is_symlink():
+            _replace_folder(source, run_dir / name, folder)
+        elif source.exists():
             os.replace(source, run_dir / name)
     for name in remove:  # the earlier generation's files this one replaces (Generation.remove)
         if name not in names:
-            (run_dir / name).unlink(missing_ok=True)
+            _delete(run_dir / name)
     shutil.rmtree(folder, ignore_errors=True)
+
+
+def _replace_folder(source: Path, target: Path, folder: Path) -> None:
+    """Put the folder ``source`` in the place of ``target``: the old one is first renamed to debris
+    of this generation (``.gen-ID.old-NAME``), so a kill at any point leaves one whole folder there
+    or none, and the roll forward of the journal finishes the move."""
+    old = folder.with_name(f"{folder.name}.old-{target.name}")
+    shutil.rmtree(old, ignore_errors=True)
+    if target.is_dir() and not target.is_symlink():
+        os.rename(target, old)
+    else:
+        target.unlink(missing_ok=True)
+    os.rename(source, target)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def _delete(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        path.unlink(missing_ok=True)
 
 
 class Generation:
@@ -132,9 +209,11 @@ class Generation:
             plot_funnel(rows, gen.folder / "funnel.png")
         # committed here; on an exception nothing of it is visible
 
-    ``folder`` is where this generation's files are written (final names); ``summary()`` is
-    ``summary.json`` as it will be after the commit. The run folder's lock is held from entry to
-    the commit, so open it after the computation, for the writing only.
+    ``folder`` is where this generation's files are written (final names; a sub-folder is moved
+    into place whole); ``summary()`` is ``summary.json`` as it will be after the commit. The
+    generation's own folder is locked from entry to exit, so it may stay open through a long
+    computation (other processes' recovery leaves it alone); the run folder's lock is taken only
+    to commit.
     """
 
     def __init__(self, run_dir: Path):
@@ -146,23 +225,23 @@ class Generation:
         self._drop: set[str] = set()
 
     def __enter__(self) -> "Generation":
-        self._lock = _locked(self.run_dir)
         try:
-            self._lock.__enter__()  # held until the commit: no one else's recover removes our folder
             self.folder.mkdir()
+            self._held = _hold(self.folder)  # until exit: no one's recover removes our folder
         except OSError as exc:
-            self._lock.__exit__(None, None, None)
+            shutil.rmtree(self.folder, ignore_errors=True)
             raise OutputError(f"cannot write to run folder {str(self.run_dir)!r}: {exc.strerror or exc}") from None
         return self
 
     def __exit__(self, kind, exc, tb) -> None:
         try:
             if kind is None:
-                self.commit()
+                with _locked(self.run_dir):
+                    self.commit()
             else:
                 shutil.rmtree(self.folder, ignore_errors=True)
         finally:
-            self._lock.__exit__(None, None, None)
+            os.close(self._held)
 
     def path(self, name: str) -> Path:
         """Where ``name`` will be after the commit."""
@@ -193,14 +272,19 @@ class Generation:
         earlier generation this one replaces: removed at the commit, after the new files are in
         place (a file this generation writes is kept). The journal lists them, so an interrupted
         commit rolls forward to the new set; before the commit point the old set stays whole."""
-        self._remove.update(n for n in names if (self.run_dir / n).is_file())
-        self._drop.update(k for k in summary_keys if k not in self._summary)
+        self._remove.update(n for n in names if (self.run_dir / n).is_file() or (self.run_dir / n).is_dir())
+        old = _read_summary_file(self.run_dir) if summary_keys else {}
+        self._drop.update(k for k in summary_keys if k not in self._summary and k in old)
 
     def commit(self) -> list[Path]:
         """Write the journal (the commit point) and move every file into place, under the folder's lock."""
         try:
             if self._summary or self._drop:
-                (self.folder / SUMMARY).write_text(json_text(self.summary()))
+                summary = self.summary()
+                if summary:
+                    (self.folder / SUMMARY).write_text(json_text(summary))
+                else:  # every entry dropped: no summary at all
+                    self._remove.add(SUMMARY)
             names = sorted(p.name for p in self.folder.iterdir())
             remove = sorted(self._remove - set(names))
             journal = self.run_dir / f".commit-{self.id}.json"

@@ -67,6 +67,7 @@ def _patch_counting(kill_at: int | None, counter: list[int]) -> None:
         return counted
 
     os.replace = wrap(os.replace)
+    os.rename = wrap(os.rename)
     pd.DataFrame.to_parquet = wrap(pd.DataFrame.to_parquet)
     pd.DataFrame.to_csv = wrap(pd.DataFrame.to_csv)
     Path.write_text = wrap(Path.write_text)
@@ -220,3 +221,66 @@ def test_kills_during_ddp_never_mix_generations(tmp_path, capsys):
     _check_ddp_folder(run)
     capsys.readouterr()
     assert len(kills) >= 8
+
+
+def _check_finalists_folder(run: Path, lengths: dict[int, int]) -> None:
+    """The finalists step's outputs are of one generation: the table (Parquet and CSV), the
+    ``finalists/`` folders, the trajectories' length (the cycle cut), ``report.md`` and the summary."""
+    report.recover(run)
+    assert _debris(run) == [report.LOCK_FILE], _debris(run)
+    table = pd.read_parquet(run / "finalists.parquet")
+    csv = pd.read_csv(run / "finalists.csv")
+    assert list(table["design_id"]) == list(csv["design_id"]) and len(table)
+    assert sorted(p.name for p in (run / "finalists").iterdir()) == sorted(table["design_id"])
+    text = (run / "report.md").read_text()
+    end = int(text.split("first ")[1].split(" s of each cycle")[0])
+    trajectories = sorted((run / "finalists").glob("*/ddp_trajectory_ftp75.parquet"))  # a design that cannot follow has none
+    assert trajectories and all(len(pd.read_parquet(path)) == lengths[end] for path in trajectories)
+    for _, r in table.iterrows():
+        assert f"| `{r['design']}` |" in text
+        assert (f"{r['ftp75_mpg']:.2f}" if r["ftp75_feasible"] else f"FTP75: cannot follow ({r['ftp75_reason']})") in text
+    assert report.read_summary(run)["finalists"]["designs"] == len(table)
+
+
+def test_kills_during_the_main_jobs_finalists_step_never_mix_generations(tmp_path, capsys, monkeypatch):
+    """Attacker probe: a kill between ``finalists.parquet`` and ``report.md`` left the two of
+    different runs. The step is one generation now, ``finalists/`` included. The screening is read
+    from a prepared folder (the stages' own kills are tested above); the two inputs cut FTP75 at
+    25 and 30 s."""
+    from types import SimpleNamespace
+
+    from splitsearch.study import main_job
+
+    run = tmp_path / "run"
+    enum = enumerate_designs(2)
+    with report.Generation(run) as gen:
+        gen.write_table(enum[enum["design"].isin(CODES)].reset_index(drop=True), "enumerate")
+    criteria = tmp_path / "criteria.toml"
+    criteria.write_text(f'vehicle = "{REPO / "configs/hmmwv.toml"}"\n' + COARSE_LAUNCH.format(power=20))
+    assert _run(["screen", "--stage", "all", "--run", str(run), "--config", str(criteria)]) == ("exit", 0)
+    monkeypatch.setattr(main_job, "enumerate_run", lambda folder, pgs: (None, {"total_found": 4, "thesis_total": 1152}))
+    monkeypatch.setattr(main_job, "screen_run", lambda folder, stage, *a, **k: SimpleNamespace(
+        table=report.read_table(folder, stage), info=report.read_summary(folder)[stage]))
+    argv = []
+    for end in (25, 30):
+        config = tmp_path / f"main_{end}.toml"
+        config.write_text(f'[run]\ndir = "{run}"\njobs = 1\n[search]\npgs = 2\nstages = ["rank", "drivability"]\ncriteria = "{criteria}"\n'
+                          f'[ddp]\nvehicle = "{REPO / "configs/hmmwv.toml"}"\ncycles = ["FTP75"]\nend_s = {end}\ncharge = "penalty"\n'
+                          'grid_steps = { engine_speed_rpm = 250, soc = 0.02, throttle = 0.25, mg1_torque_nm = 50 }\n')
+        argv.append(["run", "--config", str(config)])
+    lengths = {}
+    for end, args in zip((25, 30), argv):
+        assert _run(args) == ("exit", 0)
+        lengths[end] = len(pd.read_parquet(next((run / "finalists").glob("*/ddp_trajectory_ftp75.parquet"))))
+    assert lengths[25] != lengths[30]
+    _check_finalists_folder(run, lengths)
+    total = _ticks(argv[0])
+    kills = _kill_points(total, 9)
+    seen = set()
+    for i, kill_at in enumerate(kills):
+        outcome, _ = _run(argv[i % 2], kill_at)
+        assert outcome == "killed"
+        _check_finalists_folder(run, lengths)
+        seen.add(len(pd.read_parquet(next((run / "finalists").glob("*/ddp_trajectory_ftp75.parquet")))))
+    capsys.readouterr()
+    assert len(kills) >= 8 and seen == set(lengths.values())  # both inputs were seen: a mix would have shown
