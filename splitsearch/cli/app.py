@@ -155,19 +155,15 @@ def _with_sweep_progress(work, interval_s: float = 10.0):
     """A bar with points done, failed and the ETA on a terminal; else one line on stderr every
     ``interval_s`` (and when the last point is done), so a log or a CI job sees the sweep move."""
     if not sys.stderr.isatty():
-        start = time.monotonic()
-        state = {"last": start, "first": None}
+        every, first = _Every(interval_s), []
 
         def line(done, failed, total):
-            now = time.monotonic()
-            if state["first"] is None:
-                state["first"] = done  # points found done on resume say nothing of the speed
-            if now - state["last"] < interval_s and done < total:
+            first[:] = first or [done]  # points found done on resume say nothing of the speed
+            if not every.due(final=done >= total):
                 return
-            state["last"] = now
-            rate = (done - state["first"]) / max(now - start, 1e-9)
+            rate = (done - first[0]) / max(every.elapsed_s, 1e-9)
             eta = f", ETA {_duration((total - done) / rate)}" if 0 < done < total and rate > 0 else ""
-            print(f"sweep: {done}/{total} points, {failed} failed, elapsed {_duration(now - start)}{eta}", file=sys.stderr, flush=True)
+            print(f"sweep: {done}/{total} points, {failed} failed, elapsed {_duration(every.elapsed_s)}{eta}", file=sys.stderr, flush=True)
 
         return work(line)
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
@@ -207,14 +203,11 @@ def _with_progress(label: str, work, interval_s: float = 30.0):
     """Run ``work(progress)`` with a progress bar on a terminal; else one line on stderr every
     ``interval_s`` ("label: 40 %, elapsed 1:05"), so a long DDP or comparison in a log is not silent."""
     if not sys.stderr.isatty():
-        start = time.monotonic()
-        state = {"last": start}
+        every = _Every(interval_s)
 
         def line(fraction):
-            now = time.monotonic()
-            if now - state["last"] >= interval_s:
-                state["last"] = now
-                print(f"{label}: {100 * fraction:.0f} %, elapsed {_duration(now - start)}", file=sys.stderr, flush=True)
+            if every.due():
+                print(f"{label}: {100 * fraction:.0f} %, elapsed {_duration(every.elapsed_s)}", file=sys.stderr, flush=True)
 
         return work(line)
     from rich.progress import Progress
@@ -226,6 +219,25 @@ def _with_progress(label: str, work, interval_s: float = 30.0):
 
 
 
+class _Every:
+    """Off a terminal, the progress printers' pace: a line at most every ``interval_s`` (and always the last)."""
+
+    def __init__(self, interval_s: float):
+        self.start = self.last = time.monotonic()
+        self.interval_s = interval_s
+
+    def due(self, final: bool = False) -> bool:
+        now = time.monotonic()
+        if final or now - self.last >= self.interval_s:
+            self.last = now
+            return True
+        return False
+
+    @property
+    def elapsed_s(self) -> float:
+        return time.monotonic() - self.start
+
+
 def _duration(seconds: float) -> str:
     seconds = max(0, int(round(seconds)))
     return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}" if seconds >= 3600 else f"{seconds // 60}:{seconds % 60:02d}"
@@ -235,8 +247,7 @@ def _duration(seconds: float) -> str:
 def _counted(label: str, interval_s: float = 10.0):
     """A counted progress ``update(done, total, label=None)``: done/total, elapsed and ETA, as a bar on a
     terminal, else one line on stderr every ``interval_s`` (and at the end), so a pipe or a log sees it too."""
-    start = time.monotonic()
-    state = {"last": start, "tasks": {}}  # off a terminal: the first line after interval_s, the last one always
+    state = {"tasks": {}}
     if sys.stderr.isatty():
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
@@ -251,11 +262,11 @@ def _counted(label: str, interval_s: float = 10.0):
             yield update
         return
 
+    every = _Every(interval_s)  # off a terminal: the first line after interval_s, the last one always
+
     def update(done, total, name=None):
-        now = time.monotonic()
-        if done and (done >= total or now - state["last"] >= interval_s):
-            state["last"] = now
-            elapsed = now - start
+        if done and every.due(final=done >= total):
+            elapsed = every.elapsed_s
             eta = _duration(elapsed / done * (total - done))
             typer.echo(f"{name or label}: {done}/{total} ({100 * done / max(total, 1):.0f}%), elapsed {_duration(elapsed)}, ETA {eta}", err=True)
 

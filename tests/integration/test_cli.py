@@ -262,3 +262,22 @@ def test_the_thesis_config_report_names_the_binding_limits_and_says_sizing_is_of
     top = drivability.loc[~drivability["passed"], "binding_constraint"].value_counts().index[0]
     assert f"Limit binding most often: {top} (" in report_text
     assert "Sizing is off in the criteria" in report_text and "Sizing finds" not in report_text
+
+
+def test_off_a_terminal_progress_comes_as_paced_lines(monkeypatch, capsys):
+    """A long DDP or comparison in a log: one line per interval, not per update, and none sooner."""
+    import importlib
+
+    app = importlib.import_module("splitsearch.cli.app")  # the module (the package's `app` is the Typer app)
+    clock = [100.0]
+    monkeypatch.setattr(app.time, "monotonic", lambda: clock[0])
+
+    def work(progress):
+        for i in range(1, 11):
+            clock[0] += 10.0  # an update every 10 s, 100 s in all
+            progress(i / 10)
+        return "done"
+
+    assert app._with_progress("ddp", work, interval_s=30.0) == "done"
+    lines = capsys.readouterr().err.splitlines()
+    assert lines == ["ddp: 30 %, elapsed 0:30", "ddp: 60 %, elapsed 1:00", "ddp: 90 %, elapsed 1:30"]
