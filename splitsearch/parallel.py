@@ -34,21 +34,24 @@ class SequentialRunner:
 
 
 class JoblibRunner:
-    """joblib (loky processes) with ``n_jobs`` workers; results come back in input order."""
+    """joblib (loky processes) with ``n_jobs`` workers; results come back in input order. The
+    workers exit with this process (:func:`exit_with_parent`): after a kill -9 loky's own would
+    finish their chunks and idle for five minutes, orphaned, on the cores the next run needs."""
 
     def __init__(self, n_jobs: int = 1):
         self.n_jobs = n_jobs
 
     def map(self, fn, items, progress=None):
-        from joblib import Parallel, delayed
+        from joblib import Parallel, delayed, parallel_config
 
-        if progress is None:
-            return list(Parallel(n_jobs=self.n_jobs)(delayed(fn)(item) for item in items))
-        out = []
-        for result in Parallel(n_jobs=self.n_jobs, return_as="generator")(delayed(fn)(item) for item in items):
-            out.append(result)  # in input order
-            progress(len(out), len(items))
-        return out
+        with parallel_config(backend="loky", initializer=exit_with_parent, initargs=(os.getpid(),)):
+            if progress is None:
+                return list(Parallel(n_jobs=self.n_jobs)(delayed(fn)(item) for item in items))
+            out = []
+            for result in Parallel(n_jobs=self.n_jobs, return_as="generator")(delayed(fn)(item) for item in items):
+                out.append(result)  # in input order
+                progress(len(out), len(items))
+            return out
 
 
 def exit_with_parent(parent_pid: int) -> None:

@@ -70,3 +70,52 @@ def test_a_dead_worker_is_one_clear_error():
 
     with pytest.raises(WorkerDiedError, match="a worker process died"):
         make_runner(2, pool=True).map(_die, [0, 1, 2, 3])
+
+
+SCRIPT = """
+import os, sys, time
+from splitsearch.parallel import make_runner
+
+def busy(i):
+    open(os.path.join(sys.argv[1], f"{os.getpid()}.pid"), "w").close()
+    end = time.time() + 60
+    while time.time() < end:
+        pass
+    return i
+
+make_runner(2).map(busy, list(range(4)))
+"""
+
+
+def test_screening_workers_exit_when_their_parent_is_killed(tmp_path):
+    """Attacker probe: after a kill -9 of `screen`, its loky workers finished their chunks and idled
+    for five minutes on the cores the rerun needed."""
+    import signal
+    import subprocess
+    import sys
+
+    script = tmp_path / "job.py"
+    script.write_text(SCRIPT)
+    parent = subprocess.Popen([sys.executable, str(script), str(tmp_path)])
+    deadline = time.monotonic() + 60
+    while len(list(tmp_path.glob("*.pid"))) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    pids = [int(p.stem) for p in tmp_path.glob("*.pid")]
+    assert len(pids) == 2
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 8
+    alive = pids
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        alive = [pid for pid in pids if _alive(pid)]
+    assert not alive
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    with open(f"/proc/{pid}/stat") as f:  # a zombie not reaped yet is gone for this purpose
+        return f.read().split(")")[-1].split()[0] != "Z"
