@@ -66,8 +66,9 @@ def estimate_cli(
     if from_screen is not None:
         if design or mode2:
             raise typer.BadParameter("give either --from-screen or --design/--mode2", param_hint="--from-screen")
-        if any(v is not None for v in (k1, k2, k3, mg1_kw, mg2_kw)):
-            raise typer.BadParameter("--k1/--k2/--k3/--mg1-kw/--mg2-kw apply to one design: not with --from-screen", param_hint="--from-screen")
+        if any(v is not None for v in (k1, k2, k3)):  # ratings apply to every survivor alike; a survivor's ratios are its own
+            raise typer.BadParameter("--k1/--k2/--k3 apply to one design: not with --from-screen (--mg1-kw/--mg2-kw rate every survivor)",
+                                     param_hint="--from-screen")
         if from_stage is None:
             from_stage = last_stage(from_screen)
             typer.echo(f"estimating the survivors of {from_stage} (the last stage in {from_screen})")

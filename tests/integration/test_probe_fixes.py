@@ -243,3 +243,20 @@ def test_the_wrote_line_names_the_files_written(repo_root, tmp_path, capsys, arg
     names = line[len(f"wrote {run}/: "):].rsplit(" (", 1)[0].split(", ")
     assert sorted(names) == sorted(p.name for p in run.iterdir() if p.is_file() and not p.name.startswith("."))
     assert any(n.endswith(".png") for n in names) == ("--no-plots" not in argv)
+
+
+def test_estimate_from_screen_rates_every_survivor_with_mg_kw(repo_root, tmp_path, capsys):
+    """As `ddp --from-screen`: --mg1-kw/--mg2-kw rate every survivor (they used to be refused);
+    a survivor's gear ratios stay its own (--k1 is still refused)."""
+    screen = tmp_path / "screen"
+    screen.mkdir()
+    pd.DataFrame({"design_id": ["d1"], "design": ["C0 0C S0 RS"], "mode2": ["C0 0C SR RS"], "passed": [True]}).to_parquet(screen / "mode-shift.parquet")
+    fuel = {}
+    for kw in (None, 60):
+        extra = ["--mg1-kw", str(kw), "--mg2-kw", str(kw)] if kw else []
+        assert _estimate(repo_root, tmp_path / f"out_{kw}", "--from-screen", str(screen), *extra) == 0
+        fuel[kw] = float(pd.read_parquet(tmp_path / f"out_{kw}" / "estimate.parquet")["fuel_g"].iloc[0])
+    assert fuel[None] != fuel[60]
+    capsys.readouterr()
+    assert _estimate(repo_root, tmp_path / "out_k", "--from-screen", str(screen), "--k1", "2.2") == 2
+    _one_error_line(capsys, "--k1/--k2/--k3 apply to one design")
