@@ -69,27 +69,25 @@ def _locked(run_dir: Path, wait: bool = True):
         os.close(fd)  # releases the lock
 
 
-LOCK_FILE = ".lock"  # the sole writer's lock (sole_writer); kept between runs, never debris
+LOCK_FILE = ".lock"  # the main job's lock (sole_writer); kept between runs, never debris
 
 
 @contextlib.contextmanager
-def sole_writer(run_dir: Path, what: str):
-    """Refuse a second ``what`` (a main job) on ``run_dir`` while one runs, with an
-    :class:`OutputError`: an exclusive, non-blocking ``flock`` on ``RUN/.lock``, released by the
-    kernel when the process ends however it ends. The file stays (unlinking a lock file races with
-    its next user). Yields the prepared run folder."""
-    run_dir = prepare_run_dir(run_dir)
+def sole_writer(run_dir: Path, what: str, lock: str = LOCK_FILE, instead: str = "give this one another folder ([run] dir)"):
+    """Refuse a second ``what`` (a main job, a sweep) on the run folder while one runs, with an
+    :class:`OutputError` saying to wait or do ``instead``: an exclusive, non-blocking ``flock`` on
+    ``RUN/<lock>``, released by the kernel when the process ends however it ends. The file stays
+    (unlinking a lock file races with its next user)."""
     try:
-        fd = os.open(run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o666)
+        fd = os.open(Path(run_dir) / lock, os.O_RDWR | os.O_CREAT, 0o666)
     except OSError as exc:
         raise OutputError(f"cannot write to run folder {str(run_dir)!r}: {exc.strerror or exc}") from None
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            raise OutputError(f"run folder {str(run_dir)!r} is in use by another {what}: wait for it to end, "
-                              "or give this one another folder ([run] dir)") from None
-        yield run_dir
+            raise OutputError(f"run folder {str(run_dir)!r} is in use by another {what}; wait for it or {instead}") from None
+        yield
     finally:
         os.close(fd)
 

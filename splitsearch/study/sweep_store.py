@@ -3,14 +3,11 @@ folder's sweep lock, and which of its files are a sweep's reports (:mod:`splitse
 
 from __future__ import annotations
 
-import contextlib
-import fcntl
 import json
 import math
-import os
 from pathlib import Path
 
-from splitsearch.errors import OutputError
+from splitsearch.study import report
 
 POINTS = "points"
 
@@ -39,21 +36,8 @@ def _figure(value) -> bool:
     return value is None or (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value >= 0)
 
 
-@contextlib.contextmanager
 def sweep_lock(run_dir: Path):
-    """One sweep at a time in a run folder (an exclusive ``flock`` on ``RUN/.sweep.lock``): a second
+    """One sweep at a time in a run folder (:func:`report.sole_writer` on ``RUN/.sweep.lock``): a second
     one is refused at once rather than racing the first over the same points and reports."""
-    path = Path(run_dir) / ".sweep.lock"
-    try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-    except OSError as exc:
-        raise OutputError(f"cannot write to run folder {str(run_dir)!r}: {exc.strerror or exc}") from None
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            raise OutputError(f"run folder {str(run_dir)!r} is in use by another sweep; wait for it or use another --run") from None
-        yield
-    finally:
-        os.close(fd)
+    return report.sole_writer(run_dir, "sweep", ".sweep.lock", "use another --run")
 

@@ -77,7 +77,7 @@ def test_a_second_main_job_on_the_same_folder_is_refused(tmp_path, capsys):
     run = tmp_path / "out"
     config = tmp_path / "job.toml"
     config.write_text(f'[run]\ndir = "{run}"\njobs = 1\n[search]\npgs = 2\nstages = ["rank"]\n')
-    with report.sole_writer(run, "main job"):  # the first job (its lock: a new open file, as in another process)
+    with report.sole_writer(report.prepare_run_dir(run), "main job"):  # the first job (its lock: a new open file, as in another process)
         code = main(["run", "--config", str(config)])
         err = capsys.readouterr().err
         assert code == 2 and err.count("\n") == 1 and "is in use by another main job" in err and str(run) in err
@@ -87,7 +87,7 @@ def test_a_second_main_job_on_the_same_folder_is_refused(tmp_path, capsys):
 
 
 def test_a_killed_main_job_releases_the_folder(tmp_path):
-    run = tmp_path / "out"
+    run = report.prepare_run_dir(tmp_path / "out")
     pid = os.fork()
     if pid == 0:
         with report.sole_writer(run, "main job"):
