@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -15,6 +16,7 @@ from splitsearch.study.main_job import sized_text
 from splitsearch.design.clutch import Topology
 from splitsearch.config import GEAR_RATIO_RULE, gear_ratio_ok, ratios_for
 from splitsearch.errors import ConfigError
+from splitsearch.screen.registry import STAGE_NAMES
 from splitsearch.study.pipeline import describe_design, enumerate_run, screen_run
 from splitsearch.study.plots import plot_design
 from splitsearch.study.clutches import clutches_run, describe_modes, load_topology
@@ -87,7 +89,9 @@ def screen_cli(
                 typer.echo(f"{name}: {total} designs from {source}")
             update(done, total, name)
 
+        start = time.perf_counter()
         table, info = screen_run(run, stage.value, jobs, config, from_step.value if from_step else None, progress)
+        seconds = time.perf_counter() - start  # every stage run (info: the last one's)
 
     summary = read_summary(run)
     rows = summary.get("funnel", [])
@@ -105,7 +109,9 @@ def screen_cli(
                 f"  {r['design']:<12} -> {r['mode2']:<12} MPs {r['mp_mode1']} | {r['mp_mode2']}  "
                 f"({r['split_type_mode1']} -> {r['split_type_mode2']}){named}"
             )
-    typer.echo(f"wrote {run / (last + '.parquet')} and .csv, summary.json, funnel.png ({info['seconds']:.2f} s, jobs={jobs})")
+    tables = f"{run / (last + '.parquet')} and .csv" if stage.value != "all" else \
+        f"{run}/: " + ", ".join(f"{name}.parquet" for name in STAGE_NAMES) + " and their .csv"
+    typer.echo(f"wrote {tables}, summary.json, funnel.png ({seconds:.2f} s, jobs={jobs})")
 
 
 def _screen_clutches(run: Path, jobs: int, config: Optional[Path], from_step) -> None:

@@ -260,3 +260,24 @@ def test_estimate_from_screen_rates_every_survivor_with_mg_kw(repo_root, tmp_pat
     capsys.readouterr()
     assert _estimate(repo_root, tmp_path / "out_k", "--from-screen", str(screen), "--k1", "2.2") == 2
     _one_error_line(capsys, "--k1/--k2/--k3 apply to one design")
+
+
+def test_screen_all_names_every_table_and_the_whole_time(repo_root, tmp_path, capsys, monkeypatch):
+    """Newcomer probe: after 72 s, `screen --stage all` ended "wrote .../mode-shift.parquet ... (0.00 s)":
+    the last stage's time and table only."""
+    from splitsearch.design.space import enumerate_designs
+    from splitsearch.screen.registry import STAGE_NAMES
+
+    run = tmp_path / "run"
+    enum = enumerate_designs(2)
+    with report.Generation(run) as gen:
+        gen.write_table(enum[enum["design"].isin(["C0 0C S0 RS", "R0 CC S0 0S"])].reset_index(drop=True), "enumerate")
+    criteria = tmp_path / "criteria.toml"
+    criteria.write_text(f'vehicle = "{repo_root / "configs/hmmwv.toml"}"\n[drivability]\nstep_s = 1.0\n'
+                        'engine_speed_rpm = { start = 1000, stop = 3000, step = 500 }\nthrottle = { start = 0.0, stop = 1.0, step = 0.5 }\n'
+                        'mg1_torque_nm = { start = -300, stop = 300, step = 100 }\n')
+    assert main(["screen", "--stage", "all", "--run", str(run), "--config", str(criteria)]) == 0
+    line = capsys.readouterr().out.strip().splitlines()[-1]
+    assert all(f"{name}.parquet" in line for name in STAGE_NAMES)
+    seconds = float(line.rsplit("(", 1)[1].split(" s")[0])
+    assert seconds >= sum(report.read_summary(run)[name]["seconds"] for name in STAGE_NAMES) - 0.02
