@@ -130,7 +130,27 @@ def load_model(path: Path, model: type[M]) -> M:
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(format_validation_error(str(path), exc, model)) from None
+        raise ConfigError(format_validation_error(str(path), exc, model) + _looks_like(data, exc)) from None
+
+
+FILE_KINDS = (  # a file's top-level sections, and what it then is: named when it is given to the wrong option
+    ({"run", "search"}, "a main-job config (`splitsearch run --config FILE`)"),
+    ({"sweep", "designs", "ratings", "ratios"}, "a sweep config (`splitsearch sweep --config FILE`)"),
+    ({"vehicle", "engine", "mg1", "mg2", "battery", "design", "controller", "driver", "simulation", "sdp", "ecms"}, "a vehicle file (`--vehicle FILE`)"),
+    ({"drivability", "mechanical_point", "sizing", "gear_ratios", "mg1_power_kw", "mg2_power_kw"},
+     "screening criteria (`splitsearch screen --config FILE`)"),
+)
+
+
+def _looks_like(data: dict, exc: ValidationError) -> str:
+    """For an unknown top-level section, what the file looks like instead (the kind of
+    :data:`FILE_KINDS` that has that section and most of the file's), e.g. a main-job config given
+    to ``sweep``; else ''."""
+    unknown = [e["loc"][0] for e in exc.errors() if e["type"] == "extra_forbidden" and len(e["loc"]) == 1]
+    if not unknown or not isinstance(data, dict):
+        return ""
+    kinds = [(len(keys & set(data)), text) for keys, text in FILE_KINDS if unknown[0] in keys]
+    return f" (this file looks like {max(kinds)[1]})" if kinds else ""
 
 
 MAX_GEAR_RATIO = 10.0  # beyond any practical simple PG (the thesis's designs use 1.6-2.6)

@@ -281,3 +281,18 @@ def test_screen_all_names_every_table_and_the_whole_time(repo_root, tmp_path, ca
     assert all(f"{name}.parquet" in line for name in STAGE_NAMES)
     seconds = float(line.rsplit("(", 1)[1].split(" s")[0])
     assert seconds >= sum(report.read_summary(run)[name]["seconds"] for name in STAGE_NAMES) - 0.02
+
+
+@pytest.mark.parametrize("argv, kind", [
+    (["sweep", "--config", "configs/default.toml", "--run", "{run}"], "a main-job config (`splitsearch run --config FILE`)"),
+    (["run", "--config", "configs/sweep_ci.toml"], "a sweep config (`splitsearch sweep --config FILE`)"),
+    (["ddp", "--vehicle", "configs/screening.toml", "--cycle", "FTP75", "--run", "{run}"], "screening criteria (`splitsearch screen --config FILE`)"),
+    (["screen", "--stage", "drivability", "--from", "enumerate", "--config", "configs/hmmwv.toml", "--run", "{run}"], "a vehicle file (`--vehicle FILE`)"),
+])
+def test_a_file_given_to_the_wrong_option_is_named_for_what_it_is(repo_root, tmp_path, capsys, monkeypatch, argv, kind):
+    """Newcomer probe: `sweep --config configs/default.toml` said only "[run] unknown key; allowed: sweep, ...";
+    the error comes before any work."""
+    monkeypatch.chdir(repo_root)
+    enumerate_run(tmp_path / "run")
+    assert main([a.format(run=tmp_path / "run") for a in argv]) == 2
+    _one_error_line(capsys, f"(this file looks like {kind})")
