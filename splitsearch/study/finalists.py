@@ -13,6 +13,7 @@ is of the vehicle the launch was sized for.
 from __future__ import annotations
 
 import math
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -23,7 +24,7 @@ from splitsearch.design.codes import Design
 from splitsearch.dp.infeasibility import describe as describe_infeasibility
 from splitsearch.parallel import make_runner
 from splitsearch.powertrain.vehicle import load_vehicle_config
-from splitsearch.study import report
+from splitsearch.study import ddp_cache, report
 from splitsearch.study.jobs import DDPJob
 from splitsearch.study.pipeline import _ddp_solve
 from splitsearch.study.plots import plot_design
@@ -57,21 +58,25 @@ def rating_used_kw(required_kw: float, step_kw: float) -> float:
 
 
 def _bench_one(item) -> dict:
-    """One finalist on one cycle (module-level: sent to worker processes)."""
-    job, folder = item
+    """One finalist on one cycle (module-level: sent to worker processes), kept in the run folder's
+    DDP cache as it is done (:mod:`splitsearch.study.ddp_cache`)."""
+    job, run_dir, key = item
     bench = _ddp_solve(job)
     frame = bench.to_pandas()
-    plots = [str(p) for p in bench.plot(folder, job.plot_prefix)] if job.plots else []
+    folder = ddp_cache.staging(run_dir, key)
+    plots = [p.name for p in bench.plot(folder, job.plot_prefix)] if job.plots else []
     on_share = float(frame["engine_on"].mean()) if len(frame) else float("nan")
-    return {"summary": bench.summary, "trajectory": frame, "engine_on_share": on_share, "plots": plots}
+    return ddp_cache.commit(run_dir, key, folder, bench.summary, frame, on_share, plots)
 
 
 def benchmark_finalists(finalists: pd.DataFrame, template: DDPJob, cycles: list[str], rating_step_kw: float, jobs: int,
-                        gen: report.Generation, progress=None) -> pd.DataFrame:
+                        gen: report.Generation, progress=None, note=None) -> pd.DataFrame:
     """DDP of every finalist on every cycle at its rating; writes ``finalists.{parquet,csv}`` and, per
     finalist, ``finalists/<design_id>/`` (lever diagram, DDP plots and trajectories) into the
     generation ``gen`` (paths in the table relative to the run folder), which replaces the earlier
-    ``finalists/`` whole at its commit."""
+    ``finalists/`` whole at its commit. A DDP done by an earlier run with the same inputs is taken
+    from ``RUN/ddp_cache/`` (:mod:`splitsearch.study.ddp_cache`; ``note`` is told how many), so a
+    rerun or a run after a kill redoes only what is missing; ``progress(done, total)`` counts the rest."""
     run_dir = gen.folder
     runner = make_runner(jobs, pool=True)  # a DDP worker outgrows loky's memory-leak check
     config = load_vehicle_config(template.vehicle)
@@ -88,7 +93,15 @@ def benchmark_finalists(finalists: pd.DataFrame, template: DDPJob, cycles: list[
             items.append((job, folder))
         rows.append((f, used, folder))
     _ddp_solve(items[0][0], validate_only=True) if items else None  # every input checked before the long work
-    results = runner.map(_bench_one, items, progress=progress) if items else []
+    ddp_cache.clear_staging(gen.run_dir)
+    keys = [ddp_cache.job_key(job) for job, _ in items]
+    results = [ddp_cache.read(gen.run_dir, key) for key in keys]
+    todo = [i for i, r in enumerate(results) if r is None]
+    if note is not None and len(todo) < len(items):
+        note(f"{len(items) - len(todo)} of {len(items)} taken from {gen.run_dir / ddp_cache.CACHE} (done by an earlier run with the same inputs)")
+    done = runner.map(_bench_one, [(items[i][0], gen.run_dir, keys[i]) for i in todo], progress=progress) if todo else []
+    for i, r in zip(todo, done):
+        results[i] = r
     table, k = [], 0
     for f, used, folder in rows:
         row = {c: f[c] for c in ("design_id", "design", "published", "mp_mode1", "mp_mode2", "required_mg_kw")}
@@ -108,7 +121,8 @@ def benchmark_finalists(finalists: pd.DataFrame, template: DDPJob, cycles: list[
             row[f"{key}_feasible"] = bool(s["feasible"])
             row[f"{key}_engine_on_share"] = r["engine_on_share"] if s["feasible"] else float("nan")
             row[f"{key}_reason"] = "" if s["feasible"] else _reason(s)
-            row[f"{key}_plots"] = ";".join(str(Path(p).relative_to(run_dir)) for p in r["plots"])
+            plots = [shutil.copy2(p, folder / Path(p).name) for p in r["plots"]]
+            row[f"{key}_plots"] = ";".join(str(Path(p).relative_to(run_dir)) for p in plots)
             solve_s += float(s["solve_s"])
             if len(r["trajectory"]):
                 r["trajectory"].to_parquet(folder / f"ddp_trajectory_{key}.parquet", index=False)  # in the generation: no one sees it before the commit

@@ -72,7 +72,8 @@ def _main_run(cfg: MainConfig, criteria, template: DDPJob, start: float, echo: C
 
     with report.Generation(run) as gen:  # the step's files, all or none (module docstring)
         gen.remove(FINALIST_OUTPUTS)  # those this generation writes are kept
-        frame = benchmark_finalists(finalists, template, list(b.cycles), b.rating_step_kw, cfg.run.jobs, gen, progress if n else None)
+        frame = benchmark_finalists(finalists, template, list(b.cycles), b.rating_step_kw, cfg.run.jobs, gen, progress if n else None,
+                                    lambda text: echo(f"ddp               {text}"))
         out["report"] = _finish(gen, frame, cfg, template, criteria, start, echo)
     echo(f"report            {out['report']} ({time.perf_counter() - start:.0f} s in all)")
     out["finalists"] = frame

@@ -246,28 +246,13 @@ def test_kills_during_the_main_jobs_finalists_step_never_mix_generations(tmp_pat
     """Attacker probe: a kill between ``finalists.parquet`` and ``report.md`` left the two of
     different runs. The step is one generation now, ``finalists/`` included. The screening is read
     from a prepared folder (the stages' own kills are tested above); the two inputs cut FTP75 at
-    25 and 30 s."""
-    from types import SimpleNamespace
+    25 and 30 s. Every third killed run starts with no DDP cache, so kills also land while the
+    DDPs run and their cache entries are written."""
+    import shutil
 
-    from splitsearch.study import main_job
+    import main_job_helpers
 
-    run = tmp_path / "run"
-    enum = enumerate_designs(2)
-    with report.Generation(run) as gen:
-        gen.write_table(enum[enum["design"].isin(CODES)].reset_index(drop=True), "enumerate")
-    criteria = tmp_path / "criteria.toml"
-    criteria.write_text(f'vehicle = "{REPO / "configs/hmmwv.toml"}"\n' + COARSE_LAUNCH.format(power=20))
-    assert _run(["screen", "--stage", "all", "--run", str(run), "--config", str(criteria)]) == ("exit", 0)
-    monkeypatch.setattr(main_job, "enumerate_run", lambda folder, pgs: (None, {"total_found": 4, "thesis_total": 1152}))
-    monkeypatch.setattr(main_job, "screen_run", lambda folder, stage, *a, **k: SimpleNamespace(
-        table=report.read_table(folder, stage), info=report.read_summary(folder)[stage]))
-    argv = []
-    for end in (25, 30):
-        config = tmp_path / f"main_{end}.toml"
-        config.write_text(f'[run]\ndir = "{run}"\njobs = 1\n[search]\npgs = 2\nstages = ["rank", "drivability"]\ncriteria = "{criteria}"\n'
-                          f'[ddp]\nvehicle = "{REPO / "configs/hmmwv.toml"}"\ncycles = ["FTP75"]\nend_s = {end}\ncharge = "penalty"\n'
-                          'grid_steps = { engine_speed_rpm = 250, soc = 0.02, throttle = 0.25, mg1_torque_nm = 50 }\n')
-        argv.append(["run", "--config", str(config)])
+    run, argv = main_job_helpers.prepare(tmp_path, monkeypatch)
     lengths = {}
     for end, args in zip((25, 30), argv):
         assert _run(args) == ("exit", 0)
@@ -278,6 +263,8 @@ def test_kills_during_the_main_jobs_finalists_step_never_mix_generations(tmp_pat
     kills = _kill_points(total, 9)
     seen = set()
     for i, kill_at in enumerate(kills):
+        if i % 3 == 2:
+            shutil.rmtree(run / "ddp_cache")
         outcome, _ = _run(argv[i % 2], kill_at)
         assert outcome == "killed"
         _check_finalists_folder(run, lengths)

@@ -128,3 +128,28 @@ def test_each_ddp_run_replaces_the_files_of_the_one_before(repo_root, tmp_path, 
     assert main(["ddp", *common]) == 0
     assert files() == single and "ddp" not in report.read_summary(run)
     capsys.readouterr()
+
+
+def test_the_main_job_redoes_no_finalist_ddp_it_has_done(tmp_path, capsys, monkeypatch):
+    """Newcomer probe: a second main job on the same config redid all eight DDPs (324 s) for the
+    same figures. A DDP done with the same inputs is now taken from RUN/ddp_cache; one whose entry
+    is missing or damaged, or whose inputs differ (another cut of the cycle), is computed."""
+    import shutil
+
+    import main_job_helpers
+
+    run, (argv, other) = main_job_helpers.prepare(tmp_path, monkeypatch)
+    assert main(argv) == 0
+    first = pd.read_parquet(run / "finalists.parquet")
+    entries = sorted((run / "ddp_cache").iterdir())
+    assert len(entries) == len(first) and "taken from" not in capsys.readouterr().out
+    assert main(argv) == 0
+    assert f"{len(first)} of {len(first)} taken from" in capsys.readouterr().out
+    pd.testing.assert_frame_equal(pd.read_parquet(run / "finalists.parquet"), first)
+    shutil.rmtree(entries[0])  # as a run killed before that DDP was done
+    (entries[1] / "result.json").write_text('{"key": "truncat')
+    assert main(argv) == 0
+    assert f"{len(first) - 2} of {len(first)} taken from" in capsys.readouterr().out
+    pd.testing.assert_frame_equal(pd.read_parquet(run / "finalists.parquet").drop(columns="solve_s"), first.drop(columns="solve_s"))
+    assert main(other) == 0
+    assert "taken from" not in capsys.readouterr().out and len(list((run / "ddp_cache").iterdir())) == 2 * len(first)
