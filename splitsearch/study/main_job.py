@@ -66,6 +66,11 @@ def _main_run(cfg: MainConfig, criteria, template: DDPJob, start: float, echo: C
     echo(f"finalists         {len(finalists)} designs x {len(b.cycles)} cycles: DDP at each design's own rating")
     if n and not kernels_cached():
         echo("ddp               compiling the DP's kernels first (once after an install: a minute or two; cached afterwards)")
+        # here, on the first finalist over the cycle's first seconds: the workers then load the compiled
+        # kernels rather than each compiling them, and no finalist's solve_s counts the compilation
+        first = finalists.iloc[0]
+        _ddp_solve(replace(template, design=first["design"], mode2=first["mode2"], end_s=5.0))
+        echo(f"ddp               compiled ({time.perf_counter() - start:.0f} s)")
 
     def progress(done: int, total: int) -> None:
         echo(f"ddp               {done}/{total} done ({time.perf_counter() - start:.0f} s)")

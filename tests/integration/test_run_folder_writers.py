@@ -153,3 +153,18 @@ def test_the_main_job_redoes_no_finalist_ddp_it_has_done(tmp_path, capsys, monke
     pd.testing.assert_frame_equal(pd.read_parquet(run / "finalists.parquet").drop(columns="solve_s"), first.drop(columns="solve_s"))
     assert main(other) == 0
     assert "taken from" not in capsys.readouterr().out and len(list((run / "ddp_cache").iterdir())) == 2 * len(first)
+
+
+def test_the_main_job_compiles_the_kernels_before_its_workers_start(tmp_path, capsys, monkeypatch):
+    """Newcomer probe: after an install the first finalist's solve_s was 274 s (the others 62-91):
+    its worker compiled the kernels. The main job now compiles them itself first, on a few seconds
+    of the cycle, and says so."""
+    import main_job_helpers
+    from splitsearch.study import main_job
+
+    run, (argv, _) = main_job_helpers.prepare(tmp_path, monkeypatch)
+    monkeypatch.setattr(main_job, "kernels_cached", lambda: False)
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "compiling the DP's kernels first" in out and "ddp               compiled (" in out
+    assert out.index("compiled (") < out.index("ddp               1/")
