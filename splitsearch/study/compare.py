@@ -95,9 +95,13 @@ def compare_run(
         if progress:
             progress(done[0] / total)
 
+    def part(fraction):  # within the current part: the SDP's policy iterations, ECMS's tuning simulations
+        if progress:
+            progress((done[0] + min(fraction, 1.0)) / total)
+
     # offline parts, once per vehicle
     start = time.perf_counter()
-    policy, sdp_record = sdp.solve(powertrain)
+    policy, sdp_record = sdp.solve(powertrain, part)
     sdp_s = time.perf_counter() - start
     policy.save(run_dir / "sdp_policy.npz", sdp.policy_meta(powertrain, sdp_record))
     tick()
@@ -106,7 +110,7 @@ def compare_run(
     factor = config.ecms.equivalence_factor
     tuning = None
     if tune_trace is not None:
-        tuning = ecms.tune_equivalence(powertrain, tune_trace, step_s, tables)
+        tuning = ecms.tune_equivalence(powertrain, tune_trace, step_s, tables, part)
         factor = tuning.factor
     ecms_s = time.perf_counter() - start
     tick()
@@ -123,7 +127,7 @@ def compare_run(
             details.append(detail)
             frames[(name, trace.name)] = frame
             tick()
-        row, detail, frame = _ddp_row(powertrain, trace, grids, soc_target, section.soc_weight)
+        row, detail, frame = _ddp_row(powertrain, trace, grids, soc_target, section.soc_weight, part)
         rows.append(row)
         details.append(detail)
         if frame is not None:
@@ -176,10 +180,10 @@ def _simulated_row(powertrain, trace, name: str, controller, offline_s: float, s
     return row, detail, frame
 
 
-def _ddp_row(powertrain, trace, grids, soc_target: float, weight: float) -> tuple[dict, dict, pd.DataFrame | None]:
+def _ddp_row(powertrain, trace, grids, soc_target: float, weight: float, progress=None) -> tuple[dict, dict, pd.DataFrame | None]:
     """The DDP benchmark on one cycle (terminal penalty of Eq. 5.11), SOC-corrected by the same rule."""
     start = time.perf_counter()
-    bench = ddp_solve(powertrain, trace, grids, "penalty", soc_target, weight=weight)
+    bench = ddp_solve(powertrain, trace, grids, "penalty", soc_target, weight=weight, progress=progress)
     ddp_s = time.perf_counter() - start
     b = bench.summary
     traj = bench.trajectory.frame

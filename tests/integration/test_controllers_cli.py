@@ -95,3 +95,18 @@ def test_compare_rejects_an_unknown_cycle_before_writing(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 2 and err.startswith("error:") and "NOPE" in err
     assert not (tmp_path / "c").exists()
+
+
+def test_compare_reports_progress_within_its_long_parts(tmp_path):
+    """Newcomer probe: `compare --tune-equivalence` printed nothing for 7 minutes (the SDP solve and
+    the ECMS tuning counted as one step each). Their iterations now move the progress, which never
+    goes back."""
+    from splitsearch.study.compare import compare_run
+
+    seen = []
+    compare_run(coarse_prius(tmp_path), ["UDDS"], tmp_path / "cmp", tune_equivalence="UDDS", end_s=60, plots=False, progress=seen.append)
+    total = 2 + 4  # the SDP, ECMS, then three simulations and the DDP on one cycle
+    assert seen == sorted(seen) and seen[-1] == 1.0
+    assert any(0 < x < 1 / total for x in seen)  # within the SDP's policy iterations
+    assert any(1 / total < x < 2 / total for x in seen)  # within ECMS's tuning simulations
+    assert any(5 / total < x < 1 for x in seen)  # within the DDP's backward pass
