@@ -9,6 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Annotated, Optional
 
+import pandas as pd
 import typer
 
 from splitsearch.cli.app import Command, DEFAULT_CONFIG, DEFAULT_DDP_RUN, DEFAULT_SIMULATE_RUN, EXIT_NOTHING_BENCHMARKED, Charge, MG1Control, ModeRule, BatteryRuleOption, CycleOption, DesignOption, EndOption, JobsOption, K1Option, K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _infeasible_text, _overridden, _with_progress, _with_sweep_progress, a_shifts, app
@@ -90,6 +91,9 @@ def simulate_cli(
     typer.echo(f"wrote {_written(run, started)} ({info['seconds']:.1f} s)")
 
 
+SOC_DRIFT = 0.05  # compare: a causal controller whose SOC moves more than this over a cycle is flagged
+
+
 @app.command("compare", cls=Command)
 def compare_cli(
     vehicle: VehicleOption,
@@ -122,6 +126,12 @@ def compare_cli(
     tuned = f", tuned on {e['tuning']['cycle']} in {len(e['tuning']['iterations'])} simulations" if e["tuning"] else ""
     typer.echo(f"SDP: {info['sdp']['iterations']} policy iterations, {info['sdp_solve_s']:.1f} s; ECMS factor {e['equivalence_factor']:.4f}{tuned}")
     typer.echo(f"SOC correction: {info['soc_correction']}")
+    table = pd.read_parquet(run / "compare.parquet")
+    for _, r in table[table["controller"] != "ddp"].iterrows():  # a figure that leans on the SOC correction is worth saying
+        if abs(r["soc_end"] - r["soc_start"]) > SOC_DRIFT:
+            hint = " (tune its factor: --tune-equivalence CYCLE)" if r["controller"] == "ecms" and not e["tuning"] else ""
+            typer.echo(f"warning: {r['controller']} on {r['cycle']} ends at SOC {r['soc_end']:.3f} from {r['soc_start']:.3f}: its "
+                       f"SOC-corrected mpg leans on the correction{hint}", err=True)
     typer.echo(f"wrote {_written(run, started)}")
 
 

@@ -83,6 +83,9 @@ def test_compare_writes_table_6_1(tmp_path, capsys):
     assert list(table["controller"]) == ["rule-based", "sdp", "ecms", "ddp"]
     assert table["follows_cycle"].all() and (table["soc_corrected_mpg"] > 10).all()
     assert table["energy_balanced"].all()
+    for _, r in table.iterrows():  # a causal controller far from charge-sustaining is flagged (its figure leans on the correction)
+        drifts = r["controller"] != "ddp" and abs(r["soc_end"] - r["soc_start"]) > 0.05
+        assert (f"warning: {r['controller']} on {r['cycle']} ends at SOC" in err) == drifts
     md = (run / "compare.md").read_text()
     assert "| rule-based | SDP | ECMS | DDP benchmark |" in md
     for name in ("compare.parquet", "compare.json", "compare_mpg.png", "compare_engine_power.png", "sdp_policy.npz"):
