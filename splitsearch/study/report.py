@@ -275,7 +275,10 @@ class Generation:
         self._drop.update(k for k in summary_keys if k not in self._summary and k in old)
 
     def commit(self) -> list[Path]:
-        """Write the journal (the commit point) and move every file into place, under the folder's lock."""
+        """Write the journal (the commit point) and move every file into place, under the folder's lock.
+        A failure before the journal leaves the earlier generation whole (and this one is dropped);
+        after it, this generation's files stay for :func:`recover` to finish the move."""
+        committed = False
         try:
             if self._summary or self._drop:
                 summary = self.summary()
@@ -284,13 +287,21 @@ class Generation:
                 else:  # every entry dropped: no summary at all
                     self._remove.add(SUMMARY)
             names = sorted(p.name for p in self.folder.iterdir())
+            for name in names:  # before the commit point: a file cannot replace a folder (a move would fail half-way)
+                target = self.run_dir / name
+                if target.is_dir() and not target.is_symlink() and not (self.folder / name).is_dir():
+                    raise OutputError(f"cannot write {str(target)!r}: it is a folder; move it away and run again")
             remove = sorted(self._remove - set(names))
             journal = self.run_dir / f".commit-{self.id}.json"
             _atomic_write(journal, lambda p: p.write_text(json.dumps({"files": names, "remove": remove})))
+            committed = True
             _move_into_place(self.folder, self.run_dir, names, remove)
             journal.unlink(missing_ok=True)
         except OSError as exc:
-            shutil.rmtree(self.folder, ignore_errors=True)
+            if not committed:
+                shutil.rmtree(self.folder, ignore_errors=True)
+            if isinstance(exc, OutputError):
+                raise
             raise OutputError(f"cannot write to run folder {str(self.run_dir)!r}: {exc.strerror or exc}") from None
         return [self.path(n) for n in names]
 

@@ -168,3 +168,21 @@ def test_the_main_job_compiles_the_kernels_before_its_workers_start(tmp_path, ca
     out = capsys.readouterr().out
     assert "compiling the DP's kernels first" in out and "ddp               compiled (" in out
     assert out.index("compiled (") < out.index("ddp               1/")
+
+
+def test_an_output_name_taken_by_a_folder_is_refused_before_anything_moves(tmp_path, capsys):
+    """Attacker probe: with enumerate.parquet replaced by a folder, `enumerate` exited 2 but had
+    already replaced enumerate.csv, and left its journal: the commit found the folder half-way."""
+    run = tmp_path / "run"
+    assert main(["enumerate", "--run", str(run)]) == 0
+    (run / "enumerate.csv").write_text((run / "enumerate.csv").read_text() + "marker\n")
+    before = (run / "enumerate.csv").read_text()
+    (run / "enumerate.parquet").unlink()
+    (run / "enumerate.parquet").mkdir()
+    capsys.readouterr()
+    assert main(["enumerate", "--run", str(run)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "enumerate.parquet' : it is a folder".replace("' :", "':") in err
+    assert (run / "enumerate.csv").read_text() == before
+    report.recover(run)
+    assert not [p.name for p in run.iterdir() if p.name.startswith(".")] and (run / "enumerate.csv").read_text() == before
