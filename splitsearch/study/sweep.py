@@ -41,6 +41,7 @@ import functools
 import hashlib
 import json
 import math
+import shlex
 import time
 from dataclasses import dataclass, field
 from importlib import resources
@@ -61,6 +62,7 @@ from splitsearch.powertrain.components import BATTERIES, ENGINES, MACHINES
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 from splitsearch.powertrain.sizing import BATTERY_RULES, with_mg_ratings
 from splitsearch.study import report
+from splitsearch.study.pipeline import _check_ddp_memory
 from splitsearch.study.sweep_config import MG_KW_RANGE, SweepConfig, SweepSection, grid_values, load_sweep_config
 from splitsearch.study.sweep_engines import make_engine
 from splitsearch.study.sweep_report import is_report, write_reports
@@ -178,18 +180,13 @@ def point_key(vehicle, trace, charge: str, soc_target: float | None) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def _quote(text: str) -> str:
-    import shlex
-
-    return shlex.quote(str(text))
-
-
 def rerun_command(sweep: SweepSection, point: SweepPoint) -> str:
     """The ``splitsearch ddp`` command that computes this point alone."""
-    parts = ["splitsearch ddp", f"--vehicle {_quote(sweep.vehicle)}", f"--cycle {_quote(point.cycle)}",
-             f"--design {_quote(point.design)}"]
+    _shell = lambda text: shlex.quote(str(text))  # noqa: E731
+    parts = ["splitsearch ddp", f"--vehicle {_shell(sweep.vehicle)}", f"--cycle {_shell(point.cycle)}",
+             f"--design {_shell(point.design)}"]
     if point.mode2:
-        parts.append(f"--mode2 {_quote(point.mode2)}")
+        parts.append(f"--mode2 {_shell(point.mode2)}")
     parts += [f"--mg1-kw {point.mg1_kw:g}", f"--mg2-kw {point.mg2_kw:g}", f"--k1 {point.k1:g}", f"--k2 {point.k2:g}"]
     if sweep.battery != "carry-mg-power":
         parts.append(f"--battery-rule {sweep.battery}")
@@ -432,6 +429,8 @@ def run_sweep(config: SweepConfig | Path, run_dir: Path, jobs: int | None = None
     cfg = load_sweep_config(config) if not isinstance(config, SweepConfig) else config
     engine = engine or make_engine(jobs, scheduler)
     tasks = plan_sweep(cfg)
+    for task in {(t.point.design, t.point.mode2, t.point.cycle): t for t in tasks}.values():  # the memory guard per design and cycle
+        _check_ddp_memory(task.vehicle.ddp, 2 if task.point.mode2 else 1, task.trace, engine.workers)
     run_dir, new_dir = Path(run_dir), not Path(run_dir).exists()
     run_dir = report.prepare_run_dir(run_dir)
     points_dir = report.prepare_run_dir(run_dir / POINTS)

@@ -296,3 +296,16 @@ def test_a_file_given_to_the_wrong_option_is_named_for_what_it_is(repo_root, tmp
     enumerate_run(tmp_path / "run")
     assert main([a.format(run=tmp_path / "run") for a in argv]) == 2
     _one_error_line(capsys, f"(this file looks like {kind})")
+
+
+def test_a_sweep_is_held_to_the_memory_limit_as_a_ddp_is(repo_root, tmp_path, capsys, monkeypatch):
+    """Attacker probe: `ddp` refused a point over --memory-limit that `sweep` then ran (sweep had no guard);
+    the estimate counts the sweep's workers."""
+    monkeypatch.setenv("SPLITSEARCH_MEMORY_LIMIT_GB", "0.6")  # one worker's DDP fits (0.58 GB), two do not
+    config = repo_root / "configs/sweep_ci.toml"
+    assert main(["sweep", "--config", str(config), "--run", str(tmp_path / "two"), "--jobs", "2"]) == 2
+    _one_error_line(capsys, "2 worker(s)) would need about 1.17 GB")
+    assert not (tmp_path / "two").exists()
+    monkeypatch.setenv("SPLITSEARCH_MEMORY_LIMIT_GB", "0.3")
+    assert main(["sweep", "--config", str(config), "--run", str(tmp_path / "one"), "--jobs", "1"]) == 2
+    _one_error_line(capsys, "1 worker(s)) would need about 0.584 GB")
