@@ -25,6 +25,7 @@ DDP_STEP_CACHE_ENTRIES = 16  # steps whose transitions the backward pass holds (
 DDP_CACHE_BYTES_PER_CANDIDATE = 100  # one held step: ~140 B per feasible transition, about 60 % of the candidates feasible, rounded up
 PROCESS_BYTES = 0.3e9  # the interpreter, numpy, pandas, numba and the DP's compiled kernels: 208 MB after the imports, measured
 GRID_BYTES_PER_POINT = 64  # a grid's values and what is derived from them (magnitudes, sort order, temporaries), float64/int64
+SDP_BYTES_PER_CELL = 200  # per (P_d, v, engine power, SOC) of the SDP's tables: 117 B measured (Prius, 0.91 M cells, 314 MB peak), rounded up
 ESTIMATE_BYTES_PER_OPTION = 64  # measured peak 25-36 B per (distinct step, option) of the estimator (HMMWV FTP75), rounded up
 
 
@@ -83,3 +84,9 @@ def estimate_bytes(n_distinct_steps: int, n_options: int, workers: int = 1) -> f
     """Fuel estimator: the option table (distinct steps × options: fuel, current, feasibility) and its
     hulls, per worker."""
     return float(n_distinct_steps) * n_options * ESTIMATE_BYTES_PER_OPTION * max(1, workers)
+
+
+def sdp_bytes(n_power_demands: int, n_speeds: int, n_engine_powers: int, n_soc: int) -> float:
+    """The SDP controller (:mod:`splitsearch.sim.sdp`): the process and its cost, next-SOC and Q tables over
+    (P_d, v, engine power, SOC)."""
+    return PROCESS_BYTES + float(n_power_demands) * n_speeds * n_engine_powers * n_soc * SDP_BYTES_PER_CELL

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from splitsearch.errors import ConfigError
+from splitsearch.memory import check_memory, sdp_bytes
 import splitsearch.sim.markov as markov
 from splitsearch.sim.powerflow import EnginePowerMap, MapController, PowerFlowModel, battery_step, engine_power_candidates
 
@@ -170,6 +171,8 @@ def _grids(powertrain):
         if not (power == 0).any():  # keep P_d = 0 a grid point (standstill and coasting)
             power = np.sort(np.r_[power[np.argsort(np.abs(power))[1:]], 0.0])
     n_soc = int(round((batt.soc_max - batt.soc_min) / sec.soc_step))
+    shape = (len(power), len(speeds), sec.engine_power_points, n_soc + 1)  # the guard before any table over them is made
+    check_memory(sdp_bytes(*shape), f"the SDP controller (P_d {shape[0]} x v {shape[1]} x SOC {shape[3]} states, {shape[2]} engine powers)")
     soc = np.linspace(batt.soc_min, batt.soc_max, n_soc + 1)
     if len(speeds) < 2 or len(power) < 3 or len(soc) < 3:
         raise ConfigError("[sdp] grids: need at least 2 speeds, 3 power demands and 3 SOC points")

@@ -113,3 +113,16 @@ def test_compare_reports_progress_within_its_long_parts(tmp_path):
     assert any(0 < x < 1 / total for x in seen)  # within the SDP's policy iterations
     assert any(1 / total < x < 2 / total for x in seen)  # within ECMS's tuning simulations
     assert any(5 / total < x < 1 for x in seen)  # within the DDP's backward pass
+
+
+def test_the_sdp_controller_is_held_to_the_memory_limit(tmp_path, capsys, monkeypatch):
+    """Attacker probe: `[sdp] soc_step = 0.00003` grew past 9 GB under --memory-limit 1 with no
+    refusal (1e-6: numpy's own 49.5 GiB error, after the run folder was made)."""
+    vehicle = coarse_prius(tmp_path)
+    vehicle.write_text(vehicle.read_text().replace("soc_step = 0.05", "soc_step = 0.00003"))
+    monkeypatch.setenv("SPLITSEARCH_MEMORY_LIMIT_GB", "1")
+    run = tmp_path / "r"
+    code = main(["simulate", "--vehicle", str(vehicle), "--cycle", "UDDS", "--end", "20", "--controller", "sdp", "--run", str(run)])
+    err = capsys.readouterr().err
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "the SDP controller (P_d 9 x v 7 x SOC 13334 states, 8 engine powers)" in err
+    assert not run.exists()
