@@ -179,6 +179,11 @@ def _grids(powertrain):
     return power, speeds, soc
 
 
+def check_size(powertrain) -> None:
+    """The memory guard on the SDP's grids (``[sdp]``), before anything is solved or written."""
+    _grids(powertrain)
+
+
 def build_problem(powertrain, power_demand_w=None, speed_mps=None, soc=None, engine_power_w=None, chain=None) -> SDPProblem:
     """The SDP of ``powertrain`` with its ``[sdp]`` settings (grids may be given, for tests)."""
     pt, sec, batt = powertrain, powertrain.config.sdp, powertrain.config.battery

@@ -86,6 +86,7 @@ def compare_run(
     traces = [load_cycle(name, end_s) for name in cycle_names]
     tune_trace = load_cycle(tune_equivalence, end_s) if tune_equivalence else None
     soc_target = _soc_target(None, section, config, grids)
+    sdp.check_size(powertrain)
     run_dir = report.prepare_run_dir(run_dir)
     total = 2 + 4 * len(traces)
     done = [0]

@@ -32,7 +32,7 @@ from splitsearch.powertrain.vehicle import DPGridSection, build_powertrain, load
 from splitsearch.screen.criteria import load_criteria
 from splitsearch.screen.drivability import launch_info
 from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS, get_stage
-from splitsearch.sim import SimulationResult, simulate
+from splitsearch.sim import SimulationResult, sdp, simulate
 from splitsearch.sim.factory import check_controller_options, make_controller
 from splitsearch.study import report
 from splitsearch.study.jobs import DDPJob, SimulationJob, regrid
@@ -318,6 +318,8 @@ def simulate_run(job: SimulationJob, progress=None) -> dict:
     if job.policy is not None and not Path(job.policy).is_file():
         raise ConfigError(f"--policy {job.policy}: no such file")
     check_controller_options(controller, job.policy, job.equivalence_factor, tune_trace)
+    if controller == "sdp" and job.policy is None:
+        sdp.check_size(powertrain)
     run_dir = report.prepare_run_dir(job.run_dir)
     system, record = make_controller(powertrain, controller, run_dir, job.policy, job.equivalence_factor, tune_trace, job.step_s)
     start = time.perf_counter()
