@@ -160,6 +160,9 @@ def _tables(ws: Path, rank: pd.DataFrame) -> None:
     report.write_table(rank.drop(columns=["passed"]), ws / "run_rank_no_passed", "rank")
     report.write_table(rank.assign(passed=rank["passed"].map({True: "True", False: "False"})), ws / "run_rank_text_passed", "rank")
     report.write_table(pd.concat([rank, rank], ignore_index=True), ws / "run_rank_duplicated", "rank")
+    twice = rank.copy()  # attacker probe: one design under two design_ids was screened twice
+    twice.loc[1, "design"] = twice.loc[0, "design"]
+    report.write_table(twice, ws / "run_rank_design_twice", "rank")
     (ws / "run_rank_corrupt").mkdir()
     (ws / "run_rank_corrupt" / "rank.parquet").write_bytes(b"PAR1 this is not parquet")
     shift = pd.DataFrame({"design_id": ["d1"], "design": [DESIGN], "kind": ["split+split"], "passed": [True]})
@@ -318,6 +321,7 @@ CASES = {
     "table without passed column": (screen("{ws}/run_rank_no_passed", "--stage", "mechanical-point", "--from", "rank"), "lacks column(s) passed"),
     "table with text passed": (screen("{ws}/run_rank_text_passed", "--stage", "mechanical-point", "--from", "rank"), "must be boolean"),
     "table with duplicated rows": (screen("{ws}/run_rank_duplicated", "--stage", "mechanical-point", "--from", "rank"), "duplicated"),
+    "table with a design under two ids": (screen("{ws}/run_rank_design_twice", "--stage", "mechanical-point", "--from", "rank"), "appears under 2 design_ids"),
     "table corrupt": (screen("{ws}/run_rank_corrupt", "--stage", "mechanical-point", "--from", "rank"), "cannot read input table"),
     "mode-shift table without mode2": ([*DDP[:1], "--vehicle", OK_VEH, "--cycle", "UDDS", "--end", "5", "--from-screen", "{ws}/run_shift_no_mode2",
                                         "--run", "{ws}/out_ddp"], "mode2"),
