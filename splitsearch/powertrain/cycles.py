@@ -138,6 +138,8 @@ def _parse_csv(text: str, name: str, source: str) -> Cycle:
     t, v = [], []
     for row_number, line in enumerate(lines[1:], start=2):
         cells = line.split(",")
+        if len(cells) != len(header):  # a ragged row: its numbers cannot be trusted to be in the named columns
+            raise ConfigError(f"cycle {name}: row {row_number} has {len(cells)} fields, the header {len(header)}: {line!r}")
         try:
             t.append(float(cells[it]))
             v.append(float(cells[iv]))

@@ -131,6 +131,7 @@ FILES = {
     "cyc_nan.csv": _csv([(0, 0), (1, "nan"), (2, 0)]),
     "cyc_inf_time.csv": _csv([(0, 0), (1, 1), ("inf", 0)]),
     "cyc_empty.csv": "",
+    "cyc_ragged.csv": "time_s,speed_mps\n0,0\n1,1,7\n2,0\n",  # attacker probe: the extra field was ignored
     "cyc_text.csv": _csv([(0, 0), (1, "fast"), (2, 0)]),
     "cyc_1e9_s.csv": _csv([(0, 0), (1e9, 0)]),
     "cyc_1e300_mps.csv": _csv([(0, 0), (1, 1e300), (2, 0)]),
@@ -281,6 +282,7 @@ CASES = {
     "cycle inf time": ([*sim(), "--cycle", "{ws}/cyc_inf_time.csv"], "finite"),
     "cycle empty file": ([*sim(), "--cycle", "{ws}/cyc_empty.csv"], "empty"),
     "cycle text speed": ([*sim(), "--cycle", "{ws}/cyc_text.csv"], "not two numbers"),
+    "cycle ragged row": ([*sim(), "--cycle", "{ws}/cyc_ragged.csv"], "row 3 has 3 fields, the header 2"),
     "cycle unknown name": ([*sim(), "--cycle", "FTP57"], "unknown cycle"),
     "cycle file missing": ([*sim(), "--cycle", "{ws}/nowhere.csv"], "not found"),
     "cycle cut to nothing": ([*sim(), "--end", "0.5"], "fewer than 2 points"),
