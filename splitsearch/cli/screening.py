@@ -10,7 +10,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from splitsearch.cli.app import Command, DEFAULT_RUN, FromStep, JobsOption, RunOption, Stage, _counted, _previous, _status, app
+from splitsearch.cli.app import Command, DEFAULT_RUN, FromStep, JobsOption, RunOption, Stage, _counted, _not_during_a_main_job, _previous, _status, app
 from splitsearch.design.codes import Design
 from splitsearch.study.main_job import sized_text
 from splitsearch.design.clutch import Topology
@@ -42,7 +42,8 @@ def enumerate_cli(
     --from rank` or `screen --stage drivability`.
     """
 
-    table, summary = enumerate_run(run, pgs)
+    with _not_during_a_main_job(run):
+        table, summary = enumerate_run(run, pgs)
     if pgs == 3:
         for step, count in summary["steps"].items():
             typer.echo(f"{step:<36} {count:>7}")
@@ -81,7 +82,8 @@ def screen_cli(
     (also drawn as RUN/funnel.png).
     """
     if stage is Stage.clutches:
-        return _screen_clutches(run, jobs, config, from_step)
+        with _not_during_a_main_job(run):
+            return _screen_clutches(run, jobs, config, from_step)
 
     with _counted(f"screening: {stage.value}") as update:
         def progress(name, done, total, source):
@@ -90,7 +92,8 @@ def screen_cli(
             update(done, total, name)
 
         start = time.perf_counter()
-        table, info = screen_run(run, stage.value, jobs, config, from_step.value if from_step else None, progress)
+        with _not_during_a_main_job(run):
+            table, info = screen_run(run, stage.value, jobs, config, from_step.value if from_step else None, progress)
         seconds = time.perf_counter() - start  # every stage run (info: the last one's)
 
     summary = read_summary(run)

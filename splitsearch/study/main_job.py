@@ -36,7 +36,7 @@ def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
     if b.enabled:
         for cycle in b.cycles:  # the vehicle, grids and cycles are checked before any work
             _ddp_solve(replace(template, cycle=cycle, design="C0 0C S0 RS"), validate_only=True)
-    with report.sole_writer(report.prepare_run_dir(Path(cfg.run.dir)), "main job"):
+    with report.sole_writer(report.prepare_run_dir(Path(cfg.run.dir)), "main job or stage"):
         return _main_run(cfg, criteria, template, start, echo)
 
 

@@ -185,3 +185,18 @@ def test_an_output_name_taken_by_a_folder_is_refused_before_anything_moves(tmp_p
     assert (run / "enumerate.csv").read_text() == before
     report.recover(run)
     assert not [p.name for p in run.iterdir() if p.name.startswith(".")] and (run / "enumerate.csv").read_text() == before
+
+
+def test_a_stage_run_by_hand_is_refused_while_a_main_job_runs_in_the_folder(tmp_path, capsys):
+    """Attacker probe: `screen --stage rank` into a folder where a main job ran was accepted and
+    committed between the job's own stages."""
+    run = tmp_path / "run"
+    assert main(["enumerate", "--run", str(run)]) == 0
+    capsys.readouterr()
+    with report.sole_writer(run, "main job"):
+        for argv in (["screen", "--stage", "rank", "--run", str(run)], ["enumerate", "--run", str(run)]):
+            assert main(argv) == 2
+            err = capsys.readouterr().err
+            assert err.count("\n") == 1 and "is in use by another main job or stage; wait for it or use another --run" in err
+    assert not (run / "rank.parquet").exists()
+    assert main(["screen", "--stage", "rank", "--run", str(run)]) == 0  # released
