@@ -46,7 +46,8 @@ def plot_simulation(result, folder, prefix: str = "simulate_") -> list[Path]:
     ax.plot(f["time_s"], f["speed_ref_mps"] / MPS_PER_MPH, color="k", lw=0.8, ls="--", label=f"cycle {s['cycle']}", zorder=3)
     ax.set_ylabel("speed [mph]")
     ax.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=2, fontsize=8, frameon=False)
-    ax.set_title(f"{s['vehicle']} — {s['design']}" + (f" / {s['mode2']}" if s.get("mode2") else ""), loc="left", fontsize=10)
+    # the title above the legend's row (beside it, a long name ran under the legend)
+    fig.suptitle(f"{s['vehicle']} — {s['design']}" + (f" / {s['mode2']}" if s.get("mode2") else ""), x=0.01, ha="left", fontsize=10)
     err = (f["speed_mps"] - f["speed_ref_mps"]) / MPS_PER_MPH
     ax2.plot(f["time_s"], err, color="C3", lw=0.8)
     ax2.axhspan(-2, 2, color="C2", alpha=0.15, label="±2 mph")
@@ -91,7 +92,13 @@ def plot_engine_map(engine, speed_radps, torque_nm, mask, path: Path, title: str
     ool = engine.optimal_line()
     ax.plot(ool.speed_radps * RPM_PER_RADPS, ool.torque_nm, "k--", lw=1, label="optimal operating line")
     m = np.asarray(mask, dtype=bool)
-    ax.plot(np.asarray(speed_radps)[m] * RPM_PER_RADPS, np.asarray(torque_nm)[m], ".", ms=2, color="C3", alpha=0.4, label="operating points")
+    shown = np.asarray(torque_nm)[m]
+    ax.plot(np.asarray(speed_radps)[m] * RPM_PER_RADPS, shown, ".", ms=3, color="C3", alpha=0.5, label="operating points")
+    # the same torque axis for every plot, from 0 (or below it, to show points of negative engine torque)
+    low = min(0.0, float(shown.min()) if shown.size else 0.0)
+    ax.set_ylim(50.0 * np.floor(low * 1.05 / 50.0), float(engine.max_torque_nm_vs_speed.max()) * 1.08)
+    if low < 0:
+        ax.axhline(0.0, color="0.6", lw=0.6)
     ax.set_xlabel("engine speed [rpm]")
     ax.set_ylabel("engine torque [N·m]")
     ax.set_title(f"{title} — {engine.name} (BSFC contours, g/kWh)")

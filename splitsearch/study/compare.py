@@ -234,7 +234,7 @@ def to_markdown(table: pd.DataFrame, powertrain) -> str:
 
 def plot_compare(table: pd.DataFrame, frames: dict, cycle: str, folder: Path, powertrain) -> list[Path]:
     """compare_mpg.png (SOC-corrected mpg per cycle and controller) and compare_engine_power.png
-    (engine power of SDP, ECMS and DDP over the first ``LAUNCH_S`` seconds of ``cycle``, Fig. 6.13)."""
+    (engine power of the rule-based controller, SDP, ECMS and DDP over the first ``LAUNCH_S`` seconds of ``cycle``, Fig. 6.13)."""
     plt = _pyplot()
     out = []
     cycles_ = list(dict.fromkeys(table["cycle"]))
@@ -248,11 +248,13 @@ def plot_compare(table: pd.DataFrame, frames: dict, cycle: str, folder: Path, po
     ax.set_xticks(np.arange(len(cycles_)), cycles_)
     ax.set_ylabel("SOC-corrected fuel economy [mpg]")
     ax.set_title(f"{powertrain.vehicle.name}: controllers against the DDP benchmark", fontsize=9)
-    ax.legend(fontsize=8)
+    ax.set_ylim(0, ax.get_ylim()[1] * 1.08)  # room for the bar labels
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0), frameon=False)  # beside the bars, never over them
     out.append(_save(fig, Path(folder) / "compare_mpg.png"))
     plt.close(fig)
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
-    for c, style in (("ddp", dict(color="k", lw=1.5)), ("sdp", dict(color="C0", lw=1)), ("ecms", dict(color="C3", lw=1, alpha=0.8))):
+    for c, style in (("ddp", dict(color="k", lw=1.5)), ("rule-based", dict(color="0.55", lw=1, ls="--")), ("sdp", dict(color="C0", lw=1)),
+                     ("ecms", dict(color="C3", lw=1, alpha=0.8))):
         f = frames.get((c, cycle))
         if f is None:
             continue
