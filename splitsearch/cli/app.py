@@ -24,7 +24,7 @@ from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import DPGridSection
 from splitsearch.screen.registry import PREVIOUS, STAGE_NAMES, STEPS
 from splitsearch.powertrain.vehicle import load_vehicle_config
-from splitsearch.study.report import sole_writer
+from splitsearch.study.report import LOCK_FILE, sole_writer
 from splitsearch.study.sweep import apply_overrides
 
 DEFAULT_RUN = Path("results/default")
@@ -224,7 +224,7 @@ def _with_progress(label: str, work, interval_s: float = 30.0):
 def _not_during_a_main_job(run: Path):
     """A stage run by hand into a folder where a main job runs is refused (it would commit between
     the job's own stages; :func:`splitsearch.study.report.sole_writer`, the main job's lock)."""
-    if not Path(run).is_dir():  # no folder yet: no main job in it, and nothing is made for a run that fails
+    if not (Path(run) / LOCK_FILE).is_file():  # no main job has run there: none runs now, and a failed stage leaves no lock file
         yield
         return
     with sole_writer(Path(run), "main job or stage", instead="use another --run"):

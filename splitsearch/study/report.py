@@ -380,10 +380,11 @@ def _check_table(frame: pd.DataFrame, path: Path, columns: tuple[str, ...]) -> N
         dup = frame.loc[frame["design_id"].duplicated(), "design_id"].iloc[0]
         n = int(frame["design_id"].duplicated().sum())
         raise InputTableError(f"input table {str(path)!r}: {n} duplicated row(s) (design_id {dup!r} repeats); rerun the stage that wrote it")
-    if {"design", "design_id"} <= set(frame.columns) and frame["design"].duplicated().any():  # a stage table holds a design once
-        dup = frame.loc[frame["design"].duplicated(), "design"].iloc[0]
-        raise InputTableError(f"input table {str(path)!r}: design {dup!r} appears under {int((frame['design'] == dup).sum())} design_ids; "
-                              "rerun the stage that wrote it")
+    pair = [c for c in ("design", "mode2") if c in frame.columns]  # a stage table holds a design (with its second mode) once
+    if "design" in pair and "design_id" in frame.columns and frame.duplicated(subset=pair).any():
+        dup = frame.loc[frame.duplicated(subset=pair), "design"].iloc[0]
+        n = int(frame.duplicated(subset=pair, keep=False).sum())
+        raise InputTableError(f"input table {str(path)!r}: design {dup!r} appears under {n} design_ids; rerun the stage that wrote it")
 
 
 def read_summary(run_dir: Path) -> dict:

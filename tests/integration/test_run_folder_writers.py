@@ -193,7 +193,7 @@ def test_a_stage_run_by_hand_is_refused_while_a_main_job_runs_in_the_folder(tmp_
     run = tmp_path / "run"
     assert main(["enumerate", "--run", str(run)]) == 0
     capsys.readouterr()
-    with report.sole_writer(run, "main job"):
+    with report.sole_writer(run, "main job"):  # as the main job holds it (the stage does not make the lock file)
         for argv in (["screen", "--stage", "rank", "--run", str(run)], ["enumerate", "--run", str(run)]):
             assert main(argv) == 2
             err = capsys.readouterr().err

@@ -178,8 +178,8 @@ def test_a_step_no_option_drives_is_named(repo_root):
 
 
 def test_run_table_does_not_depend_on_jobs(repo_root, tmp_path):
-    shift = pd.DataFrame({"design_id": ["a", "b", "c", "d"], "design": [GM[0], TIMKEN_TWIN[0], TIMKEN_TWIN[0], GM[0]],
-                          "mode2": [GM[1], TIMKEN_TWIN[1], GM[1], GM[1]], "passed": [True, True, True, False]})
+    shift = pd.DataFrame({"design_id": ["a", "b", "c", "d"], "design": [GM[0], TIMKEN_TWIN[0], TIMKEN_TWIN[0], "R0 CC S0 0S"],
+                          "mode2": [GM[1], TIMKEN_TWIN[1], GM[1], "R0 CC SR 0S"], "passed": [True, True, True, False]})
     report.write_table(shift, tmp_path / "screen", "mode-shift")
     config = _config(repo_root)
     job = EstimateJob(config, ("FTP75",), tmp_path / "one", end_s=60.0, engine_speed_step_rpm=500, throttle_step=0.25, mg1_torque_step_nm=150)
