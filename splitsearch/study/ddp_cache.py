@@ -21,9 +21,9 @@ import os
 import shutil
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 
+from splitsearch.study import report
 from splitsearch.study.jobs import DDPJob
 from splitsearch.study.pipeline import _ddp_setup, load_cycle
 from splitsearch.study.sweep import key_document
@@ -62,7 +62,7 @@ def commit(run_dir: Path, key: str, folder: Path, summary: dict, trajectory: pd.
     if len(trajectory):
         trajectory.to_parquet(folder / "trajectory.parquet", index=False)
     record = {"key": key, "summary": summary, "engine_on_share": engine_on_share, "plots": plots, "trajectory": bool(len(trajectory))}
-    (folder / "result.json").write_text(json.dumps(record, default=_plain))
+    (folder / "result.json").write_text(json.dumps(record, default=report.json_default))
     final = Path(run_dir) / CACHE / key
     shutil.rmtree(final, ignore_errors=True)
     os.rename(folder, final)
@@ -85,10 +85,3 @@ def read(run_dir: Path, key: str) -> dict | None:
     except Exception:  # missing, truncated, not JSON, a corrupt Parquet file (pyarrow raises several types): compute again
         return None
 
-
-def _plain(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value).__name__}")

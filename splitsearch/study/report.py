@@ -435,7 +435,7 @@ def json_text(data: dict) -> str:
     """Strict JSON (no ``NaN``/``Infinity``, which JSON does not have): a non-finite number is written
     as ``null`` and listed with its value under ``"null_fields"`` (e.g. mpg when no fuel was burned)."""
     nulls: dict[str, str] = {}
-    clean = _finite(json.loads(json.dumps(data, default=_json_default)), "", nulls)
+    clean = _finite(json.loads(json.dumps(data, default=json_default)), "", nulls)
     if nulls:
         clean["null_fields"] = {k: f"{v}: not a finite number (for example mpg when no fuel was burned)" for k, v in nulls.items()}
     return json.dumps(clean, indent=2, allow_nan=False) + "\n"
@@ -460,7 +460,8 @@ def write_frame(frame: pd.DataFrame, run_dir: Path, name: str) -> Path:
     return path
 
 
-def _json_default(value):
+def json_default(value):
+    """``json.dumps``'s ``default`` for numpy scalars and arrays."""
     import numpy as np
 
     if isinstance(value, np.generic):
