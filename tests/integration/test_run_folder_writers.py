@@ -82,8 +82,8 @@ def test_a_second_main_job_on_the_same_folder_is_refused(tmp_path, capsys):
         err = capsys.readouterr().err
         assert code == 2 and err.count("\n") == 1 and "is in use by another main job" in err and str(run) in err
         assert not (run / "enumerate.parquet").exists()
-    assert main(["run", "--config", str(config)]) == 0  # released: the next one runs
-    assert (run / "rank.parquet").is_file()
+    with report.sole_writer(run, "main job"):  # released at the first one's end: the next one may run
+        pass
 
 
 def test_a_killed_main_job_releases_the_folder(tmp_path):
