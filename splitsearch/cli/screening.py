@@ -192,7 +192,7 @@ def show_cli(
     as_json: Annotated[bool, typer.Option("--json", metavar="", help="Print JSON for scripts.")] = False,
     plot: Annotated[bool, typer.Option("--plot", metavar="", help="Draw the lever diagram and MG speed/torque/power vs ratio (PNG).")] = False,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="A second mode to plot beside the first.")] = None,
-    out: Annotated[Path, typer.Option("--out", help="Where --plot writes its PNG.")] = Path("results/show.png"),
+    out: Annotated[Optional[Path], typer.Option("--out", help="Where --plot writes its PNG (giving it implies --plot). [default: results/show.png]")] = None,
 ):
     """Print a design's D matrix, kinematic relations (Eqs. 4.8/4.9) and mechanical points.
 
@@ -205,6 +205,8 @@ def show_cli(
             raise ConfigError(f"{name} {value:g}: must be {GEAR_RATIO_RULE}")
     k3 = ratios_for([k1, k2], 3)[2] if k3 is None else k3
     second = Design.parse(mode2) if mode2 else None
+    plot = plot or out is not None  # a PNG path asked for is a plot asked for
+    out = out if out is not None else Path("results/show.png")
     if plot:
         check_plot_path(out)
     info = describe_design(code, [k1, k2, k3])

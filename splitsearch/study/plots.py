@@ -108,16 +108,16 @@ def _lever(ax, design, ratios, title):
             shaft = labels[row]
             color = SHAFT_COLORS.get(shaft, "0.4")
             ax.plot(x, y, "o", color=color, ms=9)
-            ax.text(x + side * 0.1, y, f"{node}{j + 1}: {shaft}", va="center", ha=align, fontsize=8, color=color)
+            ax.text(x + side * 0.17, y, f"{node}{j + 1}: {shaft}", va="center", ha=align, fontsize=8, color=color)  # clear of the marker
             positions.setdefault(shaft, []).append((x, y))
     if design.mg2_on_output:
         for x, y in positions.get("output", []):
-            ax.text(x + 0.1, y - 0.06, "+ MG2", fontsize=8, color=SHAFT_COLORS["MG2"])
+            ax.text(x + 0.17, y - 0.06, "+ MG2", fontsize=8, color=SHAFT_COLORS["MG2"])
     for shaft, pts in positions.items():
         if len(pts) > 1:
             xs, ys = zip(*pts)
             ax.plot(xs, ys, color=SHAFT_COLORS.get(shaft, "0.4"), lw=1, ls=":")
-    ax.set_xlim(-0.9 if design.n_pgs > 1 else -0.5, design.n_pgs - 0.1)
+    ax.set_xlim(-1.0 if design.n_pgs > 1 else -0.5, design.n_pgs)
     ax.set_ylim(-0.15, 1.15)
     ax.axis("off")
 

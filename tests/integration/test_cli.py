@@ -281,3 +281,10 @@ def test_off_a_terminal_progress_comes_as_paced_lines(monkeypatch, capsys):
     assert app._with_progress("ddp", work, interval_s=30.0) == "done"
     lines = capsys.readouterr().err.splitlines()
     assert lines == ["ddp: 30 %, elapsed 0:30", "ddp: 60 %, elapsed 1:00", "ddp: 90 %, elapsed 1:30"]
+
+
+def test_show_out_implies_plot(tmp_path, capsys):
+    """Newcomer-style slip: `show CODE --out x.png` printed the text and drew nothing (--plot was needed too)."""
+    out = tmp_path / "lever.png"
+    code, text, _ = run_cli(capsys, "show", "C0 0C S0 RS", "--mode2", "C0 0C SR RS", "--out", str(out))
+    assert code == 0 and out.is_file() and f"plot: {out}" in text
