@@ -360,8 +360,8 @@ def _ddp_outputs(run_dir: Path) -> list[str]:
     """The files of the run folder a DDP run writes, one design's (``ddp.*``, ``ddp_trajectory.parquet``,
     ``ddp_*.png``) or a screening run's (``ddp.*``, ``ddp_trajectory_<design_id>.parquet``): the next
     DDP run into the folder replaces them all, so a reader never mixes two runs."""
-    names = ["ddp.parquet", "ddp.csv", "ddp.json", "ddp_trajectory.parquet", "ddp_fig52.png", "ddp_engine_map.png"]
-    return names + sorted(p.name for p in Path(run_dir).glob("ddp_trajectory_*.parquet"))
+    found = [p.name for pattern in ("ddp_trajectory_*.parquet", "ddp_*.png") for p in Path(run_dir).glob(pattern)]
+    return ["ddp.parquet", "ddp.csv", "ddp.json", "ddp_trajectory.parquet", *sorted(found)]
 
 
 def _ddp_solve(job: DDPJob, progress=None, validate_only: bool = False, before_writing=None, n_workers: int = 1):

@@ -55,7 +55,7 @@ DEBRIS_PREFIXES = (".gen-", ".probe-", ".commit-")
 
 @contextlib.contextmanager
 def _locked(run_dir: Path, wait: bool = True):
-    """An exclusive ``flock`` on the run folder; yields False when ``wait`` is off and another
+    """An exclusive ``flock`` on a folder (the run folder, or a live generation's); yields False when ``wait`` is off and another
     process holds it (a writer that is committing: it cleans up itself)."""
     fd = os.open(run_dir, os.O_RDONLY)
     try:
@@ -106,26 +106,13 @@ def recover(run_dir: Path) -> None:
         pass
 
 
-def _hold(folder: Path) -> int:
-    """An open descriptor holding an exclusive ``flock`` on ``folder`` (a live generation's mark)."""
-    fd = os.open(folder, os.O_RDONLY)
-    fcntl.flock(fd, fcntl.LOCK_EX)
-    return fd
-
-
 def _in_use(folder: Path) -> bool:
-    """Whether a live generation (of this process or another) holds ``folder``."""
+    """Whether a live generation (of this process or another) holds ``folder`` (:func:`_locked`)."""
     try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:
+        with _locked(folder, wait=False) as mine:
+            return not mine
+    except OSError:  # gone meanwhile
         return False
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        return False
-    except BlockingIOError:
-        return True
-    finally:
-        os.close(fd)
 
 
 def _recover_locked(run_dir: Path) -> None:
@@ -225,7 +212,8 @@ class Generation:
     def __enter__(self) -> "Generation":
         try:
             self.folder.mkdir()
-            self._held = _hold(self.folder)  # until exit: no one's recover removes our folder
+            self._held = contextlib.ExitStack()
+            self._held.enter_context(_locked(self.folder))  # until exit: no one's recover removes our folder
         except OSError as exc:
             shutil.rmtree(self.folder, ignore_errors=True)
             raise OutputError(f"cannot write to run folder {str(self.run_dir)!r}: {exc.strerror or exc}") from None
@@ -239,7 +227,7 @@ class Generation:
             else:
                 shutil.rmtree(self.folder, ignore_errors=True)
         finally:
-            os.close(self._held)
+            self._held.close()
 
     def path(self, name: str) -> Path:
         """Where ``name`` will be after the commit."""
