@@ -121,12 +121,19 @@ def _lattice(lo, hi, step, extra=()):
     return np.unique(values[(values >= lo - 1e-9) & (values <= hi + 1e-9)])
 
 
+def speed_lattice(problem: DPProblem, res: SearchResolution) -> np.ndarray:
+    """The engine speeds the search starts from (rad/s): every ``res.engine_speed_rpm`` over the
+    engine map's range, and the DP's grid speeds."""
+    e = problem.powertrain.engine
+    return _lattice(e.min_speed_radps, e.max_speed_radps, res.engine_speed_rpm * RADPS_PER_RPM, problem.grids.engine_speed_radps)
+
+
 def engine_pairs(problem: DPProblem, res: SearchResolution):
     """(kind, w0, w1) arrays of every engine-speed pair the search tries (module docstring)."""
     pt, g, dt = problem.powertrain, problem.grids, problem.dt_s
     e_lo, e_hi = pt.engine.min_speed_radps, pt.engine.max_speed_radps
     lim = g.engine_accel_limit_radps2
-    speeds = _lattice(e_lo, e_hi, res.engine_speed_rpm * RADPS_PER_RPM, g.engine_speed_radps)
+    speeds = speed_lattice(problem, res)
     accels = _lattice(-lim, lim, res.engine_accel_rpm_per_s * RADPS_PER_RPM, [0.0])
     w0 = np.repeat(speeds, accels.size)
     w1 = w0 + dt * np.tile(accels, speeds.size)

@@ -1,7 +1,8 @@
 """Why a DDP run cannot follow its cycle, honestly: the first step no input sequence gets past
 (:mod:`splitsearch.dp.reachability`) and whether that is physics or a grid or path effect
-(:mod:`splitsearch.dp.capability`), as one structured record (the ``infeasibility`` of a DDP
-summary) and its one-line rendering (:func:`describe`)."""
+(:mod:`splitsearch.dp.capability`; a path effect that is physics over a window of steps:
+:mod:`splitsearch.dp.window`), as one structured record (the ``infeasibility`` of a DDP summary)
+and its one-line rendering (:func:`describe`)."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from splitsearch.dp.capability import SearchResolution, capability_at
 from splitsearch.dp.diagnosis import diagnose_step
 from splitsearch.dp.problem import DPProblem
 from splitsearch.dp.reachability import reachability_pass
+from splitsearch.dp.window import window_proof
 
 MAX_STATES_LISTED = 12
 
@@ -24,6 +26,10 @@ def explain(problem: DPProblem, backward, trajectory, soc0: float, resolution: S
     sequence, the step the backward pass or the trajectory stopped at. ``verdict`` is "physical"
     (the fine search's maximum is below the demand) or "grid or path effect" (never reported as
     physics), with ``demand_kw``/``demand_nm``, ``max_kw``/``max_nm`` and ``binding_constraint``.
+    A path effect that the viability sweep of :func:`splitsearch.dp.window.window_proof` shows no
+    sequence can get through is "physical" over that window (``window``: its steps, the per-mode
+    reasons at its start; ``demand``/``max`` stay those of the blocked step, whose maximum needs a
+    state no sequence reaches).
     """
     start = time.perf_counter()
     reach = reachability_pass(problem, soc0)
@@ -57,7 +63,35 @@ def explain(problem: DPProblem, backward, trajectory, soc0: float, resolution: S
         },
         "explain_s": round(time.perf_counter() - start, 2),
     })
+    if not cap.physical and cap.effect == "path":
+        proof = window_proof(problem, step, resolution)
+        if proof is not None:
+            record.update(_window_record(problem, proof, cap, resolution))
+        record["explain_s"] = round(time.perf_counter() - start, 2)
     return record
+
+
+def _window_record(problem: DPProblem, proof, cap, resolution) -> dict:
+    """The fields of a path effect shown physical over ``proof``'s window: per mode why no state at
+    its start leads through (the single-step search at the start: a mode that cannot drive it)."""
+    k0 = proof.start_step
+    first = capability_at(problem, k0, None, resolution)
+    reasons = []
+    for m, t_max in first.max_torque_nm_by_mode.items():
+        if not t_max >= first.demand_torque_nm:
+            most = f"max {t_max:.0f} N·m" if math.isfinite(t_max) else "no operating point within the limits"
+            reasons.append(f"mode {m} cannot drive step {k0} ({first.demand_torque_nm:.0f} N·m demanded, {most})")
+        elif proof.viable_from.get(m) is None:
+            reasons.append(f"no state in mode {m} at any step {k0 + 1}-{proof.end_step} leads past step {proof.end_step}")
+        else:
+            reasons.append(f"mode {m} drives step {k0} only into states that lead nowhere (its states lead through from step {proof.viable_from[m]})")
+    window = proof.to_dict() | {"reasons": reasons, "start_demand_nm": first.demand_torque_nm, "start_max_nm_by_mode": first.max_torque_nm_by_mode}
+    return {
+        "verdict": "physical", "effect": "path",
+        "binding_constraint": f"no sequence through steps {k0}-{proof.end_step} ({'; '.join(reasons)})",
+        "explanation": f"{proof.text()}; at step {proof.end_step} only such unreachable states could deliver the demand ({cap.explanation})",
+        "window": window,
+    }
 
 
 def describe(d: dict) -> str:
@@ -68,6 +102,10 @@ def describe(d: dict) -> str:
         return f"{where}; binding: {d.get('binding_constraint')}"
     max_nm = d.get("max_nm")
     max_text = f"{d['max_kw']:.1f} kW ({max_nm:.0f} N·m)" if max_nm is not None and math.isfinite(max_nm) else "nothing (no operating point within the limits)"
+    if d["verdict"] == "physical" and d.get("window"):
+        w = d["window"]
+        return (f"{where}; physical over steps {w['start_step']}-{w['end_step']}: {d['binding_constraint']}; at step {d['step']} the "
+                f"wheel demand of {d['demand_kw']:.1f} kW ({d['demand_nm']:.0f} N·m) is met (max {max_text}) only from states no sequence reaches")
     verdict = "physical" if d["verdict"] == "physical" else f"not physical ({d['effect']} effect)"
     cap = d.get("capability") or {}
     several = len(cap.get("max_torque_nm_by_mode", {})) > 1
