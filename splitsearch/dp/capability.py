@@ -13,8 +13,8 @@ Eq. 3.4, both accelerations imposed):
 * engine on -> on: start speed over the engine map's whole speed range (every 5 rpm and every DP
   grid speed), end speed within the engine-acceleration limit of it (every 100 rpm/s) — any
   start speed, since the previous step could have left the engine anywhere —, engine torque
-  from closed throttle to full (1 % throttle steps, the engine map at the start speed as the DP
-  evaluates it), MG1 torque every 1 % of its peak, MG2 torque and the surplus solved;
+  from closed throttle to full (1 % throttle steps and the DP's own throttles, the engine map at
+  the start speed as the DP evaluates it), MG1 torque every 1 % of its peak, MG2 torque and the surplus solved;
 * engine stopping (on -> off within the step) and cranking (off -> on, unfuelled) likewise;
 * engine held at rest (with the DP's engine-off state): MG1 and MG2 torques every 1 % of their peaks.
 
@@ -165,7 +165,7 @@ def search_pairs(problem: DPProblem, mode: int, kind: str, w0, w1, p_bounds, res
     m1, m2 = step.mg_max_speed_radps
     ok1, ok2 = np.maximum(abs(w1_0), abs(w1_1)) <= m1, np.maximum(abs(w2_0), abs(w2_1)) <= m2
     speed_ok = ok1 & ok2
-    thr = _lattice(0.0, 1.0, res.throttle_step)
+    thr = _lattice(0.0, 1.0, res.throttle_step, problem.grids.throttle)  # with the DP's own throttles
     if kind == "on":
         t_e = pt.engine.torque_from_throttle(thr[None, :], w0[:, None])
     elif kind == "stop":  # engine friction only: closed throttle to zero

@@ -14,7 +14,8 @@ k_b over the fine search's lattice:
   operating point of the fine search drives step k, within every limit the DP applies, to a state
   of V_{k+1}: the engine speeds every 5 rpm over the engine map's whole range (the DP's grid
   speeds among them), the engine's acceleration every DP grid step per step length (so that every
-  engine-speed move of the DP is one of the sweep's), throttle every 1 %, the MG torques solved
+  engine-speed move of the DP is one of the sweep's), throttle every 1 % and at the DP's own
+  throttles, the MG torques solved
   at their limits or scanned every 1 % of their peak; a synchronous shift at the step's end where
   the DP allows one (the joined MG within the DP's shift tolerance), the thesis's mode rule where
   the DP follows it; the engine-off state where the DP has it.
@@ -60,7 +61,7 @@ class WindowProof:
         return (f"physical over steps {self.start_step}-{self.end_step}: from any engine state, in any mode, at step {self.start_step} no "
                 f"sequence of operating points within every limit drives the cycle past step {self.end_step} (viability sweep over the fine "
                 f"search: engine speed every {res['engine_speed_rpm']:g} rpm, acceleration every {res['engine_accel_rpm_per_s']:g} rpm/s, "
-                f"throttle every {res['throttle_step']:.0%}, MG torques every {res['mg_torque_fraction']:.0%} of peak, at any SOC)")
+                f"throttle every {res['throttle_step']:.0%} and at the DP's own, MG torques every {res['mg_torque_fraction']:.0%} of peak, at any SOC)")
 
 
 def window_resolution(problem: DPProblem, res: SearchResolution) -> SearchResolution:
