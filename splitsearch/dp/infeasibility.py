@@ -63,7 +63,7 @@ def explain(problem: DPProblem, backward, trajectory, soc0: float, resolution: S
         },
         "explain_s": round(time.perf_counter() - start, 2),
     })
-    if not cap.physical and cap.effect == "path":
+    if reach.blocked_step is not None and not cap.physical and cap.effect == "path":  # the DP's reachable states cannot pass: is that physics?
         proof = window_proof(problem, step, resolution)
         if proof is not None:
             record.update(_window_record(problem, proof, cap, resolution))
