@@ -179,7 +179,8 @@ def ddp_cli(
         if mg1_kw is not None or mg2_kw is not None:  # every survivor at these ratings (the sweep's rule and range)
             apply_overrides(load_vehicle_config(vehicle), mg1_kw=mg1_kw, mg2_kw=mg2_kw, battery=battery_rule)
             job = replace(job, mg1_kw=mg1_kw, mg2_kw=mg2_kw, battery_rule=battery_rule)
-        table = ddp_screen_run(job, from_screen, jobs)
+        table = _with_progress("dynamic programming of the survivors", lambda progress: ddp_screen_run(job, from_screen, jobs, progress),
+                               interval_s=10.0)
         for _, r in table.iterrows():
             verdict = f"{r['soc_corrected_mpg']:.2f} mpg SOC-corrected" if r["feasible"] else _infeasible_text(r["infeasibility"])
             typer.echo(f"{r['design']:<12} {str(r['mode2'] or ''):<12} {verdict}")

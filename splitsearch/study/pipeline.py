@@ -431,9 +431,10 @@ def ddp_row(bench: DDPResult) -> dict:
     return row
 
 
-def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1) -> pd.DataFrame:
+def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1, progress=None) -> pd.DataFrame:
     """DDP of every survivor of a screening run (``mode-shift`` survivors with their second
-    modes), in parallel; writes ``job.run_dir/ddp.{parquet,csv}`` and one trajectory per design."""
+    modes), in parallel; writes ``job.run_dir/ddp.{parquet,csv}`` and one trajectory per design.
+    ``progress(fraction)`` after each design."""
     runner = make_runner(jobs, pool=True)  # a DDP worker outgrows loky's memory-leak check
     shift = report.read_table(screen_dir, "mode-shift", hint=f"run `splitsearch screen --stage all --run {screen_dir}` first",
                               columns=("design_id", "design", "mode2", "passed"))
@@ -448,7 +449,7 @@ def ddp_screen_run(job: DDPJob, screen_dir: Path, jobs: int = 1) -> pd.DataFrame
                 raise
             raise type(exc)(f"{str(screen_dir / 'mode-shift.parquet')!r} row {survivors.index[i]} ({item.design} / {item.mode2}): {exc}") from None
     run_dir = report.prepare_run_dir(job.run_dir)
-    results = runner.map(_ddp_one, items)
+    results = runner.map(_ddp_one, items, progress=(lambda done, total: progress(done / total)) if progress else None)
     table = pd.DataFrame([r["row"] for r in results], columns=list(DDP_TABLE_COLUMNS))
     with report.Generation(run_dir) as gen:
         gen.remove(_ddp_outputs(run_dir))  # an earlier run's (one design's, or other survivors') files go

@@ -122,7 +122,12 @@ def test_ddp_from_screen_exits_3_when_nothing_is_benchmarked(tmp_path, capsys):
         assert err.startswith("error: nothing benchmarked: ") and why in err and err.count("\n") == 1
 
 
-def test_ddp_from_screen_benchmarks_every_survivor(tmp_path, capsys):
+def test_ddp_from_screen_benchmarks_every_survivor(tmp_path, capsys, monkeypatch):
+    """Every survivor benchmarked, with a progress line per design off a terminal (the pacer's
+    interval set to zero here: normally one line at most every 10 s)."""
+    from splitsearch.cli.app import _Every
+
+    monkeypatch.setattr(_Every, "due", lambda self, final=False: True)
     screen = tmp_path / "screen"
     assert main(["enumerate", "--run", str(screen)]) == 0
     assert main(["screen", "--stage", "rank", "--run", str(screen), "--jobs", "2"]) == 0
@@ -138,6 +143,7 @@ def test_ddp_from_screen_benchmarks_every_survivor(tmp_path, capsys):
                  "--jobs", "2", "--charge", "penalty", "--soc-target", "0.6"])
     out, err = capsys.readouterr()
     assert code == 0, err
+    assert "dynamic programming of the survivors: 100 %" in err and "dynamic programming of the survivors: 25 %" in err
     table = pd.read_parquet(run / "ddp.parquet")
     shift = pd.read_parquet(screen / "mode-shift.parquet")
     assert sorted(table["design"]) == sorted(shift.loc[shift["passed"], "design"])
