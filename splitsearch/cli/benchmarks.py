@@ -39,7 +39,7 @@ def simulate_cli(
     cycle: CycleOption,
     design: DesignOption = None,
     mode2: Annotated[Optional[str], typer.Option("--mode2", help="Second-mode code of a dual-mode design.")] = None,
-    controller: Annotated[Optional[str], typer.Option("--controller", help=(
+    controller: Annotated[Optional[str], typer.Option("--controller", metavar="<rule-based|ecms|sdp>", help=(
         "System controller: rule-based (Table 2.1), ecms (section 6.3, offline map) or sdp (section 6.2, policy iteration); "
         "default: the vehicle file's \\[controller] type."))] = None,
     policy: Annotated[Optional[Path], typer.Option("--policy", help="sdp: reuse this saved policy (RUN/sdp_policy.npz of an earlier run) instead of solving.")] = None,

@@ -262,7 +262,7 @@ def plot_compare(table: pd.DataFrame, frames: dict, cycle: str, folder: Path, po
         ax.plot(f["time_s"], f["engine_power_w"] / 1e3, label=LABELS[c], **style)
     ax.set_ylabel("engine power [kW]")
     ax.legend(fontsize=8)
-    ax.set_title(f"engine power during the launch of {cycle} (Fig. 6.13 style)", fontsize=9)
+    ax.set_title(f"engine power over the first {LAUNCH_S:.0f} s of {cycle} (Fig. 6.13 style)", fontsize=9)
     f = frames.get(("sdp", cycle))
     if f is not None:
         f = f[f["time_s"] <= f["time_s"].iloc[0] + LAUNCH_S]

@@ -310,9 +310,9 @@ def simulate_run(job: SimulationJob, progress=None) -> dict:
     powertrain) and the ``simulate_*.png`` plots into ``job.run_dir``."""
     config = load_vehicle_config(job.vehicle) if not hasattr(job.vehicle, "ddp") else job.vehicle  # a file, or a config (CLI overrides)
     controller = job.controller or config.controller.type
-    powertrain = build_powertrain(config, job.design, job.mode2)
-    trace = load_cycle(job.cycle, job.end_s)
+    trace = load_cycle(job.cycle, job.end_s)  # the options in the order given: a cycle typo is named before a missing design
     tune_trace = load_cycle(job.tune_equivalence, None) if job.tune_equivalence else None
+    powertrain = build_powertrain(config, job.design, job.mode2)
     if job.step_s is not None and not 0 < job.step_s <= 1:
         raise ConfigError(f"--step {job.step_s}: must be in (0, 1] s")
     if job.policy is not None and not Path(job.policy).is_file():
