@@ -172,6 +172,10 @@ def write_study_report(gen: report.Generation, finalists: pd.DataFrame, cycles: 
             cells += [_pct(r[f"{c.lower()}_engine_on_share"]) for c in cycles] + [_num(r["solve_s"], 0)]
             lines.append("| " + " | ".join(str(c) for c in cells) + " |")
         lines += ["", "mpg: SOC-corrected DDP fuel economy at the used rating (both MGs; battery by the sizing rule).", ""]
+        if context.get("sized", True) and finalists["required_mg_kw"].notna().any():
+            lines += ["required kW: the launch check (thesis section 4.2) scans MG1's torque on the criteria's grid and solves MG2's, so a "
+                      "design and its MG-relabelled twin (MG1 and MG2 swapped, identical machines: one vehicle) are not searched alike "
+                      "and can get different required ratings; the DDP treats both machines alike (twins agree within 0.5 % at one rating).", ""]
         for _, r in finalists.iterrows():
             lines += [f"### `{r['design']}`" + (f" / `{r['mode2']}`" if _mode2(r["mode2"]) else "") + (f" — {r['published']}" if _mode2(r["published"]) else ""), ""]
             lines += [f"![lever diagram]({r['lever_png']})", ""]

@@ -140,6 +140,7 @@ def test_the_main_job_redoes_no_finalist_ddp_it_has_done(tmp_path, capsys, monke
     run, (argv, other) = main_job_helpers.prepare(tmp_path, monkeypatch)
     assert main(argv) == 0
     first = pd.read_parquet(run / "finalists.parquet")
+    assert first["required_mg_kw"].notna().all() and "MG-relabelled twin" in (run / "report.md").read_text()  # why twins' ratings differ
     entries = sorted((run / "ddp_cache").iterdir())
     assert len(entries) == len(first) and "taken from" not in capsys.readouterr().out
     assert main(argv) == 0
