@@ -6,6 +6,8 @@ and :class:`DDPResult` can offer ``.plot()`` without importing the study layer.
 
 from __future__ import annotations
 
+import re
+
 from pathlib import Path
 
 import numpy as np
@@ -60,8 +62,9 @@ def plot_simulation(result, folder, prefix: str = "simulate_") -> list[Path]:
     fig, ax = plt.subplots(figsize=(10, 3.5))
     ax.plot(f["time_s"], f["soc"], color="C1")
     b = result.powertrain.config.battery
-    ax.axhline(b.soc_min, color="0.5", ls=":")
+    ax.axhline(b.soc_min, color="0.5", ls=":", label=f"SOC window {b.soc_min:g}-{b.soc_max:g}")
     ax.axhline(b.soc_max, color="0.5", ls=":")
+    ax.legend(loc="upper left", fontsize=8)
     ax.set_ylabel("SOC [-]")
     ax.set_xlabel("time [s]")
     if "mode" in f and (s.get("mode2") or f["mode"].max() > 1):  # a two-mode design: its mode trace, shifted or not
@@ -92,8 +95,14 @@ def plot_engine_map(engine, speed_radps, torque_nm, mask, path: Path, title: str
     ool = engine.optimal_line()
     ax.plot(ool.speed_radps * RPM_PER_RADPS, ool.torque_nm, "k--", lw=1, label="optimal operating line")
     m = np.asarray(mask, dtype=bool)
-    shown = np.asarray(torque_nm)[m]
-    ax.plot(np.asarray(speed_radps)[m] * RPM_PER_RADPS, shown, ".", ms=3, color="C3", alpha=0.5, label="operating points")
+    shown, rpm = np.asarray(torque_nm)[m], np.asarray(speed_radps)[m] * RPM_PER_RADPS
+    lo_rpm, hi_rpm = engine.min_speed_radps * RPM_PER_RADPS, engine.max_speed_radps * RPM_PER_RADPS
+    off = (rpm < lo_rpm - 1e-6) | (rpm > hi_rpm + 1e-6)  # outside the map's speed range: the model extrapolates there
+    ax.plot(rpm[~off], shown[~off], ".", ms=3, color="C3", alpha=0.5, label="operating points")
+    if off.any():
+        ax.plot(rpm[off], shown[off], "x", ms=4, color="C1", label=f"outside the map's {lo_rpm:.0f}-{hi_rpm:.0f} rpm ({int(off.sum())} samples)")
+    lo_x, hi_x = (min(float(rpm.min()), lo_rpm), max(float(rpm.max()), hi_rpm)) if rpm.size else (lo_rpm, hi_rpm)
+    ax.set_xlim(lo_x - 0.02 * (hi_x - lo_x), hi_x + 0.02 * (hi_x - lo_x))  # points at the map's edge speeds shown whole
     # the same torque axis for every plot, from 0 (or below it, to show points of negative engine torque)
     low = min(0.0, float(shown.min()) if shown.size else 0.0)
     ax.set_ylim(50.0 * np.floor(low * 1.05 / 50.0), float(engine.max_torque_nm_vs_speed.max()) * 1.08)
@@ -101,7 +110,8 @@ def plot_engine_map(engine, speed_radps, torque_nm, mask, path: Path, title: str
         ax.axhline(0.0, color="0.6", lw=0.6)
     ax.set_xlabel("engine speed [rpm]")
     ax.set_ylabel("engine torque [N·m]")
-    ax.set_title(f"{title} — {engine.name} (BSFC contours, g/kWh)")
+    name = re.sub(r"x(\d+\.\d+)$", lambda m: f" torque-scaled ×{float(m.group(1)):.2f}", engine.name)  # Engine.scaled's "NAMEx1.4882"
+    ax.set_title(f"{title} — {name} (BSFC contours, g/kWh)")
     ax.legend(loc="lower right", fontsize=8)
     out = _save(fig, path)
     plt.close(fig)
