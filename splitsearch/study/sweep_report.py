@@ -153,7 +153,7 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
             for _, r in rows.iterrows():
                 if r["status"] == "ok":
                     grid[k2s.index(r["k2"]), k1s.index(r["k1"])] = r["soc_corrected_mpg"]
-            if len(k1s) >= 2 and len(k2s) >= 2 and np.isfinite(grid).sum() >= 3:
+            if len(k1s) >= 3 and len(k2s) >= 3 and np.isfinite(grid).sum() >= 4:  # smaller grids: the points alone (a 2 x 2 contour invents a field)
                 mappable = ax.contourf(k1s, k2s, np.ma.masked_invalid(grid), levels=np.linspace(vmin, vmax, 12), cmap="viridis")
                 lines = ax.contour(k1s, k2s, np.ma.masked_invalid(grid), levels=np.linspace(vmin, vmax, 12)[1:-1:2], colors="k", linewidths=0.5)
                 ax.clabel(lines, fmt=fmt, fontsize=7)
@@ -185,10 +185,15 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
         fig.suptitle(f"{name} ({first['design']}" + (f" / {first['mode2']}" if first["mode2"] else "") + f"), {cycle}: DDP fuel economy", fontsize=10)
         from matplotlib.lines import Line2D
 
-        key = [Line2D([], [], marker="*", ls="", markersize=13, markerfacecolor="white", markeredgecolor="k", label="best point (mpg)"),
-               Line2D([], [], marker="x", ls="", color="red", markersize=8, label="infeasible: physics (a limit binds)"),
-               Line2D([], [], marker="o", ls="", markerfacecolor="none", markeredgecolor="darkorange", markersize=8,
-                      label="infeasible: DP grid/path effect")]
+        binding = group["binding_constraint"].fillna("").astype(str)
+        infeasible = group["status"] == "infeasible"
+        physics = infeasible & (binding != "") & ~binding.str.contains("not physics")
+        key = [Line2D([], [], marker="*", ls="", markersize=13, markerfacecolor="white", markeredgecolor="k", label="best point (mpg)")]
+        if physics.any():
+            key.append(Line2D([], [], marker="x", ls="", color="red", markersize=8, label="infeasible: physics (a limit binds)"))
+        if (infeasible & ~physics).any():
+            key.append(Line2D([], [], marker="o", ls="", markerfacecolor="none", markeredgecolor="darkorange", markersize=8,
+                              label="infeasible: DP grid/path effect"))
         if (group["status"] == "error").any() or (group["status"] == "missing").any():
             key.append(Line2D([], [], marker="s", ls="", markerfacecolor="none", markeredgecolor="k", markersize=8, label="error / not computed"))
         fig.legend(handles=key, loc="outside lower center", ncol=max(1, min(len(key), int(width_in // LEGEND_ENTRY_IN))), fontsize=8, frameon=False)

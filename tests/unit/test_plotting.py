@@ -30,3 +30,34 @@ def test_engine_map_marks_points_off_the_map_and_shows_edge_points_whole(tmp_pat
     ax = figures[0].axes[0]
     assert not any("outside" in t.get_text() for t in ax.get_legend().get_texts())
     assert ax.get_xlim()[0] < engine.min_speed_radps * plotting.RPM_PER_RADPS  # the edge points not cut in half
+
+
+def _sweep_table(k1s, k2s, infeasible=()):
+    import pandas as pd
+
+    rows = []
+    for k1 in k1s:
+        for k2 in k2s:
+            bad = (k1, k2) in infeasible
+            rows.append({"design_name": "PT1", "design": "C0 0C S0 RS", "mode2": "", "cycle": "FTP75", "mg1_kw": 30.0, "mg2_kw": 30.0,
+                         "k1": k1, "k2": k2, "status": "infeasible" if bad else "ok", "soc_corrected_mpg": float("nan") if bad else 20 + k1 + k2,
+                         "binding_constraint": "mg2_speed" if bad else ""})
+    return pd.DataFrame(rows)
+
+
+def test_contours_only_over_grids_of_three_by_three_and_legend_only_for_markers_shown(tmp_path, monkeypatch):
+    """Newcomer probe: a 2 x 2 sweep was drawn as smooth filled contours, and the legend listed
+    infeasible markers where there were none."""
+    from matplotlib.contour import ContourSet
+    from matplotlib.figure import Figure
+
+    import splitsearch.study.sweep_report as sweep_report
+
+    for k1s, k2s, infeasible, filled in (([1.6, 2.0], [2.0, 2.4], (), False), ([1.6, 2.0, 2.4], [2.0, 2.4, 2.8], ((2.4, 2.8),), True)):
+        figures = []
+        monkeypatch.setattr(Figure, "savefig", lambda fig, path, **kw: figures.append(fig) or Path(path).write_bytes(b""))
+        sweep_report.plot_contours(_sweep_table(k1s, k2s, infeasible), tmp_path)
+        ax = figures[0].axes[0]
+        assert any(isinstance(c, ContourSet) for c in ax.collections) == filled
+        labels = [t.get_text() for t in figures[0].legends[0].get_texts()]
+        assert any("physics" in t for t in labels) == bool(infeasible) and not any("grid/path" in t for t in labels)
