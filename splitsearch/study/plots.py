@@ -10,6 +10,7 @@ import numpy as np
 from splitsearch.design.codes import gear_substitutions
 from splitsearch.design.model import analyze_mode, mg_speed_matrix, mg_torque_matrix
 from splitsearch.plotting import _pyplot, _save, plot_ddp, plot_engine_map, plot_simulation
+from splitsearch.units import MPS_PER_MPH, RPM_PER_RADPS
 
 __all__ = ["plot_ddp", "plot_design", "plot_engine_map", "plot_estimate", "plot_estimate_vs_ddp", "plot_funnel", "plot_simulation", "rank_agreement"]
 
@@ -188,17 +189,19 @@ def plot_estimate(result, powertrain, folder, prefix: str = "estimate_") -> list
     plt = _pyplot()
     s = result.summary
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
-    axes[0].plot(f["time_s"], f["speed_mps"], "k-", lw=0.8)
-    axes[0].set_ylabel("speed [m/s]")
+    axes[0].plot(f["time_s"], f["speed_mps"] / MPS_PER_MPH, "k-", lw=0.8)
+    axes[0].set_ylabel("speed [mph]")  # as the DDP and simulation plots
     axes[1].plot(f["time_s"], f["soc"], "C0-", lw=0.9)
     axes[1].axhline(s["soc_start"], color="0.5", lw=0.6, ls="--")
     axes[1].set_ylabel("SOC")
     on = f["engine_on"].to_numpy(dtype=bool)
-    axes[2].plot(f["time_s"][on], f["engine_speed_radps"][on] * 60 / (2 * np.pi), ".", ms=2, color="C3", label="engine speed (on)")
+    axes[2].plot(f["time_s"][on], f["engine_speed_radps"][on] * RPM_PER_RADPS, ".", ms=2, color="C3", label="engine speed (on)", zorder=3)
     axes[2].set_ylabel("engine [rpm]")
     if f["mode"].nunique() > 1 or int(f["mode"].max()) > 1:
         twin = axes[2].twinx()
-        twin.step(f["time_s"], f["mode"], "C2-", lw=0.6, where="post")
+        twin.step(f["time_s"], f["mode"], "C2-", lw=0.6, where="post", alpha=0.6)
+        axes[2].set_zorder(twin.get_zorder() + 1)  # the engine-speed dots over the mode line, not under it
+        axes[2].patch.set_visible(False)
         twin.set_ylabel("mode", color="C2")
         twin.set_yticks([1, 2])
     axes[2].set_xlabel("time [s]")
