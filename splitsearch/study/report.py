@@ -386,9 +386,10 @@ def _read_summary_file(run_dir: Path) -> dict:
     if not path.is_file():
         return {}
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+        summary = json.loads(path.read_text())
+    except (OSError, ValueError):  # unreadable, not UTF-8 (UnicodeDecodeError) or not JSON: as absent, rewritten whole by the next stage
         return {}
+    return summary if isinstance(summary, dict) else {}
 
 
 def update_summary(run_dir: Path, key: str, value: dict) -> Path:

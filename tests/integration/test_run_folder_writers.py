@@ -201,3 +201,15 @@ def test_a_stage_run_by_hand_is_refused_while_a_main_job_runs_in_the_folder(tmp_
             assert err.count("\n") == 1 and "is in use by another main job or stage; wait for it or use another --run" in err
     assert not (run / "rank.parquet").exists()
     assert main(["screen", "--stage", "rank", "--run", str(run)]) == 0  # released
+
+
+@pytest.mark.parametrize("damage", [b"\xff\xfe{not json", b"[1, 2]", b'"text"'])
+def test_a_damaged_summary_is_read_as_empty_and_rewritten_whole(tmp_path, damage):
+    """Attacker probe: summary.json of bytes that are not UTF-8, or JSON that is not an object,
+    ended a stage in a traceback (exit 1) after it had run. It reads as absent, as unparsable JSON did."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "summary.json").write_bytes(damage)
+    assert report.read_summary(run) == {}
+    report.update_summary(run, "rank", {"in": 3, "passed": 1})
+    assert json.loads((run / "summary.json").read_text())["rank"] == {"in": 3, "passed": 1}
