@@ -82,9 +82,18 @@ MG1Control = Enum("MG1Control", {v: v for v in get_args(DPGridSection.model_fiel
 Charge = Enum("Charge", {v: v for v in CHARGE_METHODS}, type=str)
 
 
+def run_folder(value) -> Path:
+    """``--run``'s parser: a folder path, not empty (an empty one wrote into the current folder; ``--run .`` says so)."""
+    if isinstance(value, Path):
+        return value
+    if not str(value).strip():
+        raise typer.BadParameter("an empty path: give a folder (--run . for the current one)")
+    return Path(value)
+
+
 RunOption = Annotated[
     Path,
-    typer.Option("--run", help="Run folder: tables, summary.json and plots go here.", show_default=True),
+    typer.Option("--run", help="Run folder: tables, summary.json and plots go here.", show_default=True, parser=run_folder),
 ]
 VehicleOption = Annotated[Path, typer.Option("--vehicle", help="Vehicle config (TOML), e.g. configs/prius_ths.toml; its \\[ddp] section holds the DP grids.")]
 CycleOption = Annotated[str, typer.Option("--cycle", help=f"Shipped cycle name ({', '.join(cycles.names())}) or a CSV file with columns time_s,speed_mps.")]

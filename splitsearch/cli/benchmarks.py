@@ -12,7 +12,7 @@ from typing import Annotated, Optional
 import pandas as pd
 import typer
 
-from splitsearch.cli.app import Command, DEFAULT_CONFIG, DEFAULT_DDP_RUN, DEFAULT_SIMULATE_RUN, EXIT_NOTHING_BENCHMARKED, Charge, MG1Control, ModeRule, BatteryRuleOption, CycleOption, DesignOption, EndOption, JobsOption, K1Option, K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _infeasible_text, _overridden, _with_progress, _with_sweep_progress, a_shifts, app
+from splitsearch.cli.app import run_folder, Command, DEFAULT_CONFIG, DEFAULT_DDP_RUN, DEFAULT_SIMULATE_RUN, EXIT_NOTHING_BENCHMARKED, Charge, MG1Control, ModeRule, BatteryRuleOption, CycleOption, DesignOption, EndOption, JobsOption, K1Option, K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _infeasible_text, _overridden, _with_progress, _with_sweep_progress, a_shifts, app
 from splitsearch.dp.infeasibility import describe as describe_infeasibility
 from splitsearch.study.jobs import DDPJob, SimulationJob
 from splitsearch.study.pipeline import ddp_run, ddp_screen_run, simulate_run
@@ -211,7 +211,7 @@ def ddp_cli(
 @app.command("sweep", cls=Command)
 def sweep_cli(
     config: Annotated[Path, typer.Option("--config", help="Sweep config (TOML), e.g. configs/sweep_appendix_c.toml.")],
-    run: Annotated[Path, typer.Option("--run", help="Run folder: points/, sweep.parquet/.csv, reports and plots go here.")],
+    run: Annotated[Path, typer.Option("--run", help="Run folder: points/, sweep.parquet/.csv, reports and plots go here.", parser=run_folder)],
     jobs: Annotated[Optional[int], typer.Option("--jobs", "-j", help="Local worker processes (1: in this process; -1 or default: all cores).")] = None,
     scheduler: Annotated[Optional[str], typer.Option("--scheduler", help=(
         "tcp://HOST:PORT of a running dask scheduler (workers with splitsearch installed), or local:N for a "

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from splitsearch.cli.app import (EXIT_NOTHING_BENCHMARKED, BatteryRuleOption, Command, DesignOption, EndOption, JobsOption, K1Option,
+from splitsearch.cli.app import (EXIT_NOTHING_BENCHMARKED, run_folder, BatteryRuleOption, Command, DesignOption, EndOption, JobsOption, K1Option,
                                  K2Option, K3Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, VehicleOption, _counted, _overridden, app)
 from splitsearch.screen.registry import STAGE_NAMES
 from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
@@ -38,7 +38,7 @@ def estimate_cli(
     jobs: JobsOption = 1,
     run: Annotated[Path, typer.Option("--run", help=(
         "Run folder: estimate.parquet/.csv/.json, the trajectories and plots go here (an earlier estimate's files in it are replaced)."),
-        show_default=True)] = Path("results/estimate"),
+        show_default=True, parser=run_folder)] = Path("results/estimate"),
     no_plots: NoPlotsOption = False,
 ):
     """Near-optimal fuel estimate without dynamic programming, for ranking designs (in the spirit of PEARS).

@@ -345,6 +345,8 @@ CASES = {
     "from the stage itself": (screen("{ws}/run_ok", "--stage", "rank", "--from", "rank"), "must be another step than rank"),
     "simulate step 0": (sim(OK_VEH, "--step", "0"), "--step"),
     "simulate controller": (sim(OK_VEH, "--controller", "fuzzy"), "--controller"),
+    "run folder empty": (["enumerate", "--run", ""], "--run': an empty path"),  # it wrote into the current folder
+    "sweep run folder empty": (["sweep", "--config", str(Path(__file__).resolve().parents[2] / "configs/sweep_ci.toml"), "--run", ""], "--run': an empty path"),
     "simulate cycle typo, no design": (["simulate", "--vehicle", str(Path(__file__).resolve().parents[2] / "configs/hmmwv.toml"), "--cycle", "FTP76", "--run", "{ws}/out_sim"],
                                        "unknown cycle 'FTP76'"),  # named before the vehicle file's missing design
     "ddp SOC target outside grid": (ddp(OK_VEH, "--soc-target", "2"), "--soc-target"),
