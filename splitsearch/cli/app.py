@@ -137,6 +137,7 @@ def _root(
         if not (memory_limit > 0 and memory_limit != float("inf")):
             raise typer.BadParameter(f"{memory_limit}: must be a number of GB > 0", param_hint="--memory-limit")
         os.environ[memory.ENV] = repr(memory_limit)
+    memory.memory_limit_bytes()  # a malformed SPLITSEARCH_MEMORY_LIMIT_GB is refused by every command, not only by those that estimate memory
 
 
 def _overridden(vehicle: Path, k1, k2, mg1_kw, mg2_kw, battery_rule, k3=None, design: str | None = None):

@@ -309,3 +309,14 @@ def test_a_sweep_is_held_to_the_memory_limit_as_a_ddp_is(repo_root, tmp_path, ca
     monkeypatch.setenv("SPLITSEARCH_MEMORY_LIMIT_GB", "0.3")
     assert main(["sweep", "--config", str(config), "--run", str(tmp_path / "one"), "--jobs", "1"]) == 2
     _one_error_line(capsys, "1 worker(s)) would need about 0.584 GB")
+
+
+@pytest.mark.parametrize("value", ["abc", "nan", "-1"])
+def test_a_malformed_memory_limit_in_the_environment_is_refused_by_every_command(tmp_path, capsys, monkeypatch, value):
+    """Attacker probe: SPLITSEARCH_MEMORY_LIMIT_GB=abc was refused by `run` but ignored by commands that
+    estimate no memory (`screen --stage rank`, `enumerate`), which ran and wrote."""
+    monkeypatch.setenv("SPLITSEARCH_MEMORY_LIMIT_GB", value)
+    code = main(["enumerate", "--run", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert code == 2 and "SPLITSEARCH_MEMORY_LIMIT_GB" in err and err.count("error:") == 1
+    assert not (tmp_path / "run").exists()
