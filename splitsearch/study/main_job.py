@@ -17,7 +17,7 @@ from splitsearch.study import report
 from splitsearch.dp.prune import kernels_cached
 from splitsearch.study.finalists import FINALIST_OUTPUTS, benchmark_finalists, select_finalists, write_study_report
 from splitsearch.study.jobs import DDPJob, MainConfig, load_main_config
-from splitsearch.study.pipeline import _ddp_solve, enumerate_run, screen_run
+from splitsearch.study.pipeline import _ddp_solve, check_launch_memory, enumerate_run, screen_run
 from splitsearch.study.plots import plot_funnel
 
 
@@ -33,6 +33,8 @@ def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
     b = cfg.ddp
     template = DDPJob(Path(b.vehicle), b.cycles[0], Path(cfg.run.dir), charge=b.charge, engine_off=b.engine_off, end_s=b.end_s,
                       grid_steps=dict(b.grid_steps), mg1_control=b.mg1_control)
+    if "drivability" in cfg.search.stages:  # the launch grid's memory too, before the first stage writes (it was checked only when drivability began)
+        check_launch_memory(criteria, cfg.run.jobs)
     if b.enabled:
         for cycle in b.cycles:  # the vehicle, grids and cycles are checked before any work
             _ddp_solve(replace(template, cycle=cycle, design="C0 0C S0 RS"), validate_only=True)

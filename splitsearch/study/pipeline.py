@@ -118,6 +118,14 @@ class ScreenResult:
         return iter((self.table, self.info))
 
 
+def check_launch_memory(criteria, jobs: int) -> None:
+    """Refuse a drivability launch grid (criteria's engine speed x throttle x MG1 torque) whose workers
+    would need more memory than the limit (:func:`splitsearch.memory.check_memory`)."""
+    c = criteria.drivability
+    n = (c.engine_speed_rpm.count, c.throttle.count, c.mg1_torque_nm.count)
+    check_memory(launch_bytes(*n, workers(jobs)), f"the drivability launch grid ({' x '.join(map(str, n))} inputs per sample, {workers(jobs)} worker(s))")
+
+
 def screen_run(
     run_dir: Path,
     stage: str = "rank",
@@ -143,9 +151,7 @@ def screen_run(
         raise ConfigError(f"--from {source!r}: must be another step than {first} ({allowed})")
     criteria = load_criteria(config) if any(s.needs_criteria for s in stages) else None
     if criteria is not None and any(s.name == "drivability" for s in stages):
-        c = criteria.drivability
-        n = (c.engine_speed_rpm.count, c.throttle.count, c.mg1_torque_nm.count)
-        check_memory(launch_bytes(*n, workers(jobs)), f"the drivability launch grid ({' x '.join(map(str, n))} inputs per sample, {workers(jobs)} worker(s))")
+        check_launch_memory(criteria, jobs)
     table_in = report.read_table(run_dir, source, hint=f"run `splitsearch {'enumerate' if source == 'enumerate' else 'screen --stage ' + source} --run {run_dir}` first",
                                  columns=REQUIRED_COLUMNS if source == "enumerate" else (*REQUIRED_COLUMNS, "passed"))
     run_dir = report.prepare_run_dir(run_dir)

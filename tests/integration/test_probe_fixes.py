@@ -320,3 +320,21 @@ def test_a_malformed_memory_limit_in_the_environment_is_refused_by_every_command
     err = capsys.readouterr().err
     assert code == 2 and "SPLITSEARCH_MEMORY_LIMIT_GB" in err and err.count("error:") == 1
     assert not (tmp_path / "run").exists()
+
+
+def test_a_launch_grid_too_large_is_refused_before_the_main_job_writes(tmp_path, capsys, repo_root):
+    """Attacker probe: a drivability throttle step of 1e-9 was refused only when the drivability stage
+    began, after enumerate, rank, mechanical point and mode shift had written their tables."""
+    import shutil
+
+    configs = tmp_path / "configs"
+    shutil.copytree(repo_root / "configs", configs)
+    criteria = (configs / "screening.toml").read_text()
+    (configs / "screening.toml").write_text(criteria.replace("throttle = { start = 0.0, stop = 1.0, step = 0.05 }",
+                                                             "throttle = { start = 0.0, stop = 1.0, step = 1e-9 }"))
+    assert "step = 1e-9" in (configs / "screening.toml").read_text()
+    code = main(["run", "--config", str(configs / "ci.toml")])
+    err = capsys.readouterr().err
+    assert code == 2 and "drivability launch grid" in err and err.count("error:") == 1, err
+    out = tmp_path / "results" / "ci"
+    assert not out.exists() or not any(out.iterdir())
