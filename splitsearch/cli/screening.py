@@ -168,6 +168,8 @@ def modes_cli(
         raise ConfigError("--k and --k1/--k2: give the gear ratios one way")
     if k:
         ratios = list(k)
+        if len(ratios) != max(topo.n_pgs, 1):  # more than the PGs used to be dropped silently
+            raise ConfigError(f"--k: {topo.n_pgs} gear ratio(s) needed, one per PG, got {len(ratios)}")
     elif k1 is not None or k2 is not None:
         ratios = [k1 if k1 is not None else ratios[0], k2 if k2 is not None else (ratios[1] if len(ratios) > 1 else 2.0)]
     records = describe_modes(topo, ratios[: max(topo.n_pgs, 1)])
@@ -203,8 +205,10 @@ def show_cli(
     for name, value in (("--k1", k1), ("--k2", k2), ("--k3", k3)):
         if value is not None and not gear_ratio_ok(value):
             raise ConfigError(f"{name} {value:g}: must be {GEAR_RATIO_RULE}")
-    k3 = ratios_for([k1, k2], 3)[2] if k3 is None else k3
     second = Design.parse(mode2) if mode2 else None
+    if k3 is not None and max(d.n_pgs for d in (Design.parse(code), second) if d is not None) < 3:  # it used to be dropped silently
+        raise ConfigError(f"--k3 {k3:g}: the design has {Design.parse(code).n_pgs} PGs (--k3 is PG3's ratio)")
+    k3 = ratios_for([k1, k2], 3)[2] if k3 is None else k3
     plot = plot or out is not None  # a PNG path asked for is a plot asked for
     out = out if out is not None else Path("results/show.png")
     if plot:

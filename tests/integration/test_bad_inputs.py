@@ -346,6 +346,7 @@ CASES = {
     "simulate step 0": (sim(OK_VEH, "--step", "0"), "--step"),
     "simulate controller": (sim(OK_VEH, "--controller", "fuzzy"), "--controller"),
     "run folder empty": (["enumerate", "--run", ""], "--run': an empty path"),  # it wrote into the current folder
+    "show --k3 on two PGs": (["show", "C0 0C S0 RS", "--k3", "5"], "--k3 5: the design has 2 PGs"),  # it was dropped silently
     "sweep run folder empty": (["sweep", "--config", str(Path(__file__).resolve().parents[2] / "configs/sweep_ci.toml"), "--run", ""], "--run': an empty path"),
     "simulate cycle typo, no design": (["simulate", "--vehicle", str(Path(__file__).resolve().parents[2] / "configs/hmmwv.toml"), "--cycle", "FTP76", "--run", "{ws}/out_sim"],
                                        "unknown cycle 'FTP76'"),  # named before the vehicle file's missing design

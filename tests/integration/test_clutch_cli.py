@@ -49,6 +49,7 @@ def test_modes_table_and_ratios(capsys):
         (["C0 0C S0 RS", *sum((["--clutch", t] for t in ("R2-G", "R2-MG1", "R2-engine", "R2-output", "engine-G", "MG1-G", "MG2-G")), [])], "at most 6"),
         (["C0 0C S0 RS", "--k", "2", "--k1", "3"], "give the gear ratios one way"),
         (["C0 0C S0 RS", "--k", "-1", "--k", "2"], "must be > 1"),
+        (["C0 0C S0 RS", "--clutch", "R2-G", "--k", "2", "--k", "3", "--k", "9"], "2 gear ratio(s) needed, one per PG, got 3"),  # K3 was dropped
     ],
 )
 def test_modes_bad_input_one_line_exit_2(capsys, argv, words):
