@@ -112,7 +112,7 @@ def read_text(path: Path, kind: str = "file") -> str:
     if not path.is_file():
         raise ConfigError(f"{kind} {str(path)!r} not found")
     try:
-        return path.read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8-sig")  # a leading byte-order mark (some Windows editors write one) is not content
     except UnicodeDecodeError as exc:
         raise ConfigError(f"{kind} {str(path)!r} is not UTF-8 text (byte {exc.start}: {exc.reason})") from None
     except OSError as exc:

@@ -83,6 +83,8 @@ def validate_trace(time_s, speed_mps, name: str = "cycle") -> None:
         raise ConfigError(f"{name}: needs at least 2 points, got {len(t)}")
     if not (np.isfinite(t).all() and np.isfinite(v).all()):
         raise ConfigError(f"{name}: time_s and speed_mps must be finite numbers (found NaN or inf)")
+    if t[0] < 0:
+        raise ConfigError(f"{name}: time_s must start at 0 or later, got {t[0]:g}")
     steps = np.diff(t)
     if (steps <= 0).any():
         i = int(np.argmax(steps <= 0))
@@ -134,6 +136,9 @@ def _parse_csv(text: str, name: str, source: str) -> Cycle:
     header = [h.strip() for h in lines[0].split(",")]
     if "time_s" not in header or "speed_mps" not in header:
         raise ConfigError(f"cycle {name}: header must name columns time_s and speed_mps, got {','.join(header)}")
+    twice = sorted({h for h in header if header.count(h) > 1})
+    if twice:  # which of two speed columns is meant cannot be told
+        raise ConfigError(f"cycle {name}: header names {', '.join(twice)} more than once: {','.join(header)}")
     it, iv = header.index("time_s"), header.index("speed_mps")
     t, v = [], []
     for row_number, line in enumerate(lines[1:], start=2):

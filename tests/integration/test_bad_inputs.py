@@ -133,6 +133,8 @@ FILES = {
     "cyc_empty.csv": "",
     "cyc_ragged.csv": "time_s,speed_mps\n0,0\n1,1,7\n2,0\n",  # attacker probe: the extra field was ignored
     "cyc_text.csv": _csv([(0, 0), (1, "fast"), (2, 0)]),
+    "cyc_speed_twice.csv": "time_s,speed_mps,speed_mps\n0,0,5\n1,1,6\n2,0,7\n",  # attacker probe: the first speed column was taken
+    "cyc_before_zero.csv": _csv([(-5, 0), (1, 1), (2, 0)]),  # attacker probe: accepted
     "cyc_1e9_s.csv": _csv([(0, 0), (1e9, 0)]),
     "cyc_1e300_mps.csv": _csv([(0, 0), (1, 1e300), (2, 0)]),
     "main_rating_step_huge.toml": '[run]\ndir = "out_main"\n[ddp]\nrating_step_kw = 1e300\n',
@@ -283,6 +285,8 @@ CASES = {
     "cycle empty file": ([*sim(), "--cycle", "{ws}/cyc_empty.csv"], "empty"),
     "cycle text speed": ([*sim(), "--cycle", "{ws}/cyc_text.csv"], "not two numbers"),
     "cycle ragged row": ([*sim(), "--cycle", "{ws}/cyc_ragged.csv"], "row 3 has 3 fields, the header 2"),
+    "cycle a column twice": ([*sim(), "--cycle", "{ws}/cyc_speed_twice.csv"], "names speed_mps more than once"),
+    "cycle before time 0": ([*sim(), "--cycle", "{ws}/cyc_before_zero.csv"], "time_s must start at 0 or later, got -5"),
     "cycle unknown name": ([*sim(), "--cycle", "FTP57"], "unknown cycle"),
     "cycle file missing": ([*sim(), "--cycle", "{ws}/nowhere.csv"], "not found"),
     "cycle cut to nothing": ([*sim(), "--end", "0.5"], "fewer than 2 points"),

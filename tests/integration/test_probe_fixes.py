@@ -338,3 +338,17 @@ def test_a_launch_grid_too_large_is_refused_before_the_main_job_writes(tmp_path,
     assert code == 2 and "drivability launch grid" in err and err.count("error:") == 1, err
     out = tmp_path / "results" / "ci"
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_config_with_a_utf8_byte_order_mark_reads_as_without(tmp_path, repo_root):
+    """Attacker probe: a TOML file that a Windows editor saved with a UTF-8 byte-order mark was
+    rejected as "not valid TOML"; the mark is not content (cycle CSVs and component JSON alike)."""
+    text = (repo_root / "configs/hmmwv.toml").read_text()
+    marked = tmp_path / "hmmwv.toml"
+    marked.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    for name in ("components", "data"):  # the vehicle file's relative paths resolve from its folder
+        if (repo_root / "configs" / name).exists():
+            (tmp_path / name).symlink_to(repo_root / "configs" / name)
+    plain = tmp_path / "plain.toml"
+    plain.write_text(text)
+    assert load_vehicle_config(marked).model_dump() == load_vehicle_config(plain).model_dump()
