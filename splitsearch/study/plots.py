@@ -39,7 +39,7 @@ def plot_funnel(rows: list[dict], path: Path, subtitle: str = "") -> Path:
 
 
 SHAFT_COLORS = {"engine": "C3", "output": "C0", "MG1": "C2", "MG2": "C1"}
-MP_STYLES = (":", "-.")  # mechanical-point lines of mode 1 and mode 2 (the axis label says so)
+MP_STYLES = ((":", "k", 1.4), ("-.", "0.6", 1.0))  # mechanical-point lines of mode 1 and mode 2: style, colour, width (in the legend)
 
 
 def plot_design(design, ratios, path: Path, mode2=None) -> Path:
@@ -68,16 +68,18 @@ def plot_design(design, ratios, path: Path, mode2=None) -> Path:
             for ax, values in zip(axes, (speed, torque, power)):
                 ax.plot(r, values[i], style, color=SHAFT_COLORS[name], label=f"{name} mode {m + 1}")
         analysis = analyze_mode(mode, ratios)
-        for mp in analysis.mechanical_points:
-            for ax in axes:
-                ax.axvline(float(mp), color="0.5", ls=MP_STYLES[m], lw=0.8)
+        ls, color, lw = MP_STYLES[m]
+        for i, mp in enumerate(analysis.mechanical_points):
+            for ax in axes:  # mode 1's on top of mode 2's where they coincide, its dots over the dashes
+                ax.axvline(float(mp), color=color, ls=ls, lw=lw, zorder=3 - m,
+                           label=f"mechanical point{'s' if len(analysis.mechanical_points) > 1 else ''}, mode {m + 1}" if i == 0 else None)
     for ax, label in zip(axes, ("speed / engine speed", "torque / engine torque", "power / engine power")):
         ax.set_ylabel(label)
         ax.axhline(0, color="k", lw=0.5)
         ax.set_ylim(-4, 4)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, ncol=2, loc="upper right")
-    axes[-1].set_xlabel("input/output speed ratio ω_e/ω_out (mechanical points: dotted" + (", mode 2 dash-dot)" if mode2 is not None else ")"))
+    axes[-1].set_xlabel("input/output speed ratio ω_e/ω_out")
     ks = ", ".join(f"K{i + 1} = {k:g}" for i, k in enumerate(ratios[: design.n_pgs]))
     fig.suptitle(f"{design.code}" + (f"  /  {mode2.code}" if mode2 is not None else "") + f"   ({ks})")
     out = _save(fig, path)
@@ -103,7 +105,7 @@ def _lever(ax, design, ratios, title):
             row = next((i for i, rw in enumerate(design.rows) if rw[j] == node), None)
             if row is None:
                 ax.plot([x - 0.15, x + 0.15], [y, y], color="k", lw=1)
-                ax.text(x + side * 0.18, y, f"{node} (ground)", va="center", ha=align, fontsize=7)
+                ax.text(x + side * 0.18, y, f"{node}{j + 1} (ground)", va="center", ha=align, fontsize=7)
                 ax.plot([x - 0.1, x - 0.05, x, x + 0.05, x + 0.1], [y - 0.03] * 5, "k|", ms=4)
                 continue
             shaft = labels[row]

@@ -90,7 +90,10 @@ def test_output_files_follow_the_umask(tmp_path, mask):
         os.umask(old)
 
 
-def test_show_plot_draws_mechanical_points_dotted_as_its_label_says(tmp_path, monkeypatch, capsys):
+def test_show_plot_draws_mechanical_points_as_its_legend_says(tmp_path, monkeypatch, capsys):
+    """Each mode's mechanical points in a style and colour of their own, named in the legend (newcomer
+    probe: "dotted" and "dash-dot" in the axis label could not be told apart where they coincide);
+    a grounded node is named with its PG."""
     from splitsearch.study import plots
 
     figures = []
@@ -98,10 +101,12 @@ def test_show_plot_draws_mechanical_points_dotted_as_its_label_says(tmp_path, mo
     assert main(["show", "C0 0C S0 RS", "--mode2", "C0 0C SR RS", "--plot", "--out", str(tmp_path / "x.png")]) == 0
     capsys.readouterr()
     axes = figures[0].axes
-    assert "mechanical points: dotted" in axes[-1].get_xlabel()
     vertical = [line for ax in axes[2:] for line in ax.get_lines()  # the MG speed/torque/power panels (after the two levers)
                 if len(set(line.get_xdata())) == 1 and list(line.get_ydata()) == [0, 1]]  # axvline
-    assert vertical and {line.get_linestyle() for line in vertical} == {":", "-."}
+    assert vertical and {(line.get_linestyle(), line.get_color()) for line in vertical} == {(":", "k"), ("-.", "0.6")}
+    legend = [t.get_text() for t in axes[2].get_legend().get_texts()]
+    assert "mechanical point, mode 1" in legend and "mechanical points, mode 2" in legend
+    assert "R2 (ground)" in [t.get_text() for t in axes[0].texts]
 
 
 def test_funnel_names_vehicle_and_criteria(tmp_path, monkeypatch):
