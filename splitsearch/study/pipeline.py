@@ -240,7 +240,8 @@ def funnel_rows(summary: dict) -> list[dict]:
         ordered.append(nxt)
         current = nxt
     for name in ordered + [n for n in present if n not in ordered]:
-        rows.append({"stage": name, "in": summary[name]["in"], "passed": summary[name]["passed"], "from": summary[name].get("from", "")})
+        rows.append({"stage": name, "in": summary[name]["in"], "passed": summary[name]["passed"], "from": summary[name].get("from", "")}
+                    | {k: summary[name][k] for k in ("sized", "sized_kw") if k in summary[name]})  # drivability's sizing, for the plot
     return rows
 
 

@@ -27,8 +27,11 @@ def plot_funnel(rows: list[dict], path: Path, subtitle: str = "") -> Path:
     ax.barh(names, [max(b, 0.5) for b in passed], color="C0", label="passed")
     ax.set_xscale("log")
     top = max(inn + [1])
-    for i, (a, b) in enumerate(zip(inn, passed)):
-        ax.text(max(a, 1) * 1.15, i, f"{b} / {a}", va="center", fontsize=9)
+    for i, (a, b, r) in enumerate(zip(inn, passed, rows[::-1])):
+        lo, hi = r.get("sized_kw") or (None, None)
+        sized = "" if "sized" not in r else f";  {r['sized']} with sized MGs" + (f" ({lo:g} kW)" if lo == hi and lo is not None else
+                                                                                (f" ({lo:g}-{hi:g} kW)" if lo is not None else ""))
+        ax.text(max(a, 1) * 1.15, i, f"{b} / {a}{sized}", va="center", fontsize=9)
     ax.set_xlabel("designs (log scale)")
     ax.set_xlim(0.5, top * 20)
     ax.set_title("screening funnel" + (f"\n{subtitle}" if subtitle else ""), fontsize=10)

@@ -61,3 +61,18 @@ def test_contours_only_over_grids_of_three_by_three_and_legend_only_for_markers_
         assert any(isinstance(c, ContourSet) for c in ax.collections) == filled
         labels = [t.get_text() for t in figures[0].legends[0].get_texts()]
         assert any("physics" in t for t in labels) == bool(infeasible) and not any("grid/path" in t for t in labels)
+
+
+def test_funnel_says_how_many_pass_with_sized_machines(tmp_path, monkeypatch):
+    """Newcomer probe: the funnel showed drivability 0 / 4 and nothing of the sizing that lets all
+    four pass (the main job's own line says it)."""
+    import splitsearch.study.plots as plots
+    from splitsearch.study.pipeline import funnel_rows
+
+    figures = []
+    monkeypatch.setattr(plots, "_save", lambda fig, path: figures.append(fig) or path)
+    summary = {"enumerate": {"total_found": 1164}, "rank": {"in": 1164, "passed": 504, "from": "enumerate"},
+               "drivability": {"in": 4, "passed": 0, "from": "rank", "sized": 4, "sized_kw": [45.0, 68.0]}}
+    plots.plot_funnel(funnel_rows(summary), tmp_path / "f.png")
+    texts = [t.get_text() for t in figures[0].axes[0].texts]
+    assert "0 / 4;  4 with sized MGs (45-68 kW)" in texts and "504 / 1164" in texts
