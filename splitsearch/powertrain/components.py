@@ -44,6 +44,20 @@ def _closest(name: str, choices) -> str:
     return next(c for c in choices if c.upper() == match[0]) if match else choices[0]
 
 
+class _Twice(Exception):
+    """A JSON object names a key twice (json keeps the last silently)."""
+
+
+def _once(pairs: list) -> dict:
+    """``object_pairs_hook`` of a component file: an object whose keys are all distinct."""
+    out = {}
+    for key, value in pairs:
+        if key in out:
+            raise _Twice(key)
+        out[key] = value
+    return out
+
+
 def _read_json(name_or_path: str, kind: str, choices: tuple[str, ...]) -> tuple[dict, str]:
     by_upper = {c.upper(): c for c in choices}
     if str(name_or_path).upper() in by_upper:
@@ -54,7 +68,9 @@ def _read_json(name_or_path: str, kind: str, choices: tuple[str, ...]) -> tuple[
     if path.suffix.lower() == ".json":
         text = read_text(path, f"{kind} file")
         try:
-            data = json.loads(text)
+            data = json.loads(text, object_pairs_hook=_once)
+        except _Twice as exc:
+            raise ConfigError(f"{kind} file {str(path)!r}: key {exc.args[0]!r} is given twice (which value is meant cannot be told)") from None
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{kind} file {str(path)!r} is not valid JSON: {exc}") from None
         except RecursionError:

@@ -100,6 +100,7 @@ FILES = {
     "veh_battery_null_scalar.toml": _vehicle('map = "ESS_NIMH6"', 'map = "bat_null_scalar.json"'),
     "veh_battery_cap0.toml": _vehicle('map = "ESS_NIMH6"', 'map = "bat_cap0.json"'),
     "veh_engine_deep.toml": _vehicle('map = "FC_CI119"', 'map = "map_deep.json"'),
+    "veh_engine_key_twice.toml": _vehicle('map = "FC_CI119"', 'map = "map_key_twice.json"'),
     "veh_engine_torque0.toml": _vehicle('map = "FC_CI119"', 'map = "map_torque0.json"'),
     "veh_mg_torque0.toml": _vehicle('map = "MC_PM49"', 'map = "mg_torque0.json"'),
     "veh_engine_kw_huge.toml": _vehicle("rated_power_kw = 180", "rated_power_kw = 1e300"),
@@ -120,6 +121,7 @@ FILES = {
     "bat_null_scalar.json": _component("ESS_NIMH6", min_voltage_v_per_module=None),
     "bat_cap0.json": _component("ESS_NIMH6", capacity_ah_vs_temperature=[0.0, 0.0]),
     "map_deep.json": "[" * 100_000 + "]" * 100_000,
+    "map_key_twice.json": _component("FC_CI119")[:-1] + ', "inertia_kgm2": 99.0}',  # attacker probe: the last value was taken
     "map_torque0.json": _component("FC_CI119", max_torque_nm_vs_speed=[0.0] * len(json.loads((DATA / "FC_CI119.json").read_text())["speed_radps"])),
     "mg_torque0.json": _component("MC_PM49", max_torque_nm_vs_speed=[0.0] * len(json.loads((DATA / "MC_PM49.json").read_text())["speed_radps"])),
     # cycles
@@ -294,6 +296,7 @@ CASES = {
     "cycle 1e300 m/s": ([*ddp(), "--cycle", "{ws}/cyc_1e300_mps.csv"], "speed_mps must be <= 150"),
     "battery capacity 0": (ddp("{ws}/veh_battery_cap0.toml"), "[capacity_ah_vs_temperature] must be > 0"),
     "engine map nested 100000 deep": (ddp("{ws}/veh_engine_deep.toml"), "nested too deeply"),
+    "engine map key twice": (ddp("{ws}/veh_engine_key_twice.toml"), "key 'inertia_kgm2' is given twice"),
     "engine max torque 0": (ddp("{ws}/veh_engine_torque0.toml"), "[max_torque_nm_vs_speed] must be >= 0, and > 0 at some speed"),
     "machine max torque 0": (ddp("{ws}/veh_mg_torque0.toml"), "[max_torque_nm_vs_speed] must be > 0"),
     "engine rated 1e300 kW": (ddp("{ws}/veh_engine_kw_huge.toml"), "[engine.rated_power_kw] 1e+300: must be <= 10000"),
