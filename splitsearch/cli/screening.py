@@ -205,9 +205,9 @@ def show_cli(
     for name, value in (("--k1", k1), ("--k2", k2), ("--k3", k3)):
         if value is not None and not gear_ratio_ok(value):
             raise ConfigError(f"{name} {value:g}: must be {GEAR_RATIO_RULE}")
-    second = Design.parse(mode2) if mode2 else None
-    if k3 is not None and max(d.n_pgs for d in (Design.parse(code), second) if d is not None) < 3:  # it used to be dropped silently
-        raise ConfigError(f"--k3 {k3:g}: the design has {Design.parse(code).n_pgs} PGs (--k3 is PG3's ratio)")
+    first, second = Design.parse(code), (Design.parse(mode2) if mode2 else None)
+    if k3 is not None and max(first.n_pgs, second.n_pgs if second else 0) < 3:  # it used to be dropped silently
+        raise ConfigError(f"--k3 {k3:g}: the design has {first.n_pgs} PGs (--k3 is PG3's ratio)")
     k3 = ratios_for([k1, k2], 3)[2] if k3 is None else k3
     plot = plot or out is not None  # a PNG path asked for is a plot asked for
     out = out if out is not None else Path("results/show.png")

@@ -37,7 +37,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from splitsearch.dp.problem import DPProblem
-from splitsearch.dp.reachability import Reachability, power_bounds
+from splitsearch.dp.reachability import Reachability, power_bounds, soc_window_power_bounds
 from splitsearch.units import RADPS_PER_RPM, RPM_PER_RADPS
 
 CHUNK_ELEMENTS = 400_000  # candidates per vectorised batch (memory: ~30 arrays of this size)
@@ -366,9 +366,8 @@ def capability_at(problem: DPProblem, k: int, reach: Reachability | None = None,
     maximum meets the demand, which grid or path effect blocked the DP (``reach``: the reachable
     states at k, from :func:`splitsearch.dp.reachability.reachability_pass`)."""
     res = res or SearchResolution()
-    g, pt = problem.grids, problem.powertrain
     out, t_dem, w_out = demand(problem, k)
-    p_lo, p_hi = (float(v[0]) for v in power_bounds(pt.battery, np.array([g.soc[0]]), np.array([g.soc[-1]]), (g.soc[0], g.soc[-1])))
+    p_lo, p_hi = soc_window_power_bounds(problem)
     cands = search_all(problem, k, res, (p_lo, p_hi))
     x, c, i = _best(cands)
     t_max = t_dem + x

@@ -96,6 +96,12 @@ def power_bounds(battery, soc_lo: np.ndarray, soc_hi: np.ndarray, soc_range) -> 
     return p_lo, p_hi
 
 
+def soc_window_power_bounds(problem: DPProblem) -> tuple[float, float]:
+    """(min, max) battery power (W) anywhere in the SOC grid's range: the limits every search checks against."""
+    g = problem.grids
+    return tuple(float(v[0]) for v in power_bounds(problem.powertrain.battery, np.array([g.soc[0]]), np.array([g.soc[-1]]), (g.soc[0], g.soc[-1])))
+
+
 @njit_cached()
 def interval_images(power_w, col, n_sources, soc, cols, dt_per_capacity):
     """Per row: the least and the largest of :func:`splitsearch.dp.kernel.next_soc` at its source's

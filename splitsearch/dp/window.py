@@ -36,7 +36,7 @@ import numpy as np
 
 from splitsearch.dp.capability import SearchResolution, engine_pairs, search_locked, search_pairs, speed_lattice
 from splitsearch.dp.problem import DPProblem
-from splitsearch.dp.reachability import power_bounds
+from splitsearch.dp.reachability import soc_window_power_bounds
 from splitsearch.units import RPM_PER_RADPS
 
 MAX_WINDOW_STEPS = 40  # steps the sweep goes back from the blocked step before it gives up
@@ -137,8 +137,7 @@ def window_proof(problem: DPProblem, blocked_step: int, res: SearchResolution | 
     g, n = problem.grids, problem.n_modes
     lattice = speed_lattice(problem, res)
     pairs = engine_pairs(problem, res)
-    p_bounds = tuple(float(v[0]) for v in power_bounds(problem.powertrain.battery, np.array([g.soc[0]]), np.array([g.soc[-1]]),
-                                                     (g.soc[0], g.soc[-1])))
+    p_bounds = soc_window_power_bounds(problem)
     v_on, v_off = [np.ones(lattice.size, bool) for _ in range(n)], [bool(g.engine_off)] * n
     viable_from = {str(m + 1): None for m in range(n)}
     for k in range(blocked_step, max(-1, blocked_step - max_steps), -1):

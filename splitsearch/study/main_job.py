@@ -18,7 +18,7 @@ from splitsearch.dp.prune import kernels_cached
 from splitsearch.study.finalists import FINALIST_OUTPUTS, benchmark_finalists, select_finalists, write_study_report
 from splitsearch.study.jobs import DDPJob, MainConfig, load_main_config
 from splitsearch.study.pipeline import _ddp_solve, check_launch_memory, enumerate_run, screen_run
-from splitsearch.study.plots import plot_funnel
+from splitsearch.study.plots import kw_range, plot_funnel
 
 
 def main_run(config_path: Path, echo: Callable[[str], None] = print) -> dict:
@@ -115,9 +115,8 @@ def sized_text(info: dict) -> str:
     """The drivability line's sizing: how many designs pass once their machines are sized, and at what rating."""
     if "sized" not in info:
         return ""
-    lo, hi = info.get("sized_kw", (None, None))
-    at = f" at {lo:g} kW" if lo is not None and lo == hi else (f" at {lo:g}-{hi:g} kW" if lo is not None else "")
-    return f"; sized: {info['sized']} pass the launch with larger machines{at} (required_mg_kw)"
+    at = kw_range(*info.get("sized_kw", (None, None)))
+    return f"; sized: {info['sized']} pass the launch with larger machines{' at ' + at if at else ''} (required_mg_kw)"
 
 
 def _vehicle_name(job: DDPJob) -> str:

@@ -15,6 +15,11 @@ from splitsearch.units import MPS_PER_MPH, RPM_PER_RADPS
 __all__ = ["plot_ddp", "plot_design", "plot_engine_map", "plot_estimate", "plot_estimate_vs_ddp", "plot_funnel", "plot_simulation", "rank_agreement"]
 
 
+def kw_range(lo, hi) -> str:
+    """A range of ratings: "45 kW", "45-68 kW", or "" where there is none."""
+    return "" if lo is None else (f"{lo:g} kW" if lo == hi else f"{lo:g}-{hi:g} kW")
+
+
 def plot_funnel(rows: list[dict], path: Path, subtitle: str = "") -> Path:
     """The screening funnel: designs in and passed per step; ``subtitle`` names the vehicle and criteria."""
     plt = _pyplot()
@@ -28,9 +33,8 @@ def plot_funnel(rows: list[dict], path: Path, subtitle: str = "") -> Path:
     ax.set_xscale("log")
     top = max(inn + [1])
     for i, (a, b, r) in enumerate(zip(inn, passed, rows[::-1])):
-        lo, hi = r.get("sized_kw") or (None, None)
-        sized = "" if "sized" not in r else f";  {r['sized']} with sized MGs" + (f" ({lo:g} kW)" if lo == hi and lo is not None else
-                                                                                (f" ({lo:g}-{hi:g} kW)" if lo is not None else ""))
+        at = kw_range(*(r.get("sized_kw") or (None, None)))
+        sized = "" if "sized" not in r else f";  {r['sized']} with sized MGs" + (f" ({at})" if at else "")
         ax.text(max(a, 1) * 1.15, i, f"{b} / {a}{sized}", va="center", fontsize=9)
     ax.set_xlabel("designs (log scale)")
     ax.set_xlim(0.5, top * 20)

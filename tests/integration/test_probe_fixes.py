@@ -346,9 +346,6 @@ def test_a_config_with_a_utf8_byte_order_mark_reads_as_without(tmp_path, repo_ro
     text = (repo_root / "configs/hmmwv.toml").read_text()
     marked = tmp_path / "hmmwv.toml"
     marked.write_bytes(b"\xef\xbb\xbf" + text.encode())
-    for name in ("components", "data"):  # the vehicle file's relative paths resolve from its folder
-        if (repo_root / "configs" / name).exists():
-            (tmp_path / name).symlink_to(repo_root / "configs" / name)
     plain = tmp_path / "plain.toml"
     plain.write_text(text)
     assert load_vehicle_config(marked).model_dump() == load_vehicle_config(plain).model_dump()
