@@ -1,4 +1,4 @@
-"""Wall time and peak memory of one DDP solve (issue goal: FTP75, Table 5.2 grid, < 20 s, < 2 GB).
+"""Wall time and peak memory of one DDP solve (issue 11 goal: a two-mode design on FTP75, Table 5.2 grid, <= 10 s, <= 1 GB).
 
 Run: ``.venv/bin/python benchmarks/ddp_ftp75.py [--vehicle configs/hmmwv.toml] [--design CODE]
 [--cycle FTP75] [--end S] [--no-engine-off] [--mode2 CODE] [--mg1-control next_speed] [--scaling]``. Prints the backward-pass time per step, so the time
@@ -58,7 +58,8 @@ def main() -> None:
         f"{section.mg1_control}: {steps} steps, "
         f"backward {back:.1f} s wall, {run.cpu_s:.1f} s CPU ({1000 * back / steps:.1f} ms/step), forward {fwd:.1f} s, peak RSS {peak_mb:.0f} MB, "
         f"feasible {result.feasible}, fuel {result.fuel_g:.1f} g; per step {run.stats['transitions'] / steps:.0f} feasible transitions, "
-        f"{run.stats['pairs'] / steps:.0f} (transition, SOC) pairs evaluated, {run.stats['steps_evaluated']} of {steps} steps' transitions evaluated"
+        f"{run.stats['pairs'] / steps:.0f} (transition, SOC) pairs evaluated, {run.stats['steps_evaluated']} of {steps} steps' transitions evaluated; "
+        f"{1e9 * back / (run.stats['transitions'] * Grids.from_config(section).soc.size):.2f} ns per (feasible transition, grid SOC) pair"
     )
     if args.scaling:
         for name in ("engine_speed_rpm", "soc", "throttle", "mg1_torque_nm"):
