@@ -421,7 +421,9 @@ def classify(problem: DPProblem, k: int, cands: list[Candidates], reach: Reachab
         speeds = [s * RPM_PER_RADPS for s in (c_all.w0[i_all], c_all.w1[i_all]) if s > 0]
         return "engine speed range", (f"only engine speeds outside the DP grid's {g.engine_speed_radps[0] * RPM_PER_RADPS:.0f}-"
                                       f"{g.engine_speed_radps[-1] * RPM_PER_RADPS:.0f} rpm deliver the demand "
-                                      f"(e.g. {', '.join(f'{s:.0f}' for s in speeds)} rpm in mode {c_all.mode + 1})")
+                                      f"(e.g. {', '.join(f'{s:.0f}' for s in speeds)} rpm in mode {c_all.mode + 1}; the engine runs "
+                                      f"{problem.powertrain.engine.min_speed_radps * RPM_PER_RADPS:.0f}-{problem.powertrain.engine.max_speed_radps * RPM_PER_RADPS:.0f} "
+                                      "rpm: widen the vehicle file's [ddp] engine_speed_rpm to let the DP use them)")
     grid_start = lambda c_: in_range(c_) & ((c_.kind in ("crank", "off")) | _on_grid(problem, c_.w0))  # noqa: E731
     x_grid, c_grid, i_grid = _best(cands, grid_start)
     if x_grid < 0:

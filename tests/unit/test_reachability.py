@@ -175,6 +175,24 @@ def test_a_demand_the_dp_grid_misses_is_not_physical():
     witness_is_real(problem, cap)
 
 
+def test_a_demand_only_speeds_above_the_grid_deliver_is_a_range_effect_the_wider_grid_drives():
+    """10 -> 12 m/s after 5 s at 10 m/s on a DP grid that stops at 1400 rpm: the engine
+    delivers it only faster (its map runs to 3500 rpm), so the block is the grid's engine-speed range,
+    not physics, and the reason says how to lift it; with the grid widened as it says, the DP drives it."""
+    speeds = [10.0] * 6 + [12.0, 12.0]
+    narrow = hmmwv(speeds, engine_speed_rpm=Grid(start=1000, stop=1400, step=100))
+    reach = reachability_pass(narrow, 0.55)
+    assert reach.blocked_step == 5
+    cap = capability_at(narrow, 5, reach, COARSE)
+    assert not cap.physical and cap.effect == "engine speed range"
+    assert cap.max_torque_nm >= cap.demand_torque_nm
+    assert "1000-1400 rpm" in cap.explanation and "engine runs 1000-3500 rpm" in cap.explanation and "[ddp] engine_speed_rpm" in cap.explanation
+    witness_is_real(narrow, cap, 5)
+    assert cap.best["engine_speed_end_rpm"] > 1400
+    wide = hmmwv(speeds, engine_speed_rpm=Grid(start=1000, stop=3500, step=100))
+    assert reachability_pass(wide, 0.55).blocked_step is None
+
+
 def test_a_step_the_dp_drives_is_never_physical():
     """Where the DP's own transitions drive a step, the fine search (a superset: its lattice holds the
     grid's speeds, MG1's torque is exact at its limits) must meet the demand too."""
