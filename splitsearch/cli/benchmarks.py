@@ -145,7 +145,7 @@ def ddp_cli(
     no_engine_off: Annotated[bool, typer.Option("--no-engine-off", metavar="", help="Drop the engine-off state (the thesis's grid exactly).")] = False,
     soc_target: Annotated[Optional[float], typer.Option("--soc-target", help="Target/initial SOC (default: the vehicle's initial SOC).")] = None,
     end: EndOption = None,
-    from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Benchmark every survivor (mode-shift table) of this screening run folder, at the vehicle file's machines or at --mg1-kw/--mg2-kw.")] = None,
+    from_screen: Annotated[Optional[Path], typer.Option("--from-screen", help="Benchmark every survivor (mode-shift table) of this screening run folder, at the vehicle file's machines or at --mg1-kw/--mg2-kw. Writes RUN/ddp.parquet and .csv (a row per survivor) and RUN/ddp_trajectory_<design_id>.parquet; no plots and no ddp.json (those are one design's).")] = None,
     mode_rule: Annotated[Optional[ModeRule], typer.Option("--mode-rule", help="Dual mode: optimal (a DP decision, synchronous shifts) or thesis (from speed and power).")] = None,
     mg1_control: Annotated[Optional[MG1Control], typer.Option("--mg1-control", help=(
         "Engine-on control (default: the vehicle file's \\[ddp] mg1_control, next_speed in the shipped files): next_speed "
@@ -181,6 +181,7 @@ def ddp_cli(
             job = replace(job, mg1_kw=mg1_kw, mg2_kw=mg2_kw, battery_rule=battery_rule)
         table = _with_progress("dynamic programming of the survivors", lambda progress: ddp_screen_run(job, from_screen, jobs, progress),
                                interval_s=10.0)
+        typer.echo(_screen_header(cycle, end, mg1_kw, mg2_kw, len(table), from_screen))
         for _, r in table.iterrows():
             verdict = f"{r['soc_corrected_mpg']:.2f} mpg SOC-corrected" if r["feasible"] else _infeasible_text(r["infeasibility"])
             typer.echo(f"{r['design']:<12} {str(r['mode2'] or ''):<12} {verdict}")
@@ -206,6 +207,13 @@ def ddp_cli(
     a = s["audit"]
     typer.echo(f"energy audit: mechanical imbalance {a['mechanical_imbalance_relative']:.1e} (tolerance {a['tolerance_relative']:.0e})")
     typer.echo(f"wrote {_written(run, started)} ({s['solve_s']:.1f} s)")
+
+
+def _screen_header(cycle, end, mg1_kw, mg2_kw, n: int, from_screen: Path) -> str:
+    """What ``ddp --from-screen`` benchmarked: the cycle (and its window), the ratings, the survivors."""
+    given = [f"MG{i} {kw:g} kW" for i, kw in ((1, mg1_kw), (2, mg2_kw)) if kw is not None]
+    rating = ", ".join(given) + (" (the other as the vehicle file)" if len(given) == 1 else "") if given else "the vehicle file's MGs"
+    return f"{cycle}{f', first {end:g} s' if end else ''}, {rating}: {n} survivor{'s' if n != 1 else ''} of {from_screen}"
 
 
 @app.command("sweep", cls=Command)

@@ -149,3 +149,6 @@ def test_ddp_from_screen_benchmarks_every_survivor(tmp_path, capsys, monkeypatch
     assert sorted(table["design"]) == sorted(shift.loc[shift["passed"], "design"])
     assert set(table["mode2"]) == set(shift.loc[shift["passed"], "mode2"])
     assert "C0 0C S0 RS" in out
+    n = int(shift["passed"].sum())
+    assert f"{cycle}, the vehicle file's MGs: {n} survivors of {screen}" in out  # what was benchmarked, before the rows
+    assert sorted(p.name for p in run.glob("ddp_trajectory_*.parquet")) == sorted(f"ddp_trajectory_{d}.parquet" for d in shift.loc[shift["passed"], "design_id"])
