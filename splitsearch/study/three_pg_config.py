@@ -13,7 +13,7 @@ import tomllib
 from pathlib import Path
 from typing import Literal, Optional
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, StrictBool, StrictInt, field_validator, model_validator
 
 from splitsearch.config import Strict, load_model, read_text
 from splitsearch.design.codes import Design
@@ -25,7 +25,7 @@ from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import load_vehicle_config
 from splitsearch.screen.criteria import load_criteria
 from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
-from splitsearch.study.jobs import BenchmarkSection, RunSection, regrid, resolved_paths
+from splitsearch.study.jobs import BenchmarkSection, Number, RunSection, regrid, resolved_paths
 from splitsearch.study.sweep_engines import make_engine
 
 THREE_PG_STAGES = ("rank", "mechanical-point", "drivability")  # the stages that run on three PGs, in this order
@@ -74,12 +74,12 @@ class EstimateSection(Strict):
     """The estimator (:mod:`splitsearch.study.estimate`) on every sized survivor, at its own rating."""
 
     cycles: list[str] = Field(default_factory=lambda: ["FTP75", "HWFET"], min_length=1, description="every survivor on each")
-    end_s: Optional[float] = Field(None, gt=1, description="stop the cycles early (short CI runs)")
-    best: int = Field(20, ge=1, description="the best this many by the estimator go on to the DDP")
-    one_per_vehicle: bool = Field(True, description="designs that are one vehicle (mode matrices equal after relabelling or reversing the identical MGs) count once")
-    engine_speed_step_rpm: float = Field(DEFAULT_ENGINE_SPEED_STEP_RPM, gt=0)
-    throttle_step: float = Field(DEFAULT_THROTTLE_STEP, gt=0, le=1)
-    mg1_torque_step_nm: float = Field(DEFAULT_MG1_TORQUE_STEP_NM, gt=0)
+    end_s: Optional[Number] = Field(None, gt=1, description="stop the cycles early (short CI runs)")
+    best: StrictInt = Field(20, ge=1, description="the best this many by the estimator go on to the DDP")
+    one_per_vehicle: StrictBool = Field(True, description="designs that are one vehicle (mode matrices equal after relabelling or reversing the identical MGs) count once")
+    engine_speed_step_rpm: Number = Field(DEFAULT_ENGINE_SPEED_STEP_RPM, gt=0)
+    throttle_step: Number = Field(DEFAULT_THROTTLE_STEP, gt=0, le=1)
+    mg1_torque_step_nm: Number = Field(DEFAULT_MG1_TORQUE_STEP_NM, gt=0)
 
 
 class CompareDesign(Strict):
@@ -91,7 +91,7 @@ class CompareDesign(Strict):
 class CompareSection(Strict):
     """Two-PG designs re-run (estimator and DDP) at the best three-PG finalist's rating."""
 
-    enabled: bool = True
+    enabled: StrictBool = True
     designs: list[CompareDesign] = Field(default_factory=list)
 
     @model_validator(mode="after")

@@ -43,7 +43,7 @@ end_s = 40
 charge = "penalty"
 grid_steps = {{ engine_speed_rpm = 100, soc = 0.01, throttle = 0.1, mg1_torque_nm = 30 }}
 [compare]
-enabled = {str(compare).lower()}
+enabled = {extra.get("compare_enabled", str(compare).lower())}
 designs = [{{ name = "GM 2-PG two-mode", design = "C0 0C S0 RS", mode2 = "C0 0C SR RS" }}]
 """
 
@@ -148,6 +148,12 @@ def test_published_relation_of_known_codes():
     ({"estimate_end": "30"}, "[estimate.end_s] 30"),  # the scatter compares the same window
     ({"estimate": 'cycles = ["FTP75"]'}, "[estimate.cycles]"),
     ({"best": "0"}, "best"),
+    ({"best": '"2"'}, "best"),  # text, a float and a number for a flag are refused, not converted (as in the two-PG config)
+    ({"best": "2.0"}, "best"),
+    ({"estimate": 'one_per_vehicle = "no"'}, "one_per_vehicle"),
+    ({"estimate": 'throttle_step = "0.1"'}, "throttle_step"),
+    ({"estimate_end": '"60"'}, "end_s"),
+    ({"compare_enabled": "0"}, "enabled"),
     ({"estimate": "colour = 1"}, "colour"),
 ])
 def test_bad_three_pg_config_is_one_error_line_and_writes_nothing(tmp_path, capsys, extra, needle):
