@@ -53,6 +53,12 @@ KINDS = "pfr"
 MG2_ON_OUTPUT = "out"
 
 
+def code_id(code: str) -> str:
+    """A design's stable identifier from its canonical code: ``d`` and the first 10 hex digits of
+    the code's SHA-1 (the ``design_id`` of every stage table)."""
+    return "d" + hashlib.sha1(code.encode()).hexdigest()[:10]
+
+
 @dataclass(frozen=True)
 class Design:
     """One set of gear connections. Build it with :meth:`Design.parse`; print it with ``.code``.
@@ -211,7 +217,7 @@ class Design:
     @property
     def design_id(self) -> str:
         """A stable identifier: a hash of the canonical code (does not depend on enumeration order)."""
-        return "d" + hashlib.sha1(self.code.encode()).hexdigest()[:10]
+        return code_id(self.code)
 
     def swapped(self) -> "Design":
         """The same two-PG design with PG1 and PG2 relabelled (columns swapped)."""

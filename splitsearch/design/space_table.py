@@ -10,7 +10,6 @@ survivors (756 designs, 576 two-DOF, 504 power split).
 
 from __future__ import annotations
 
-import hashlib
 import time
 from collections import Counter
 
@@ -18,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from splitsearch.design.catalog import TABLE_3_1, relabellings
+from splitsearch.design.codes import code_id
 from splitsearch.design.feasibility import PAIR_INDEX, E, O, MG1, MG2, check_space, minors_at, rank_columns
 from splitsearch.design.pg_space import column_index, codes_for, enumerate_space, kind_of, pg_columns, shafts
 
@@ -74,7 +74,7 @@ def design_tables(n_pgs: int, screening_ratios=(2, 2, 2)) -> tuple[pd.DataFrame,
     seconds["rank_and_power_split"] = time.perf_counter() - start
     start = time.perf_counter()
     table = pd.DataFrame({
-        "design_id": ["d" + hashlib.sha1(c.encode()).hexdigest()[:10] for c in codes],
+        "design_id": [code_id(c) for c in codes],
         "design": codes,
         "kind": kind_of(n_pgs, space.columns),
         "mirror": "",

@@ -31,6 +31,7 @@ from typing import Callable
 
 import pandas as pd
 
+from splitsearch.design.codes import code_id
 from splitsearch.errors import InputTableError, OutputError
 
 SUMMARY = "summary.json"
@@ -368,11 +369,11 @@ def _check_table(frame: pd.DataFrame, path: Path, columns: tuple[str, ...]) -> N
         dup = frame.loc[frame["design_id"].duplicated(), "design_id"].iloc[0]
         n = int(frame["design_id"].duplicated().sum())
         raise InputTableError(f"input table {str(path)!r}: {n} duplicated row(s) (design_id {dup!r} repeats); rerun the stage that wrote it")
-    pair = [c for c in ("design", "mode2") if c in frame.columns]  # a stage table holds a design (with its second mode) once
-    if "design" in pair and "design_id" in frame.columns and frame.duplicated(subset=pair).any():
-        dup = frame.loc[frame.duplicated(subset=pair), "design"].iloc[0]
-        n = int(frame.duplicated(subset=pair, keep=False).sum())
-        raise InputTableError(f"input table {str(path)!r}: design {dup!r} appears under {n} design_ids; rerun the stage that wrote it")
+    if "design_id" in frame.columns and "design" in frame.columns:  # each row's id is its code's hash, so a design is held once and a tampered row is refused
+        for i, (did, code) in enumerate(zip(frame["design_id"], frame["design"])):
+            if not isinstance(code, str) or did != code_id(code):
+                raise InputTableError(f"input table {str(path)!r} row {i}: design_id {did!r} is not the id of design {code!r} "
+                                      f"({code_id(code) if isinstance(code, str) else 'no code'}); rerun the stage that wrote it")
 
 
 def read_summary(run_dir: Path) -> dict:

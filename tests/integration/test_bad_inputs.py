@@ -19,6 +19,7 @@ from conftest import _rank_table  # the session's rank table (a module fixture c
 
 from splitsearch.cli import main
 from splitsearch.design.space import enumerate_designs
+from splitsearch.design.codes import code_id
 from splitsearch.study import report
 
 REPO = Path(__file__).resolve().parents[2]
@@ -168,12 +169,15 @@ def _tables(ws: Path, rank: pd.DataFrame) -> None:
     twice = rank.copy()  # attacker probe: one design under two design_ids was screened twice
     twice.loc[1, "design"] = twice.loc[0, "design"]
     report.write_table(twice, ws / "run_rank_design_twice", "rank")
+    passed = int(rank.index[rank["passed"]][0])  # attacker probe: a passed row's id or code tampered with
+    report.write_table(rank.assign(design_id=rank["design_id"].where(rank.index != passed, "../../evil")), ws / "run_rank_evil_id", "rank")
+    report.write_table(rank.assign(design=rank["design"].where(rank.index != passed, "R00 00C SR0 0SS CC0")), ws / "run_rank_other_code", "rank")
     (ws / "run_rank_corrupt").mkdir()
     (ws / "run_rank_corrupt" / "rank.parquet").write_bytes(b"PAR1 this is not parquet")
-    shift = pd.DataFrame({"design_id": ["d1"], "design": [DESIGN], "kind": ["split+split"], "passed": [True]})
+    shift = pd.DataFrame({"design_id": [code_id(DESIGN)], "design": [DESIGN], "kind": ["split+split"], "passed": [True]})
     report.write_table(shift, ws / "run_shift_no_mode2", "mode-shift")
     report.write_table(pd.concat([shift.assign(mode2="C0 0C SR RS")] * 2), ws / "run_shift_duplicated", "mode-shift")
-    second_bad = pd.DataFrame({"design_id": ["d1", "d2"], "design": [DESIGN, "ZZ ZZ ZZ ZZ"], "mode2": ["C0 0C SR RS", "C0 0C SR RS"],
+    second_bad = pd.DataFrame({"design_id": [code_id(DESIGN), code_id("ZZ ZZ ZZ ZZ")], "design": [DESIGN, "ZZ ZZ ZZ ZZ"], "mode2": ["C0 0C SR RS", "C0 0C SR RS"],
                                "kind": ["split+split"] * 2, "passed": [True, True]})
     report.write_table(second_bad, ws / "run_shift_second_bad", "mode-shift")
 
@@ -330,7 +334,10 @@ CASES = {
     "table without passed column": (screen("{ws}/run_rank_no_passed", "--stage", "mechanical-point", "--from", "rank"), "lacks column(s) passed"),
     "table with text passed": (screen("{ws}/run_rank_text_passed", "--stage", "mechanical-point", "--from", "rank"), "must be boolean"),
     "table with duplicated rows": (screen("{ws}/run_rank_duplicated", "--stage", "mechanical-point", "--from", "rank"), "duplicated"),
-    "table with a design under two ids": (screen("{ws}/run_rank_design_twice", "--stage", "mechanical-point", "--from", "rank"), "appears under 2 design_ids"),
+    "table with a design under two ids": (screen("{ws}/run_rank_design_twice", "--stage", "mechanical-point", "--from", "rank"), "row 1: design_id"),
+    "table with a path for a design_id": (screen("{ws}/run_rank_evil_id", "--stage", "mechanical-point", "--from", "rank"), "is not the id of design"),
+    "table with a three-PG code under a two-PG id": (screen("{ws}/run_rank_other_code", "--stage", "mechanical-point", "--from", "rank"),
+                                                      "is not the id of design 'R00 00C SR0 0SS CC0'"),
     "table corrupt": (screen("{ws}/run_rank_corrupt", "--stage", "mechanical-point", "--from", "rank"), "cannot read input table"),
     "mode-shift table without mode2": ([*DDP[:1], "--vehicle", OK_VEH, "--cycle", "UDDS", "--end", "5", "--from-screen", "{ws}/run_shift_no_mode2",
                                         "--run", "{ws}/out_ddp"], "mode2"),

@@ -11,7 +11,7 @@ import pytest
 
 from splitsearch.cli import main
 from splitsearch.config import ratios_for
-from splitsearch.design.codes import Design
+from splitsearch.design.codes import Design, code_id
 from splitsearch.design.pg_space import canonical_code, canonical_pair
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 from splitsearch.screen.criteria import ScreeningCriteria
@@ -68,7 +68,7 @@ def test_estimate_prints_and_writes_the_canonical_code_and_id(repo_root, tmp_pat
 
 # ------------------------------------------------------------------ D2, D5, D7: --from-screen on a three-PG run
 def _stage(tmp_path, designs, name="mechanical-point"):
-    table = pd.DataFrame({"design_id": [Design.parse(d).design_id if d[0] != "Z" else "dzz" for d in designs], "design": designs,
+    table = pd.DataFrame({"design_id": [code_id(d) for d in designs], "design": designs,
                           "kind": "split+split+ratio", "passed": True})
     report.write_table(table, tmp_path / "screen", name)
     return tmp_path / "screen"
@@ -76,7 +76,7 @@ def _stage(tmp_path, designs, name="mechanical-point"):
 
 def test_three_pg_from_screen_defaults_to_the_last_stage_and_fills_failed_rows(repo_root, tmp_path, capsys):
     screen = _stage(tmp_path, [GM3_CANONICAL, RANK_FAILS])
-    report.write_table(pd.DataFrame({"design_id": ["x"], "design": [GM3_CANONICAL], "kind": ["k"], "passed": [True]}), screen, "rank")
+    report.write_table(pd.DataFrame({"design_id": [code_id(GM3_CANONICAL)], "design": [GM3_CANONICAL], "kind": ["k"], "passed": [True]}), screen, "rank")
     assert _estimate(repo_root, tmp_path / "run", "--from-screen", str(screen)) == 0
     out = capsys.readouterr().out
     assert "survivors of mechanical-point" in out
@@ -87,7 +87,7 @@ def test_three_pg_from_screen_defaults_to_the_last_stage_and_fills_failed_rows(r
 
 
 def test_from_screen_without_a_stage_table_names_what_is_there(repo_root, tmp_path, capsys):
-    report.write_table(pd.DataFrame({"design_id": ["a"], "design": [GM3], "kind": ["k"]}), tmp_path / "screen", "enumerate")
+    report.write_table(pd.DataFrame({"design_id": [code_id(GM3)], "design": [GM3], "kind": ["k"]}), tmp_path / "screen", "enumerate")
     assert _estimate(repo_root, tmp_path / "run", "--from-screen", str(tmp_path / "screen")) == 2
     _one_error_line(capsys, "it has enumerate")
 
@@ -171,7 +171,7 @@ def test_a_tampered_journal_cannot_move_files_out_of_the_run_folder(tmp_path):
 
 def test_enumerate_over_a_run_drops_the_earlier_screening(tmp_path):
     run = tmp_path / "run"
-    table = pd.DataFrame({"design_id": ["a"], "design": ["C0 0C S0 RS"], "kind": ["k"], "passed": [True]})
+    table = pd.DataFrame({"design_id": [code_id("C0 0C S0 RS")], "design": ["C0 0C S0 RS"], "kind": ["k"], "passed": [True]})
     for name in ("rank", "mechanical-point"):
         report.write_table(table, run, name)
         report.update_summary(run, name, {"in": 1, "passed": 1, "from": "enumerate"})
@@ -185,7 +185,8 @@ def test_enumerate_over_a_run_drops_the_earlier_screening(tmp_path):
 # ------------------------------------------------------------------ D8: drivability says what it does, works outside the repo
 def test_drivability_counts_its_designs_outside_the_repository(repo_root, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)  # no configs/ here: the default criteria's vehicle is the shipped copy
-    rank = pd.DataFrame({"design_id": ["a", "b", "c"], "design": ["C0 0C S0 RS", "R0 CC 0S S0", "C0 0C SR RS"], "kind": "split+split",
+    codes = ["C0 0C S0 RS", "R0 CC 0S S0", "C0 0C SR RS"]
+    rank = pd.DataFrame({"design_id": [code_id(c) for c in codes], "design": codes, "kind": "split+split",
                          "mirror": "", "passed": [True, True, False]})
     report.write_table(rank, tmp_path / "run", "rank")
     assert main(["screen", "--stage", "drivability", "--run", "run"]) == 0
@@ -219,7 +220,7 @@ def test_the_three_pg_funnel_title_gives_three_ratios(tmp_path, monkeypatch):
 
     titles = []
     monkeypatch.setattr(pipeline, "plot_funnel", lambda rows, path, named: titles.append(named))
-    rank = pd.DataFrame({"design_id": ["a"], "design": [GM3_CANONICAL], "kind": ["split+split+ratio"], "mirror": [""], "passed": [True]})
+    rank = pd.DataFrame({"design_id": [code_id(GM3_CANONICAL)], "design": [GM3_CANONICAL], "kind": ["split+split+ratio"], "mirror": [""], "passed": [True]})
     report.write_table(rank, tmp_path / "run", "rank")
     pipeline.screen_run(tmp_path / "run", "mechanical-point", from_stage="rank")
     assert "K = [2.0, 2.0, 2.0]" in titles[0]
@@ -250,7 +251,7 @@ def test_estimate_from_screen_rates_every_survivor_with_mg_kw(repo_root, tmp_pat
     a survivor's gear ratios stay its own (--k1 is still refused)."""
     screen = tmp_path / "screen"
     screen.mkdir()
-    pd.DataFrame({"design_id": ["d1"], "design": ["C0 0C S0 RS"], "mode2": ["C0 0C SR RS"], "passed": [True]}).to_parquet(screen / "mode-shift.parquet")
+    pd.DataFrame({"design_id": [code_id("C0 0C S0 RS")], "design": ["C0 0C S0 RS"], "mode2": ["C0 0C SR RS"], "passed": [True]}).to_parquet(screen / "mode-shift.parquet")
     fuel = {}
     for kw in (None, 60):
         extra = ["--mg1-kw", str(kw), "--mg2-kw", str(kw)] if kw else []

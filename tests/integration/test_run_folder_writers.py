@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 
 from splitsearch.cli import main
+from splitsearch.design.codes import code_id
 from splitsearch.study import report
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="needs fork")
@@ -110,7 +111,7 @@ def test_each_ddp_run_replaces_the_files_of_the_one_before(repo_root, tmp_path, 
     pd.DataFrame({"time_s": np.arange(8, dtype=float), "speed_mps": [0, 1, 2.5, 4, 4.5, 3, 1, 0]}).to_csv(cycle, index=False)
     screen = tmp_path / "screen"
     screen.mkdir()
-    pd.DataFrame({"design_id": ["d1"], "design": ["C R S out"], "mode2": [""], "passed": [True]}).to_parquet(screen / "mode-shift.parquet")
+    pd.DataFrame({"design_id": [code_id("C R S out")], "design": ["C R S out"], "mode2": [""], "passed": [True]}).to_parquet(screen / "mode-shift.parquet")
     run = tmp_path / "ddp"
     common = ["--vehicle", str(vehicle), "--cycle", str(cycle), "--run", str(run), "--charge", "penalty", "--soc-target", "0.6"]
 

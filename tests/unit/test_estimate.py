@@ -19,6 +19,7 @@ from splitsearch.study.estimate import Hulls, balance, estimate, integrate_soc, 
 from splitsearch.study.estimate_options import EstimateGrid, build_options
 from splitsearch.study.estimate_run import EstimateJob, estimate_run
 from splitsearch.study.plots import plot_estimate_vs_ddp, rank_agreement
+from splitsearch.design.codes import code_id
 from splitsearch.study.sweep import apply_overrides
 
 GM = ("C0 0C S0 RS", "C0 0C SR RS")
@@ -178,8 +179,9 @@ def test_a_step_no_option_drives_is_named(repo_root):
 
 
 def test_run_table_does_not_depend_on_jobs(repo_root, tmp_path):
-    shift = pd.DataFrame({"design_id": ["a", "b", "c", "d"], "design": [GM[0], TIMKEN_TWIN[0], TIMKEN_TWIN[0], "R0 CC S0 0S"],
-                          "mode2": [GM[1], TIMKEN_TWIN[1], GM[1], "R0 CC SR 0S"], "passed": [True, True, True, False]})
+    codes = [GM[0], TIMKEN_TWIN[0], "R0 CC S0 0S", "C0 0C RS S0"]  # the third with a second mode it cannot shift to synchronously
+    shift = pd.DataFrame({"design_id": [code_id(c) for c in codes], "design": codes,
+                          "mode2": [GM[1], TIMKEN_TWIN[1], GM[1], "C0 0C RS SR"], "passed": [True, True, True, False]})
     report.write_table(shift, tmp_path / "screen", "mode-shift")
     config = _config(repo_root)
     job = EstimateJob(config, ("FTP75",), tmp_path / "one", end_s=60.0, engine_speed_step_rpm=500, throttle_step=0.25, mg1_torque_step_nm=150)
