@@ -66,7 +66,7 @@ from splitsearch.study.pipeline import _check_ddp_memory
 from splitsearch.study.sweep_config import MG_KW_RANGE, SweepConfig, SweepSection, grid_values, load_sweep_config
 from splitsearch.study.sweep_engines import make_engine
 from splitsearch.study.sweep_report import is_report, write_reports
-from splitsearch.study.sweep_store import POINTS, read_point, sweep_lock
+from splitsearch.study.sweep_store import POINTS, point_identity, read_point, sweep_lock
 
 KEY_SCHEMA = 2  # 2: records carry interpolated_mpg. Bump when what goes into a key, or a point record's fields, change
 SOC_SPREAD = 0.03  # interpolate: initial SOCs soc_target ± SOC_SPREAD ...
@@ -397,7 +397,7 @@ def merge(tasks: list[PointTask], run_dir: Path) -> pd.DataFrame:
     """The sweep table: one row per configured point, in config order, from the point files."""
     rows = []
     for task in tasks:
-        record = read_point(run_dir, task.key)
+        record = read_point(run_dir, task.key, point_identity(task))
         if record is None:
             record = _lost(task, "not computed")
             record["status"] = "missing"
@@ -446,7 +446,7 @@ def _run_locked(cfg, tasks, run_dir, points_dir, new_dir, engine, force, progres
             raise OutputError(f"{str(place)!r} is not a file (the place of a point's record): remove it")
     pending, done = [], 0
     for task in tasks:
-        record = None if force else read_point(run_dir, task.key)
+        record = None if force else read_point(run_dir, task.key, point_identity(task))
         if record is not None and record.get("status") in ("ok", "infeasible"):
             done += 1
         else:

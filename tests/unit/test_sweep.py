@@ -246,6 +246,23 @@ def test_a_feasible_point_record_with_bad_figures_is_recomputed(tmp_path):
     pd.testing.assert_frame_equal(again.table.drop(columns="solve_s"), clean.drop(columns="solve_s"))
 
 
+def test_an_edited_point_record_is_recomputed_not_merged(tmp_path):
+    """Third attacker probe: a record edited to another design and ratio (its key kept) was merged as
+    the point's result, a ratio the config does not have in the table."""
+    path = sweep_helpers.write_sweep(tmp_path, pairs=((20, 40),), k1=(1.6, 2.2), k2=(1.8,), designs=("PT1",))
+    run = tmp_path / "run"
+    clean = run_sweep(path, run, jobs=1, compute=_fake_point, reports=False).table
+    record_path = run / "points" / f"{clean['key'].iloc[0]}.json"
+    record = json.loads(record_path.read_text())
+    record.update(k1=9.9, design="R0 CC S0 0S")
+    record_path.write_text(json.dumps(record))
+    calls = []
+    again = run_sweep(path, run, jobs=1, compute=functools.partial(_counting_fake, calls), reports=False)
+    assert calls == [1.6] and again.computed == 1
+    assert 9.9 not in again.table["k1"].tolist() and "R0 CC S0 0S" not in again.table["design"].tolist()
+    pd.testing.assert_frame_equal(again.table.drop(columns="solve_s"), clean.drop(columns="solve_s"))
+
+
 def _counting_fake(calls, vehicle, trace, charge, soc_target):
     calls.append(vehicle.design.gear_ratios[0])
     return _fake_point(vehicle, trace, charge, soc_target)
