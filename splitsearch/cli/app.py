@@ -91,6 +91,17 @@ def run_folder(value) -> Path:
     return Path(value)
 
 
+def cycle_names(value: str, option: str = "--cycles") -> list[str]:
+    """A comma-separated ``--cycles``: the names or files, each at most once (a shipped name in any case)."""
+    names, seen = [c.strip() for c in value.split(",") if c.strip()], {}
+    for name in names:
+        key = name.upper() if name.upper() in cycles.names() else name
+        if key in seen:
+            raise typer.BadParameter(f"cycle {name!r} is listed twice (as {seen[key]!r}): each at most once", param_hint=option)
+        seen[key] = name
+    return names
+
+
 RunOption = Annotated[
     Path,
     typer.Option("--run", help="Run folder: tables, summary.json and plots go here.", show_default=True, parser=run_folder),
