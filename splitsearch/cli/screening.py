@@ -102,6 +102,8 @@ def screen_cli(
     for row in rows:
         typer.echo(f"{row['stage']:<18}{row['in']:>6}{row['passed']:>8}" + (f"   (from {row['from']})" if row.get("from") and row["stage"] != "rank" and row["from"] != _previous(row["stage"]) else "")
                    + (sized_text(summary.get(row["stage"], {})) if row["stage"] == "drivability" else ""))
+    if stage.value in ("all", "drivability") and drivability_hint(summary):
+        typer.echo(drivability_hint(summary))
     last = stage.value if stage.value != "all" else "mode-shift"
     survivors = table[table["passed"]]
     if last == "mode-shift" and len(survivors):
@@ -115,6 +117,16 @@ def screen_cli(
     tables = f"{run / (last + '.parquet')} and .csv" if stage.value != "all" else \
         f"{run}/: " + ", ".join(f"{name}.parquet" for name in STAGE_NAMES) + " and their .csv"
     typer.echo(f"wrote {tables}, summary.json, funnel.png ({seconds:.2f} s, jobs={jobs})")
+
+
+def drivability_hint(summary: dict) -> str:
+    """Where the designs go when none passes drivability at the vehicle file's machines but some do
+    once sized (the thesis's order empties the funnel there; the main job carries them on); else ""."""
+    drv = summary.get("drivability", {})
+    if not drv.get("sized") or drv.get("passed"):
+        return ""
+    return (f"none passes drivability at the vehicle file's machines; {drv['sized']} do with sized ones: `splitsearch run` "
+            "carries those on at their ratings (README: the main job)")
 
 
 def _screen_clutches(run: Path, jobs: int, config: Optional[Path], from_step) -> None:

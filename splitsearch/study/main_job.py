@@ -51,7 +51,8 @@ def _main_run(cfg: MainConfig, criteria, template: DDPJob, start: float, echo: C
     for stage in cfg.search.stages:
         result = screen_run(run, stage, cfg.run.jobs, Path(cfg.search.criteria), previous)
         table, info = result.table, result.info
-        echo(f"{stage:<17} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)" + sized_text(info))
+        carried = ": they go on at those ratings" if stage == "drivability" and info.get("sized") and not info["passed"] else ""
+        echo(f"{stage:<17} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)" + sized_text(info) + carried)
         previous = stage
     plot_funnel(report.read_summary(run).get("funnel", []), run / "funnel.png")
     out = {"run_dir": str(run), "finalists": None}

@@ -72,3 +72,12 @@ def test_the_drivability_line_counts_the_designs_that_pass_once_sized():
     assert "at 50 kW" in sized_text(sizing_info(pd.DataFrame({"required_mg_kw": [50.0]})))
     assert sizing_info(pd.DataFrame({"required_mg_kw": [np.inf]})) == {"sized": 0}
     assert sizing_info(sized.drop(columns="required_mg_kw")) == {} and sized_text({}) == ""
+
+
+def test_screen_says_where_the_sized_designs_go_when_drivability_passes_none():
+    from splitsearch.cli.screening import drivability_hint
+
+    assert drivability_hint({"drivability": {"passed": 0, "sized": 186}}).startswith(
+        "none passes drivability at the vehicle file's machines; 186 do with sized ones: `splitsearch run` carries those on")
+    assert drivability_hint({"drivability": {"passed": 3, "sized": 186}}) == ""  # the funnel goes on
+    assert drivability_hint({"drivability": {"passed": 0, "sized": 0}}) == drivability_hint({}) == ""  # nothing to carry on
