@@ -8,7 +8,7 @@ import pandas as pd
 import splitsearch.sim.soc_correction as soc_correction
 from splitsearch.powertrain.cycles import Cycle
 from splitsearch.powertrain.vehicle import Powertrain
-from splitsearch.units import MPS_PER_MPH, fuel_economy_mpg
+from splitsearch.units import MPS_PER_MPH, RPM_PER_RADPS, fuel_economy_mpg
 
 AUDIT_TOLERANCE = 1e-3  # energy imbalance / energy throughput
 LIMIT_FLAGS = (
@@ -57,6 +57,18 @@ def energy_audit(e: dict, kinetic_change_j: float) -> dict:
     }
 
 
+def below_map(pt: Powertrain, frame: pd.DataFrame, dt: float) -> dict:
+    """How long the engine is fuelled below its map's lowest speed (cranking, and the engine-speed
+    loop settling from below on an idle command): seconds, first time and the map's speed; {}
+    where never. Not a limit of Eq. (5.12) the simulation enforces, so it does not make a run infeasible."""
+    w_min = pt.engine.min_speed_radps
+    hit = (frame["fuel_rate_gps"].to_numpy() > 0) & (frame["engine_speed_radps"].to_numpy() < w_min * (1 - 1e-3))
+    if not hit.any():
+        return {}
+    return {"seconds": float(hit.sum() * dt), "first_time_s": float(frame["time_s"].to_numpy()[int(np.argmax(hit))]),
+            "map_min_rpm": w_min * RPM_PER_RADPS}
+
+
 def summarize(pt: Powertrain, cycle: Cycle, frame: pd.DataFrame, e: dict, fuel_g: float, audit: dict, dt: float, shifts: int) -> dict:
     """Fuel economy (raw and SOC-corrected), cycle following, limits reached."""
     distance_m = float(np.trapezoid(frame["speed_mps"], frame["time_s"]))
@@ -97,10 +109,16 @@ def summarize(pt: Powertrain, cycle: Cycle, frame: pd.DataFrame, e: dict, fuel_g
         )
     for name, info in exceeded.items():
         parts.append(f"{name.replace('_', ' ')} limit exceeded for {info['seconds']:.1f} s from t = {info['first_time_s']:.1f} s")
+    below = below_map(pt, frame, dt)
+    if below:
+        parts.append(f"engine fuelled below its map's {below['map_min_rpm']:.0f} rpm for {below['seconds']:.1f} s from t = "
+                     f"{below['first_time_s']:.1f} s (cranking, and the speed loop settling from below on an idle command; "
+                     "torque and fuel are read at the map's lowest speed there)")
     return {
         "verdict": "; ".join(parts),
         "feasible": follows and not exceeded,
         "limits_exceeded": exceeded,
+        "engine_below_map": below,
         "cycle": cycle.name,
         "vehicle": pt.vehicle.name,
         "design": pt.design.code,

@@ -54,6 +54,21 @@ def test_prius_follows_udds_bag_1_and_the_energy_balances(udds_bag1_runs):
     assert np.abs(omega @ D).max() < 1e-6 * np.abs(omega).max()
 
 
+def test_fuelled_operation_below_the_engine_map_is_reported_not_hidden(udds_bag1_runs):
+    """Newcomer probe: the rule-based Prius runs fuelled at 600-995 rpm (cranking, and its speed loop
+    settling from below on the idle command) under a 1000 rpm map, and the summary said nothing."""
+    run = udds_bag1_runs[0]
+    s, frame = run.summary, run.frame
+    map_min = run.powertrain.engine.min_speed_radps
+    hit = (frame["fuel_rate_gps"] > 0) & (frame["engine_speed_radps"] < map_min * (1 - 1e-3))
+    assert hit.any()  # this run has such samples, so the record must say so
+    below = s["engine_below_map"]
+    assert below["seconds"] == pytest.approx(hit.sum() * s["step_s"]) and below["map_min_rpm"] == pytest.approx(map_min * 30 / np.pi)
+    assert below["first_time_s"] == pytest.approx(frame.loc[hit, "time_s"].iloc[0])
+    assert f"engine fuelled below its map's {below['map_min_rpm']:.0f} rpm for {below['seconds']:.1f} s" in s["verdict"]
+    assert s["feasible"]  # information, not a limit the run broke
+
+
 def test_energy_audit_flags_a_leak():
     energy = dict.fromkeys(
         ("fuel_j", "engine_shaft_j", "mg1_shaft_j", "mg2_shaft_j", "mg1_elec_j", "mg2_elec_j", "road_j", "brake_j",
