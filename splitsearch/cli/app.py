@@ -7,6 +7,7 @@ import contextlib
 import json
 import os
 import sys
+import threading
 import time
 from enum import Enum
 from pathlib import Path
@@ -177,17 +178,32 @@ def _with_sweep_progress(work, interval_s: float = 10.0):
     """A bar with points done, failed and the ETA on a terminal; else one line on stderr every
     ``interval_s`` (and when the last point is done), so a log or a CI job sees the sweep move."""
     if not sys.stderr.isatty():
-        every, first = _Every(interval_s), []
+        every, first, last, lock, stop = _Every(interval_s), [], [], threading.Lock(), threading.Event()
 
-        def line(done, failed, total):
-            first[:] = first or [done]  # points found done on resume say nothing of the speed
-            if not every.due(final=done >= total):
-                return
+        def emit(done, failed, total):
             rate = (done - first[0]) / max(every.elapsed_s, 1e-9)
             eta = f", ETA {_duration((total - done) / rate)}" if 0 < done < total and rate > 0 else ""
             print(f"sweep: {done}/{total} points, {failed} failed, elapsed {_duration(every.elapsed_s)}{eta}", file=sys.stderr, flush=True)
 
-        return work(line)
+        def line(done, failed, total):
+            with lock:
+                opening = not first
+                first[:] = first or [done]  # points found done on resume say nothing of the speed
+                last[:] = [done, failed, total]
+                if opening or every.due(final=done >= total):  # the first line at once: a point can take minutes
+                    emit(done, failed, total)
+
+        def heartbeat():  # a line every interval_s while no point finishes (the README's promise to a log)
+            while not stop.wait(interval_s):
+                with lock:
+                    if last and last[0] < last[2] and every.due():
+                        emit(*last)
+
+        threading.Thread(target=heartbeat, daemon=True, name="sweep-progress").start()
+        try:
+            return work(line)
+        finally:
+            stop.set()
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
     columns = (TextColumn("sweep"), BarColumn(), MofNCompleteColumn(), TextColumn("failed {task.fields[failed]}"),

@@ -12,6 +12,26 @@ import sweep_helpers
 from splitsearch.cli import main
 
 
+def test_sweep_progress_off_a_terminal_starts_at_once_and_beats_while_no_point_finishes(capsys):
+    """Newcomer probe: a 36-point sweep printed its first line after 2:27 (when 4 points had finished),
+    though a log is promised a line every 10-30 s."""
+    import time
+
+    from splitsearch.cli.app import _with_sweep_progress
+
+    def work(progress):
+        progress(3, 0, 10)  # 3 found done on resume
+        time.sleep(0.35)  # no point finishes for a few intervals
+        progress(10, 1, 10)
+        return "done"
+
+    assert _with_sweep_progress(work, interval_s=0.1) == "done"
+    lines = capsys.readouterr().err.splitlines()
+    assert lines[0].startswith("sweep: 3/10 points, 0 failed, elapsed 0:00")  # at once
+    assert sum(line.startswith("sweep: 3/10 points") for line in lines) >= 3  # and while nothing moves
+    assert lines[-1].startswith("sweep: 10/10 points, 1 failed")  # the last one always
+
+
 def test_sweep_command_and_the_rerun_command_of_a_point(tmp_path, capsys, monkeypatch):
     path = sweep_helpers.write_sweep(tmp_path, pairs=((40, 20),), k1=(1.6, 2.2), k2=(1.8,), designs=("PT2",), end_s=25)
     run = tmp_path / "run"
