@@ -92,17 +92,6 @@ def run_folder(value) -> Path:
     return Path(value)
 
 
-def cycle_names(value: str, option: str = "--cycles") -> list[str]:
-    """A comma-separated ``--cycles``: the names or files, each at most once (a shipped name in any case)."""
-    names, seen = [c.strip() for c in value.split(",") if c.strip()], {}
-    for name in names:
-        key = name.upper() if name.upper() in cycles.names() else name
-        if key in seen:
-            raise typer.BadParameter(f"cycle {name!r} is listed twice (as {seen[key]!r}): each at most once", param_hint=option)
-        seen[key] = name
-    return names
-
-
 RunOption = Annotated[
     Path,
     typer.Option("--run", help="Run folder: tables, summary.json and plots go here.", show_default=True, parser=run_folder),
@@ -174,9 +163,11 @@ def _previous(stage: str) -> str:
     return PREVIOUS.get(stage, "")
 
 
-def _with_sweep_progress(work, interval_s: float = 10.0):
+def _with_sweep_progress(work, interval_s: float = 10.0, first_s: float = 30.0):
     """A bar with points done, failed and the ETA on a terminal; else one line on stderr every
-    ``interval_s`` (and when the last point is done), so a log or a CI job sees the sweep move."""
+    ``interval_s`` (and when the last point is done), so a log or a CI job sees the sweep move, and
+    while no point finishes a line every ``interval_s`` from ``first_s`` on (later than a scheduler
+    that does not answer is refused, whose one error line stays the only one)."""
     if not sys.stderr.isatty():
         every, first, last, lock, stop = _Every(interval_s), [], [], threading.Lock(), threading.Event()
 
@@ -187,14 +178,15 @@ def _with_sweep_progress(work, interval_s: float = 10.0):
 
         def line(done, failed, total):
             with lock:
-                opening = not first
                 first[:] = first or [done]  # points found done on resume say nothing of the speed
                 last[:] = [done, failed, total]
-                if opening or every.due(final=done >= total):  # the first line at once: a point can take minutes
+                if every.due(final=done >= total):
                     emit(done, failed, total)
 
-        def heartbeat():  # a line every interval_s while no point finishes (the README's promise to a log)
-            while not stop.wait(interval_s):
+        def heartbeat():  # a point can take minutes: a line while none finishes (the README's promise to a log)
+            wait = first_s
+            while not stop.wait(wait):
+                wait = interval_s
                 with lock:
                     if last and last[0] < last[2] and every.due():
                         emit(*last)

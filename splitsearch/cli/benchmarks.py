@@ -12,7 +12,7 @@ from typing import Annotated, Optional
 import pandas as pd
 import typer
 
-from splitsearch.cli.app import cycle_names, run_folder, Command, DEFAULT_CONFIG, DEFAULT_DDP_RUN, DEFAULT_SIMULATE_RUN, EXIT_NOTHING_BENCHMARKED, Charge, MG1Control, ModeRule, BatteryRuleOption, CycleOption, DesignOption, EndOption, JobsOption, K1Option, K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _infeasible_text, _overridden, _with_progress, _with_sweep_progress, a_shifts, app
+from splitsearch.cli.app import run_folder, Command, DEFAULT_CONFIG, DEFAULT_DDP_RUN, DEFAULT_SIMULATE_RUN, EXIT_NOTHING_BENCHMARKED, Charge, MG1Control, ModeRule, BatteryRuleOption, CycleOption, DesignOption, EndOption, JobsOption, K1Option, K2Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, RunOption, VehicleOption, _infeasible_text, _overridden, _with_progress, _with_sweep_progress, a_shifts, app
 from splitsearch.dp.infeasibility import describe as describe_infeasibility
 from splitsearch.study.jobs import DDPJob, SimulationJob
 from splitsearch.study.pipeline import ddp_run, ddp_screen_run, simulate_run
@@ -116,7 +116,7 @@ def compare_cli(
     Every SOC-corrected figure uses one energy-equivalent correction (stated in compare.json).
     """
     started = time.time()
-    names = cycle_names(cycles)
+    names = [c.strip() for c in cycles.split(",") if c.strip()]
     info = _with_progress(
         "comparing controllers",
         lambda progress: compare_run(vehicle, names, run, design, mode2, tune_equivalence, mg1_control, step, end, not no_plots, progress),

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from splitsearch.cli.app import (EXIT_NOTHING_BENCHMARKED, cycle_names, run_folder, BatteryRuleOption, Command, DesignOption, EndOption, JobsOption, K1Option,
+from splitsearch.cli.app import (EXIT_NOTHING_BENCHMARKED, run_folder, BatteryRuleOption, Command, DesignOption, EndOption, JobsOption, K1Option,
                                  K2Option, K3Option, Mg1KwOption, Mg2KwOption, NoPlotsOption, VehicleOption, _counted, _overridden, app)
 from splitsearch.screen.registry import STAGE_NAMES
 from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
@@ -62,7 +62,7 @@ def estimate_cli(
     rest (as screen and show). Exit 0 with the table written even when no design is feasible (a
     result: the reasons are in it); exit 3 when --from-screen has no survivors.
     """
-    names = tuple(cycle_names(cycles))
+    names = tuple(c.strip() for c in cycles.split(",") if c.strip())
     if from_screen is not None:
         if design or mode2:
             raise typer.BadParameter("give either --from-screen or --design/--mode2", param_hint="--from-screen")

@@ -26,6 +26,7 @@ import splitsearch.sim.soc_correction as soc_correction
 from splitsearch.dp import solve as ddp_solve
 from splitsearch.errors import ConfigError
 from splitsearch.plotting import _pyplot, _save
+from splitsearch.powertrain import cycles
 from splitsearch.sim import RuleBasedController, simulate
 from splitsearch.study import report
 from splitsearch.study.jobs import DDPJob
@@ -80,6 +81,7 @@ def compare_run(
     """Run the four controllers on every cycle (module docstring); validates before writing."""
     if not cycle_names:
         raise ConfigError("--cycles: give at least one cycle, e.g. FTP75,HWFET")
+    cycles.check_distinct(cycle_names)
     if step_s is not None and not 0 < step_s <= 1:
         raise ConfigError(f"--step {step_s}: must be in (0, 1] s")
     powertrain, config, section, grids = _ddp_setup(DDPJob(vehicle, cycle_names[0] if cycle_names else "", run_dir, design, mode2, mg1_control=mg1_control))

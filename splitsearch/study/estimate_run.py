@@ -14,6 +14,7 @@ from splitsearch.design.pg_space import canonical_pair
 from splitsearch.errors import ConfigError, InputTableError, SplitsearchError
 from splitsearch.memory import check_memory, estimate_bytes
 from splitsearch.parallel import make_runner, workers
+from splitsearch.powertrain import cycles
 from splitsearch.powertrain.sizing import with_mg_ratings
 from splitsearch.powertrain.vehicle import build_powertrain, load_vehicle_config
 from splitsearch.screen.registry import STAGE_NAMES
@@ -74,9 +75,7 @@ def settings(job: EstimateJob, n_modes: int = 1, n_workers: int = 1):
     option table of ``n_modes`` modes checked against the memory limit before anything is allocated."""
     if not job.cycles:
         raise ConfigError("--cycles: give at least one cycle")
-    repeated = sorted({c for c in job.cycles if job.cycles.count(c) > 1})
-    if repeated:
-        raise ConfigError(f"--cycles {','.join(job.cycles)}: {', '.join(repeated)} given twice; give each cycle once")
+    cycles.check_distinct(job.cycles)
     config = _config(job)
     grid = EstimateGrid.from_section(config.ddp, job.engine_speed_step_rpm, job.throttle_step, job.mg1_torque_step_nm, job.engine_off)
     soc = job.soc_start if job.soc_start is not None else (config.ddp.soc_final or config.battery.soc_initial)

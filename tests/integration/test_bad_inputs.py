@@ -328,8 +328,8 @@ CASES = {
     "design singular at K (simulate)": (sim(OK_VEH, "--design", SINGULAR_AT_2), "singular at [design.gear_ratios]"),
     "design singular at K (ddp)": (ddp(OK_VEH, "--design", SINGULAR_AT_2), "singular at [design.gear_ratios]"),
     "mode2 garbage (ddp)": (ddp(OK_VEH, "--mode2", "ZZ"), "error"),
-    "a cycle listed twice (compare)": (["compare", "--vehicle", OK_VEH, "--cycles", "FTP75,ftp75", "--run", "{ws}/out_compare"], "listed twice"),
-    "a cycle listed twice (estimate)": (["estimate", "--vehicle", OK_VEH, "--cycles", "HWFET, hwfet", "--run", "{ws}/out_estimate"], "listed twice"),
+    "a cycle listed twice (compare)": (["compare", "--vehicle", OK_VEH, "--cycles", "FTP75,ftp75", "--run", "{ws}/out_compare"], "ftp75 given twice"),
+    "a cycle listed twice (estimate)": (["estimate", "--vehicle", OK_VEH, "--cycles", "HWFET, hwfet", "--run", "{ws}/out_estimate"], "given twice"),
     # tables
     "table missing": (screen("{ws}/out_screen", "--stage", "rank"), "missing input table"),
     "table without design column": (screen("{ws}/run_enum_no_design", "--stage", "rank"), "lacks column(s) design"),

@@ -12,7 +12,7 @@ import sweep_helpers
 from splitsearch.cli import main
 
 
-def test_sweep_progress_off_a_terminal_starts_at_once_and_beats_while_no_point_finishes(capsys):
+def test_sweep_progress_off_a_terminal_beats_while_no_point_finishes(capsys):
     """Newcomer probe: a 36-point sweep printed its first line after 2:27 (when 4 points had finished),
     though a log is promised a line every 10-30 s."""
     import time
@@ -21,14 +21,14 @@ def test_sweep_progress_off_a_terminal_starts_at_once_and_beats_while_no_point_f
 
     def work(progress):
         progress(3, 0, 10)  # 3 found done on resume
-        time.sleep(0.35)  # no point finishes for a few intervals
+        time.sleep(0.6)  # no point finishes for a few intervals
         progress(10, 1, 10)
         return "done"
 
-    assert _with_sweep_progress(work, interval_s=0.1) == "done"
+    assert _with_sweep_progress(work, interval_s=0.1, first_s=0.2) == "done"
     lines = capsys.readouterr().err.splitlines()
-    assert lines[0].startswith("sweep: 3/10 points, 0 failed, elapsed 0:00")  # at once
-    assert sum(line.startswith("sweep: 3/10 points") for line in lines) >= 3  # and while nothing moves
+    assert lines[0].startswith("sweep: 3/10 points, 0 failed, elapsed 0:00")  # after first_s, though no point has finished
+    assert sum(line.startswith("sweep: 3/10 points") for line in lines) >= 2  # and on while nothing moves
     assert lines[-1].startswith("sweep: 10/10 points, 1 failed")  # the last one always
 
 
