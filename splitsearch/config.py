@@ -16,10 +16,14 @@ from typing import TypeVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from typing_extensions import Annotated
 
 from splitsearch.errors import ConfigError
 
 M = TypeVar("M", bound=BaseModel)
+
+
+Number = Annotated[float, Field(strict=True)]  # a TOML number (an int is taken as a float; text and booleans are refused, not read)
 
 
 class Strict(BaseModel):

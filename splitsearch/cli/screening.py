@@ -12,7 +12,7 @@ import typer
 
 from splitsearch.cli.app import Command, DEFAULT_RUN, FromStep, JobsOption, RunOption, Stage, _counted, _not_during_a_main_job, _previous, _status, app
 from splitsearch.design.codes import Design
-from splitsearch.study.main_job import sized_text
+from splitsearch.study.main_job import sized_carried_on, sized_text
 from splitsearch.design.clutch import Topology
 from splitsearch.config import GEAR_RATIO_RULE, gear_ratio_ok, ratios_for
 from splitsearch.errors import ConfigError
@@ -123,7 +123,7 @@ def drivability_hint(summary: dict) -> str:
     """Where the designs go when none passes drivability at the vehicle file's machines but some do
     once sized (the thesis's order empties the funnel there; the main job carries them on); else ""."""
     drv = summary.get("drivability", {})
-    if not drv.get("sized") or drv.get("passed"):
+    if not sized_carried_on(drv):
         return ""
     return (f"none passes drivability at the vehicle file's machines; {drv['sized']} do with sized ones: `splitsearch run` "
             "carries those on at their ratings (README: the main job)")

@@ -112,12 +112,18 @@ def closest(name: str, choices: list[str]) -> str:
     return next(c for c in choices if c.upper() == match[0]) if match else choices[0]
 
 
-def check_distinct(names, option: str = "--cycles") -> None:
-    """Refuse a cycle list that names a cycle twice (a shipped name in any case: ``FTP75,ftp75``)."""
+def repeated(names) -> list[str]:
+    """The names of a cycle list that name one cycle with another (a shipped name in any case:
+    ``FTP75,ftp75``; a file as written), sorted."""
     keys = [n.upper() if n.upper() in REGISTRY else n for n in names]
-    repeated = sorted({n for n, k in zip(names, keys) if keys.count(k) > 1})
-    if repeated:
-        raise ConfigError(f"{option} {','.join(names)}: {', '.join(repeated)} given twice; give each cycle once")
+    return sorted({n for n, k in zip(names, keys) if keys.count(k) > 1})
+
+
+def check_distinct(names, option: str = "--cycles") -> None:
+    """Refuse a cycle list that names a cycle twice (:func:`repeated`)."""
+    twice = repeated(names)
+    if twice:
+        raise ConfigError(f"{option} {','.join(names)}: {', '.join(twice)} given twice; give each cycle once")
 
 
 def load(name_or_path: str | Path) -> Cycle:

@@ -15,10 +15,9 @@ from typing import Literal, Optional
 
 import numpy as np
 from pydantic import Field, StrictBool, StrictInt, model_validator
-from typing_extensions import Annotated
 
 from splitsearch.powertrain.components import Battery, Engine, MotorGenerator
-from splitsearch.config import GEAR_RATIO_RULE, Grid, Strict, gear_ratio_ok, load_model, ratios_for
+from splitsearch.config import GEAR_RATIO_RULE, Grid, Number, Strict, gear_ratio_ok, load_model, ratios_for
 from splitsearch.design.codes import Design
 from splitsearch.errors import ConfigError, DesignCodeError, SingularDesignError
 from splitsearch.units import RADPS_PER_RPM
@@ -42,7 +41,6 @@ class VehicleSection(Strict):
     max_brake_force_n: Optional[Number] = Field(None, gt=0, description="friction brakes; default 1 g")
 
 
-Number = Annotated[float, Field(strict=True)]  # a TOML number (an int is taken as a float; text and booleans are refused, not read)
 POWER_KW_MAX = 10000.0  # a component rating in kW: far beyond any vehicle's (1e300 used to end in overflow warnings and a traceback)
 SPEED_RPM_MAX = 100000.0  # a shaft speed limit in rpm: far beyond any engine's or machine's
 

@@ -9,9 +9,8 @@ from pathlib import Path
 from typing import Literal, Optional
 
 from pydantic import Field, StrictBool, StrictInt, ValidationError, field_validator
-from typing_extensions import Annotated
 
-from splitsearch.config import Grid, Strict, load_model
+from splitsearch.config import Grid, Number, Strict, load_model
 from splitsearch.dp import CHARGE_METHODS
 from splitsearch.errors import ConfigError
 from splitsearch.parallel import check_jobs
@@ -21,7 +20,6 @@ from splitsearch.screen.criteria import load_criteria
 from splitsearch.screen.registry import STAGE_NAMES, StageName, get_stage
 
 
-Number = Annotated[float, Field(strict=True)]  # a TOML number (an int is taken as a float; text is refused, not parsed)
 
 
 class RunSection(Strict):
@@ -78,11 +76,9 @@ class BenchmarkSection(Strict):
     @field_validator("cycles")
     @classmethod
     def _distinct_cycles(cls, value: list[str]) -> list[str]:
-        seen = {}
-        for name in value:
-            if name.upper() in seen:
-                raise ValueError(f"cycle {name!r} is listed twice (as {seen[name.upper()]!r}): each at most once")
-            seen[name.upper()] = name
+        twice = cycles.repeated(value)  # the rule of --cycles (splitsearch.powertrain.cycles.check_distinct)
+        if twice:
+            raise ValueError(f"cycles {', '.join(map(repr, twice))} are listed twice (one cycle): each at most once")
         return value
 
 

@@ -51,7 +51,7 @@ def _main_run(cfg: MainConfig, criteria, template: DDPJob, start: float, echo: C
     for stage in cfg.search.stages:
         result = screen_run(run, stage, cfg.run.jobs, Path(cfg.search.criteria), previous)
         table, info = result.table, result.info
-        carried = ": they go on at those ratings" if stage == "drivability" and info.get("sized") and not info["passed"] else ""
+        carried = ": they go on at those ratings" if stage == "drivability" and sized_carried_on(info) else ""
         echo(f"{stage:<17} in {info['in']:>5}  passed {info['passed']:>5}  ({info['seconds']:.2f} s)" + sized_text(info) + carried)
         previous = stage
     plot_funnel(report.read_summary(run).get("funnel", []), run / "funnel.png")
@@ -118,6 +118,12 @@ def sized_text(info: dict) -> str:
         return ""
     at = kw_range(*info.get("sized_kw", (None, None)))
     return f"; sized: {info['sized']} pass the launch with larger machines{' at ' + at if at else ''} (required_mg_kw)"
+
+
+def sized_carried_on(info: dict) -> bool:
+    """Whether drivability passed none at the vehicle file's machines but some designs pass once sized:
+    the main job carries those on at their ratings (a plain ``screen`` funnel stops there)."""
+    return bool(info.get("sized")) and not info.get("passed")
 
 
 def _vehicle_name(job: DDPJob) -> str:

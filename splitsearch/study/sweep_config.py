@@ -10,12 +10,11 @@ from typing import Literal, Optional, Union
 from pydantic import Discriminator, Field, StrictBool, StrictInt, Tag, model_validator
 from typing_extensions import Annotated
 
-from splitsearch.config import GEAR_RATIO_RULE, Strict, gear_ratio_ok, load_model
+from splitsearch.config import GEAR_RATIO_RULE, Number, Strict, gear_ratio_ok, load_model
 from splitsearch.errors import ConfigError
 from splitsearch.powertrain.vehicle import POWER_KW_MAX
 from splitsearch.screen.criteria import Grid
 
-Number = Annotated[float, Field(strict=True)]  # a TOML number (an int is taken as a float; text is refused, not parsed)
 MG_KW_RANGE = (0.1, POWER_KW_MAX)  # an MG rating in kW: from a starter-sized machine to far beyond any vehicle's
 MAX_POINTS = 100_000  # a sweep beyond this is refused before it is planned (about 10 days of one core at 10 s a point)
 

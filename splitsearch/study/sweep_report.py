@@ -130,6 +130,12 @@ def _decimals(span: float) -> int:
     return int(min(4, max(1, math.ceil(-math.log10(span / 5.0)) if span > 0 else 1)))
 
 
+def _physics(rows: pd.DataFrame) -> pd.Series:
+    """The infeasible points whose binding text names a limit and does not say "not physics" (red ×)."""
+    binding = rows["binding_constraint"].fillna("").astype(str)
+    return (rows["status"] == "infeasible") & (binding != "") & ~binding.str.contains("not physics")
+
+
 def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
     """Fig. 5.6 style: per design and cycle one figure, one panel per MG split, mpg over (K1, K2)."""
     plt = _pyplot()
@@ -161,8 +167,7 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
             sc = ax.scatter(ok["k1"], ok["k2"], c=ok["soc_corrected_mpg"], vmin=vmin, vmax=vmax, cmap="viridis", edgecolors="k", s=22, zorder=3)
             mappable = mappable or sc
             bad = rows[rows["status"] != "ok"]
-            physical = bad["binding_constraint"].fillna("").astype(str)
-            physical = (bad["status"] == "infeasible") & (physical != "") & ~physical.str.contains("not physics")
+            physical = _physics(bad)
             ax.scatter(bad.loc[physical, "k1"], bad.loc[physical, "k2"], marker="x", color="red", s=50, zorder=4)
             effect = bad[(bad["status"] == "infeasible") & ~physical]
             ax.scatter(effect["k1"], effect["k2"], marker="o", facecolors="none", edgecolors="darkorange", linewidths=1.4, s=46, zorder=4)
@@ -185,9 +190,7 @@ def plot_contours(table: pd.DataFrame, run_dir: Path) -> list[Path]:
         fig.suptitle(f"{name} ({first['design']}" + (f" / {first['mode2']}" if first["mode2"] else "") + f"), {cycle}: DDP fuel economy", fontsize=10)
         from matplotlib.lines import Line2D
 
-        binding = group["binding_constraint"].fillna("").astype(str)
-        infeasible = group["status"] == "infeasible"
-        physics = infeasible & (binding != "") & ~binding.str.contains("not physics")
+        infeasible, physics = group["status"] == "infeasible", _physics(group)
         key = [Line2D([], [], marker="*", ls="", markersize=13, markerfacecolor="white", markeredgecolor="k", label="best point (mpg)")]
         if physics.any():
             key.append(Line2D([], [], marker="x", ls="", color="red", markersize=8, label="infeasible: physics (a limit binds)"))

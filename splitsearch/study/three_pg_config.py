@@ -15,7 +15,7 @@ from typing import Literal, Optional
 
 from pydantic import Field, StrictBool, StrictInt, field_validator, model_validator
 
-from splitsearch.config import Strict, load_model, read_text
+from splitsearch.config import Number, Strict, load_model, read_text
 from splitsearch.design.codes import Design
 from splitsearch.design.feasibility import check_space
 from splitsearch.design.pg_space import canonical_code, enumerate_space
@@ -25,7 +25,7 @@ from splitsearch.powertrain import cycles
 from splitsearch.powertrain.vehicle import load_vehicle_config
 from splitsearch.screen.criteria import load_criteria
 from splitsearch.study.estimate_options import DEFAULT_ENGINE_SPEED_STEP_RPM, DEFAULT_MG1_TORQUE_STEP_NM, DEFAULT_THROTTLE_STEP
-from splitsearch.study.jobs import BenchmarkSection, Number, RunSection, regrid, resolved_paths
+from splitsearch.study.jobs import BenchmarkSection, RunSection, regrid, resolved_paths
 from splitsearch.study.sweep_engines import make_engine
 
 THREE_PG_STAGES = ("rank", "mechanical-point", "drivability")  # the stages that run on three PGs, in this order

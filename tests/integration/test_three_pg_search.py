@@ -152,7 +152,7 @@ def test_published_relation_of_known_codes():
     ({"best": "2.0"}, "best"),
     ({"estimate": 'one_per_vehicle = "no"'}, "one_per_vehicle"),
     ({"estimate": 'throttle_step = "0.1"'}, "throttle_step"),
-    ({"estimate_end": '"60"'}, "end_s"),
+    ({"estimate_end": '"40"'}, "end_s"),  # the DDP's window, but as text
     ({"compare_enabled": "0"}, "enabled"),
     ({"estimate": "colour = 1"}, "colour"),
 ])
